@@ -1,0 +1,1 @@
+"""Benchmarks run by `npfield-wb bench ...`; each returns a JSON-ready dict of measured figures."""

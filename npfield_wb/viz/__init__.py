@@ -1,0 +1,1 @@
+"""Pictures of robots, maps and runs: matplotlib figures and the Meshcat scene."""
