@@ -58,3 +58,72 @@ def test_unwritable_png_path_is_a_one_line_error(tmp_path):
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1
     assert "a-file" in result.stderr and "Traceback" not in result.stderr
+
+
+def write_wall_map(path):
+    # 40 x 40 cells at 0.1 m; a wall along the column at x in [3.0, 3.2].
+    rows = ["." * 30 + "@@" + "." * 8 for _ in range(40)]
+    path.write_text("type octile\nheight 40\nwidth 40\nmap\n" + "\n".join(rows) + "\n")
+    return path
+
+
+def test_map_info_json(tmp_path):
+    result = run("map", "info", str(write_wall_map(tmp_path / "w.map")), "--json")
+    assert result.returncode == 0, result.stderr
+    info = json.loads(result.stdout)
+    assert {k: info[k] for k in ("width", "height", "resolution", "occupied", "free", "unknown")} == {
+        "width": 40, "height": 40, "resolution": 0.1, "occupied": 80, "free": 1520, "unknown": 0
+    }
+
+
+def test_malformed_map_file_is_a_one_line_error(tmp_path):
+    bad = tmp_path / "bad.map"
+    bad.write_text("type octile\nheight 2\nwidth 3\nmap\n...\n.\n")
+    result = run("map", "info", str(bad))
+    assert result.returncode == 2 and "bad.map" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
+
+
+def test_query_exact_and_grid(tmp_path):
+    mapfile = write_wall_map(tmp_path / "w.map")
+    poses = tmp_path / "poses.csv"
+    # Folded robot facing the wall, its bumper (x + 0.4937) 0.3 m short of it; then rotated.
+    poses.write_text(
+        "x,y,theta,q1,q2,q3,q4,q5,q6\n"
+        "2.2063,2.0,0.0,-1.5707963,0,-2.8,1.5707963,0,0\n"
+        "1.0,2.0,1.5707963,1.5707963,0,0,0,0,0\n"
+    )
+    out = tmp_path / "out.csv"
+    result = run("query", "--map", str(mapfile), "--poses", str(poses), "--out", str(out), "--json")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["config"] == {
+        "w1": 15.0, "w2": 10.0, "s": 0.1, "aggregation": "max", "resolution": 0.1, "window_size": 50
+    }
+    assert data["distance_m"][0] == pytest.approx(0.3, abs=1e-6)
+    assert len(data["potential"]) == 2 and len(data["gradient"]) == 2
+    assert data["gradient"][0][0] > 0  # moving towards the wall raises J
+    lines = out.read_text().splitlines()
+    assert lines[0].startswith("x,y,theta,q1,q2,q3,q4,q5,q6,distance_m,potential")
+    assert len(lines) == 3
+    grid = run("query", "--map", str(mapfile), "--poses", str(poses), "--potential", "grid", "--json")
+    assert grid.returncode == 0, grid.stderr
+    assert json.loads(grid.stdout)["distance_m"][0] == pytest.approx(0.3, abs=0.1)
+
+
+@pytest.mark.parametrize(
+    "row,needle",
+    [
+        ("1,2,0,0,0,0,0,0", "row 2 has 8 values"),
+        ("1,2,0,0,0,abc,0,0,0", "row 2 has a value that is not a number"),
+        ("1,2,nan,0,0,0,0,0,0", "row 2 has a non-finite theta"),
+        ("1,2,0,0,0,9,0,0,0", "row 2: joint ur5_elbow_joint"),
+    ],
+)
+def test_query_refuses_bad_rows_by_number(tmp_path, row, needle):
+    mapfile = write_wall_map(tmp_path / "w.map")
+    poses = tmp_path / "poses.csv"
+    poses.write_text("x,y,theta,q1,q2,q3,q4,q5,q6\n1,1,0,0,0,0,0,0,0\n" + row + "\n")
+    result = run("query", "--map", str(mapfile), "--poses", str(poses))
+    assert result.returncode == 2
+    assert needle in result.stderr and len(result.stderr.strip().splitlines()) == 1

@@ -1,0 +1,149 @@
+"""Generated maps with narrow passages: city blocks and corridors (the embedded default)."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from npfield_wb.errors import InputError
+from npfield_wb.maps.grid import OccupancyGrid
+
+MAP_KINDS = ("city", "corridors")
+
+
+@dataclass(frozen=True)
+class MapGeneratorConfig:
+    """Settings of the map generator.
+
+    Attributes:
+        kind: `city` (blocks between streets, some streets narrow, poles) or `corridors`
+            (rooms split by walls with doorways).
+        size_m: `(width, height)` metres.
+        resolution: metres per cell.
+        narrow_m: `(min, max)` metres, width of narrow passages (the Husky is 0.69 m wide).
+        wide_m: `(min, max)` metres, width of ordinary streets and corridors.
+        wall_m: wall thickness for `corridors`, metres.
+        poles: number of small obstacles scattered on free ground.
+    """
+
+    kind: str = "city"
+    size_m: tuple[float, float] = (20.0, 20.0)
+    resolution: float = 0.10
+    narrow_m: tuple[float, float] = (0.9, 1.3)
+    wide_m: tuple[float, float] = (1.6, 3.0)
+    wall_m: float = 0.2
+    poles: int = 12
+
+    def __post_init__(self):
+        if self.kind not in MAP_KINDS:
+            raise InputError(f"unknown map kind '{self.kind}' (known: {', '.join(MAP_KINDS)})")
+        if min(self.size_m) < 4.0:
+            raise InputError("generated maps must be at least 4 m on a side")
+
+
+def _cells(metres: float, resolution: float) -> int:
+    return max(1, round(metres / resolution))
+
+
+def _city(config: MapGeneratorConfig, rng: np.random.Generator, shape) -> np.ndarray:
+    height, width = shape
+    res = config.resolution
+    occupied = np.zeros(shape, dtype=bool)
+
+    def cuts(length: int) -> list[tuple[int, int]]:
+        # Alternate blocks and streets along one axis; returns (start, end) of blocks.
+        blocks, pos = [], _cells(rng.uniform(*config.wide_m), res)
+        while True:
+            block = _cells(rng.uniform(2.0, 5.5), res)
+            if pos + block >= length - 1:
+                break
+            blocks.append((pos, pos + block))
+            street = config.narrow_m if rng.random() < 0.35 else config.wide_m
+            pos += block + _cells(rng.uniform(*street), res)
+        return blocks
+
+    for r0, r1 in cuts(height):
+        for c0, c1 in cuts(width):
+            if rng.random() < 0.12:
+                continue  # an open square
+            occupied[r0:r1, c0:c1] = True
+            if rng.random() < 0.3:  # a narrow alley through the block
+                w = _cells(rng.uniform(*config.narrow_m), res)
+                if rng.random() < 0.5 and c1 - c0 > w + 4:
+                    c = rng.integers(c0 + 2, c1 - w - 1)
+                    occupied[r0:r1, c : c + w] = False
+                elif r1 - r0 > w + 4:
+                    r = rng.integers(r0 + 2, r1 - w - 1)
+                    occupied[r : r + w, c0:c1] = False
+    return occupied
+
+
+def _partition(length: int, lo: int, hi: int, rng: np.random.Generator) -> list[int]:
+    """Interior cut positions splitting `length` cells into parts of `lo..hi` cells."""
+    cuts, pos = [], 0
+    while length - pos > hi:
+        pos += int(rng.integers(lo, hi + 1))
+        if length - pos < lo:
+            break
+        cuts.append(pos)
+    return cuts
+
+
+def _corridors(config: MapGeneratorConfig, rng: np.random.Generator, shape) -> np.ndarray:
+    # Rooms on an irregular grid; each wall between two rooms has one doorway (mostly narrow),
+    # and a few walls are left out to make halls.
+    res = config.resolution
+    height, width = shape
+    occupied = np.zeros(shape, dtype=bool)
+    wall = _cells(config.wall_m, res)
+    lo, hi = _cells(3.0, res), _cells(6.0, res)
+    row_cuts, col_cuts = _partition(height, lo, hi, rng), _partition(width, lo, hi, rng)
+    row_edges, col_edges = [0, *row_cuts, height], [0, *col_cuts, width]
+
+    def door_width() -> int:
+        return _cells(rng.uniform(*(config.narrow_m if rng.random() < 0.6 else config.wide_m)), res)
+
+    for cut in col_cuts:  # vertical walls, one segment per room row
+        for r0, r1 in itertools.pairwise(row_edges):
+            if rng.random() < 0.15:
+                continue
+            occupied[r0:r1, cut : cut + wall] = True
+            door = min(door_width(), r1 - r0 - 2 * wall)
+            start = int(rng.integers(r0 + wall, r1 - wall - door + 1))
+            occupied[start : start + door, cut : cut + wall] = False
+    for cut in row_cuts:  # horizontal walls, one segment per room column
+        for c0, c1 in itertools.pairwise(col_edges):
+            if rng.random() < 0.15:
+                continue
+            occupied[cut : cut + wall, c0:c1] = True
+            door = min(door_width(), c1 - c0 - 2 * wall)
+            start = int(rng.integers(c0 + wall, c1 - wall - door + 1))
+            occupied[cut : cut + wall, start : start + door] = False
+    return occupied
+
+
+def generate_map(seed: int, config: MapGeneratorConfig | None = None) -> OccupancyGrid:
+    """Generate a map; the same seed and config give the same map.
+
+    The map is closed by a wall along its border, so nothing leads off its edge.
+
+    Args:
+        seed: random seed.
+        config: generator settings (default: a 20 x 20 m city at 0.10 m).
+    """
+    config = config or MapGeneratorConfig()
+    rng = np.random.default_rng(seed)
+    res = config.resolution
+    shape = (_cells(config.size_m[1], res), _cells(config.size_m[0], res))
+    occupied = (_city if config.kind == "city" else _corridors)(config, rng, shape)
+    free_rows, free_cols = np.nonzero(~occupied)
+    for _ in range(config.poles if len(free_rows) else 0):
+        k = rng.integers(len(free_rows))
+        side = _cells(rng.uniform(0.2, 0.5), res)
+        occupied[free_rows[k] : free_rows[k] + side, free_cols[k] : free_cols[k] + side] = True
+    border = _cells(config.wall_m, res)
+    occupied[:border, :] = occupied[-border:, :] = True
+    occupied[:, :border] = occupied[:, -border:] = True
+    return OccupancyGrid(occupied, res, (0.0, 0.0), name=f"{config.kind}-{seed}")

@@ -1,0 +1,159 @@
+"""The occupancy-grid type shared by every layer.
+
+Frame convention: the world frame's origin is `origin`, the lower-left corner of the lower-left
+cell; x runs along columns, y up along rows. Row 0 of every array is the bottom row of the world
+(loaders flip images whose first row is the top). The centre of cell `(row, col)` is
+`origin + ((col + 0.5) * resolution, (row + 0.5) * resolution)`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from npfield_wb.errors import InputError
+
+
+@dataclass(frozen=True, eq=False)
+class OccupancyGrid:
+    """A 2D occupancy grid.
+
+    Attributes:
+        occupied: `(H, W) bool`, cells known to be occupied.
+        resolution: metres per cell.
+        origin: `(2,)` metres, world position of the lower-left corner of cell (0, 0).
+        unknown: `(H, W) bool`, cells neither known free nor occupied (None: all known).
+        unknown_is_obstacle: whether `blocked` counts unknown cells as obstacles (default True).
+        name: a label for messages and manifests (a file name, a generator seed).
+    """
+
+    occupied: np.ndarray
+    resolution: float
+    origin: tuple[float, float] = (0.0, 0.0)
+    unknown: np.ndarray | None = None
+    unknown_is_obstacle: bool = True
+    name: str = ""
+    _blocked: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        occupied = np.asarray(self.occupied, dtype=bool)
+        if occupied.ndim != 2 or occupied.size == 0:
+            raise InputError(f"map {self.name!r}: occupancy must be a non-empty 2D array")
+        if not (np.isfinite(self.resolution) and self.resolution > 0):
+            raise InputError(
+                f"map {self.name!r}: resolution must be positive, got {self.resolution}"
+            )
+        origin = tuple(float(v) for v in self.origin)
+        if len(origin) != 2 or not all(np.isfinite(origin)):
+            raise InputError(f"map {self.name!r}: origin must be two finite numbers")
+        unknown = None
+        if self.unknown is not None:
+            unknown = np.asarray(self.unknown, dtype=bool)
+            if unknown.shape != occupied.shape:
+                raise InputError(f"map {self.name!r}: unknown mask shape differs from the map's")
+            unknown = unknown & ~occupied
+        blocked = (
+            occupied | unknown if (unknown is not None and self.unknown_is_obstacle) else occupied
+        )
+        for name, value in (
+            ("occupied", occupied),
+            ("unknown", unknown),
+            ("origin", origin),
+            ("resolution", float(self.resolution)),
+            ("_blocked", blocked),
+        ):
+            object.__setattr__(self, name, value)
+        for array in (occupied, unknown, blocked):
+            if array is not None:
+                array.setflags(write=False)
+
+    @property
+    def blocked(self) -> np.ndarray:
+        """`(H, W) bool`: occupied cells, and unknown ones when `unknown_is_obstacle`."""
+        return self._blocked
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.occupied.shape
+
+    @property
+    def height(self) -> int:
+        return self.occupied.shape[0]
+
+    @property
+    def width(self) -> int:
+        return self.occupied.shape[1]
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """`(xmin, ymin, xmax, ymax)` metres covered by the grid."""
+        x0, y0 = self.origin
+        return (x0, y0, x0 + self.width * self.resolution, y0 + self.height * self.resolution)
+
+    def counts(self) -> dict[str, int]:
+        """Cell counts: `occupied`, `free`, `unknown`."""
+        unknown = int(self.unknown.sum()) if self.unknown is not None else 0
+        occupied = int(self.occupied.sum())
+        return {
+            "occupied": occupied,
+            "free": self.occupied.size - occupied - unknown,
+            "unknown": unknown,
+        }
+
+    def cell_of(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Row and column indices (int64, possibly outside the grid) of world points `(..., 2)`."""
+        xy = np.asarray(xy, dtype=float)
+        col = np.floor((xy[..., 0] - self.origin[0]) / self.resolution).astype(np.int64)
+        row = np.floor((xy[..., 1] - self.origin[1]) / self.resolution).astype(np.int64)
+        return row, col
+
+    def cell_centers(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """World coordinates `(..., 2)` metres of the centres of cells `(rows, cols)`."""
+        x = self.origin[0] + (np.asarray(cols) + 0.5) * self.resolution
+        y = self.origin[1] + (np.asarray(rows) + 0.5) * self.resolution
+        return np.stack(np.broadcast_arrays(x, y), axis=-1)
+
+    def is_blocked_at(self, xy: np.ndarray, outside_is_obstacle: bool = True) -> np.ndarray:
+        """Whether the cells under world points `(..., 2)` are blocked; `(...) bool`."""
+        row, col = self.cell_of(xy)
+        inside = (row >= 0) & (row < self.height) & (col >= 0) & (col < self.width)
+        result = np.full(row.shape, outside_is_obstacle, dtype=bool)
+        result[inside] = self.blocked[row[inside], col[inside]]
+        return result
+
+    def window(
+        self,
+        center: tuple[float, float],
+        size: int,
+        resolution: float | None = None,
+        outside_is_obstacle: bool = True,
+    ) -> OccupancyGrid:
+        """Crop an axis-aligned `size x size` local window centred on a world point.
+
+        When the window's resolution differs from the map's, each window cell is sampled at
+        `ceil(window_res / map_res)^2` points and is blocked if any sample is: thin obstacles
+        survive downsampling, and upsampling takes the nearest map cell.
+
+        Args:
+            center: `(2,)` metres, world position of the window centre.
+            size: cells per side (paper: 50 at 0.10 m, 256 at 0.02 m).
+            resolution: metres per window cell (default: the map's).
+            outside_is_obstacle: what the window shows beyond the map's edge.
+
+        Returns:
+            A grid whose `blocked` is the window (`unknown` unset), with its world origin.
+        """
+        res = float(self.resolution if resolution is None else resolution)
+        if size <= 0 or not res > 0:
+            raise InputError("window size and resolution must be positive")
+        cx, cy = (float(v) for v in center)
+        x0, y0 = cx - size * res / 2.0, cy - size * res / 2.0
+        m = max(1, int(np.ceil(res / self.resolution - 1e-9)))
+        offsets = (np.arange(m) + 0.5) / m * res
+        xs = x0 + (np.arange(size)[:, None] * res + offsets[None, :]).reshape(-1)
+        ys = y0 + (np.arange(size)[:, None] * res + offsets[None, :]).reshape(-1)
+        px, py = np.meshgrid(xs, ys)
+        samples = self.is_blocked_at(np.stack([px, py], axis=-1), outside_is_obstacle)
+        blocked = samples.reshape(size, m, size, m).any(axis=(1, 3))
+        return OccupancyGrid(blocked, res, (x0, y0), name=f"{self.name}@({cx:.2f},{cy:.2f})")

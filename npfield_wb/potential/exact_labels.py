@@ -1,0 +1,230 @@
+"""Exact labels: Coal's signed distance between the posed robot and the map's obstacles.
+
+Obstacles are the blocked cells merged into rectangles and extruded into tall boxes, so a
+penetration depth is that of a whole wall or block, not of one cell. The whole-body signed
+distance is the minimum over the robot's convex pieces and the boxes; a branch-and-bound over
+(piece, box) pairs, ordered by a lower bound from their 2D bounding boxes, keeps it exact while
+calling Coal on a handful of pairs per pose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+import shapely
+
+from npfield_wb.footprint.convex import convex_polygons_2d
+from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.maps.rectangles import merge_rectangles, rectangles_to_world
+
+BOX_Z = (-10.0, 10.0)
+"""Vertical extent of obstacle boxes, metres: far beyond the robot, so that no pose escapes a
+box over its top and distances are those of the footprint in the plane."""
+
+_BOUND_SLACK = 1e-3  # metres; the 2D rings of cylinders are inscribed polygons
+
+
+@dataclass(frozen=True)
+class ExactResult:
+    """Whole-body signed distances of many poses.
+
+    Attributes:
+        distance: `(N,)` metres, negative when penetrating (the deepest piece-box penetration).
+        gradient: `(N, 3)`: d distance / d (x, y, theta) of the base, from Coal's normal.
+        robot_point: `(N, 3)` world metres, the robot's witness point.
+        obstacle_point: `(N, 3)` world metres, the obstacle's witness point.
+    """
+
+    distance: np.ndarray
+    gradient: np.ndarray
+    robot_point: np.ndarray
+    obstacle_point: np.ndarray
+
+
+class ObstacleBoxes:
+    """The blocked cells of a grid as Coal boxes, with a bucket index for neighbourhood queries.
+
+    Args:
+        grid: the map.
+        bucket_m: side of the index's buckets, metres.
+    """
+
+    def __init__(self, grid: OccupancyGrid, bucket_m: float = 2.0):
+        self.grid = grid
+        self.boxes = rectangles_to_world(
+            merge_rectangles(grid.blocked), grid.resolution, grid.origin
+        )
+        """`(K, 4)` metres, `[xmin, ymin, xmax, ymax]`."""
+        z0, z1 = BOX_Z
+        self.geometries = []
+        self.transforms = []
+        for xmin, ymin, xmax, ymax in self.boxes:
+            self.geometries.append(coal.Box(xmax - xmin, ymax - ymin, z1 - z0))
+            centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2, (z0 + z1) / 2])
+            self.transforms.append(coal.Transform3s(np.eye(3), centre))
+        self.bucket_m = float(bucket_m)
+        self._buckets: dict[tuple[int, int], list[int]] = {}
+        lo = np.floor(self.boxes[:, :2] / bucket_m).astype(int)
+        hi = np.floor(self.boxes[:, 2:] / bucket_m).astype(int)
+        for k in range(len(self.boxes)):
+            for bx in range(lo[k, 0], hi[k, 0] + 1):
+                for by in range(lo[k, 1], hi[k, 1] + 1):
+                    self._buckets.setdefault((bx, by), []).append(k)
+
+    def __len__(self) -> int:
+        return len(self.boxes)
+
+    def near(self, x: float, y: float, radius: float) -> np.ndarray:
+        """Indices of the boxes that may lie within `radius` of the point `(x, y)`."""
+        b = self.bucket_m
+        if (2 * radius / b + 1) ** 2 > len(self._buckets):
+            return np.arange(len(self.boxes))
+        found: set[int] = set()
+        for bx in range(int(np.floor((x - radius) / b)), int(np.floor((x + radius) / b)) + 1):
+            for by in range(int(np.floor((y - radius) / b)), int(np.floor((y + radius) / b)) + 1):
+                found.update(self._buckets.get((bx, by), ()))
+        return np.fromiter(found, dtype=np.int64, count=len(found))
+
+
+class ExactLabeller:
+    """Exact whole-body signed distance between the robot and a map's obstacles (Coal).
+
+    Args:
+        robot: the whole-body model; its convex collision pieces are used as they are.
+        grid: the map, or prebuilt `ObstacleBoxes` to share between labellers.
+        search_m: first search radius beyond the robot's reach, metres; widened when no
+            obstacle lies that close.
+    """
+
+    def __init__(
+        self, robot: WholeBodyRobot, grid: OccupancyGrid | ObstacleBoxes, search_m: float = 1.0
+    ):
+        self.robot = robot
+        self.obstacles = grid if isinstance(grid, ObstacleBoxes) else ObstacleBoxes(grid)
+        self.search_m = float(search_m)
+        self._request = coal.DistanceRequest()
+        self._request.enable_signed_distance = True
+        self._result = coal.DistanceResult()
+        self._geometries = [obj.geometry for obj in robot.collision_model.geometryObjects]
+        self._prepared_q: np.ndarray | None = None
+
+    def _prepare(self, q: np.ndarray) -> None:
+        if self._prepared_q is not None and np.array_equal(q, self._prepared_q):
+            return
+        rotations, translations = self.robot.placements(q)
+        shadows = [v[:, :2] for v in self.robot.posed_vertices(q)]
+        boxes = np.array([np.r_[p.min(axis=0), p.max(axis=0)] for p in shadows])
+        rings = convex_polygons_2d(shadows)
+        rectangles = [
+            i
+            for i, ring in enumerate(rings)
+            if len(ring) >= 3
+            and np.isclose(shapely.Polygon(ring).area, np.prod(boxes[i, 2:] - boxes[i, :2]))
+        ]
+
+        def covered(i: int) -> bool:
+            # Inside another piece's rectangular shadow: never the closest to a vertical prism.
+            for j in rectangles:
+                inside = np.all(boxes[i, :2] >= boxes[j, :2]) and np.all(
+                    boxes[i, 2:] <= boxes[j, 2:]
+                )
+                same = np.array_equal(boxes[i], boxes[j])
+                if j != i and inside and (not same or j < i):
+                    return True
+            return False
+
+        keep = [i for i in range(len(shadows)) if not covered(i)]
+        self._keep = np.array(keep)
+        self._rot = rotations[self._keep]
+        self._trans = translations[self._keep]
+        points = [shadows[i] for i in keep]
+        self._points = np.concatenate(points)
+        self._starts = np.cumsum([0] + [len(p) for p in points[:-1]])
+        self._reach = float(np.hypot(self._points[:, 0], self._points[:, 1]).max())
+        self._prepared_q = q.copy()
+
+    def distance(self, poses: np.ndarray, q) -> ExactResult:
+        """Exact signed distances for base poses with one arm configuration.
+
+        Args:
+            poses: `(N, 3)` world `x, y` metres, `theta` radians.
+            q: `(6,)` radians.
+        """
+        q = self.robot.validate_q(q)
+        self._prepare(q)
+        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        n = len(poses)
+        distance = np.empty(n)
+        gradient = np.zeros((n, 3))
+        p_robot = np.zeros((n, 3))
+        p_obstacle = np.zeros((n, 3))
+        for k, (x, y, theta) in enumerate(poses):
+            distance[k], gradient[k], p_robot[k], p_obstacle[k] = self._one(x, y, theta)
+        return ExactResult(distance, gradient, p_robot, p_obstacle)
+
+    def _one(self, x: float, y: float, theta: float):
+        c, s = np.cos(theta), np.sin(theta)
+        rot2 = np.array([[c, -s], [s, c]])
+        world = self._points @ rot2.T
+        lo = np.minimum.reduceat(world, self._starts, axis=0) + (x, y)
+        hi = np.maximum.reduceat(world, self._starts, axis=0) + (x, y)
+        radius = self.search_m
+        while True:
+            candidates = self.obstacles.near(x, y, self._reach + radius)
+            best = self._branch_and_bound(x, y, rot2, lo, hi, candidates)
+            if best is not None and (best[0] <= radius or len(candidates) == len(self.obstacles)):
+                return best
+            if best is None and len(candidates) == len(self.obstacles):
+                inf = np.inf
+                return inf, np.zeros(3), np.full(3, np.nan), np.full(3, np.nan)
+            radius *= 4.0
+
+    def _branch_and_bound(self, x, y, rot2, lo, hi, candidates):
+        if len(candidates) == 0:
+            return None
+        boxes = self.obstacles.boxes[candidates]
+        # Gap between the 2D bounding boxes: a lower bound of the distance when positive, and
+        # minus the smaller overlap (a bound on the penetration depth) when they overlap.
+        gap_x = np.maximum(boxes[None, :, 0] - hi[:, None, 0], lo[:, None, 0] - boxes[None, :, 2])
+        gap_y = np.maximum(boxes[None, :, 1] - hi[:, None, 1], lo[:, None, 1] - boxes[None, :, 3])
+        bound = np.where(
+            (gap_x < 0) & (gap_y < 0),
+            np.maximum(gap_x, gap_y),
+            np.hypot(np.maximum(gap_x, 0), np.maximum(gap_y, 0)),
+        )
+        bound -= _BOUND_SLACK
+        order = np.argsort(bound, axis=None)
+        rot3 = np.eye(3)
+        rot3[:2, :2] = rot2
+        offset = np.array([x, y, 0.0])
+        best = None
+        result = self._result
+        for flat in order:
+            piece, box = divmod(int(flat), len(candidates))
+            if best is not None and bound.flat[flat] > best[0]:
+                break
+            tf = coal.Transform3s(rot3 @ self._rot[piece], rot3 @ self._trans[piece] + offset)
+            result.clear()
+            ob = candidates[box]
+            d = coal.distance(
+                self._geometries[self._keep[piece]],
+                tf,
+                self.obstacles.geometries[ob],
+                self.obstacles.transforms[ob],
+                self._request,
+                result,
+            )
+            if best is None or d < best[0]:
+                p1 = np.array(result.getNearestPoint1())
+                p2 = np.array(result.getNearestPoint2())
+                normal = np.array(result.normal)
+                # Moving the base by delta changes d by -normal . delta (normal: robot -> box).
+                lever = p1[:2] - (x, y)
+                grad = np.array(
+                    [-normal[0], -normal[1], -(normal[1] * lever[0] - normal[0] * lever[1])]
+                )
+                best = (d, grad, p1, p2)
+        return best

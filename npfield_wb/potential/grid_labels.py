@@ -1,0 +1,93 @@
+"""Grid labels (the paper's method): place the footprint on the SDF grid, take the worst cell."""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+
+from npfield_wb.footprint.footprint import Footprint
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.potential.config import PotentialConfig
+from npfield_wb.potential.sdf import signed_distance_field
+
+
+def footprint_samples(footprint: Footprint, resolution: float) -> np.ndarray:
+    """Points that stand for the footprint on a grid of the given resolution.
+
+    The centres of a footprint image at the grid's cell size, plus points every half cell along
+    the outline of the union (so thin tips that fall between centres still count).
+
+    Returns:
+        `(M, 2) float64` metres, base frame.
+    """
+    size = 2 * int(np.ceil(footprint.radius_m / resolution)) + 2
+    rows, cols = np.nonzero(footprint.image(resolution, size))
+    centres = np.column_stack(
+        [(cols - size / 2 + 0.5) * resolution, (rows - size / 2 + 0.5) * resolution]
+    )
+    outline = shapely.segmentize(footprint.polygon.boundary, resolution / 2.0)
+    return np.concatenate([centres, shapely.get_coordinates(outline)])
+
+
+class GridLabeller:
+    """Footprint-max (or integral) potential of base poses on one map, vectorised over poses.
+
+    Args:
+        grid: the map.
+        config: potential settings (`s` defaults to the map's resolution).
+        outside_is_obstacle: whether footprint points beyond the map's edge count as obstacles.
+    """
+
+    def __init__(
+        self, grid: OccupancyGrid, config: PotentialConfig | None = None, outside_is_obstacle=True
+    ):
+        self.grid = grid
+        self.config = config or PotentialConfig(resolution=grid.resolution)
+        self.sdf = signed_distance_field(grid)
+        self.outside_is_obstacle = outside_is_obstacle
+        outside = -0.5 * grid.resolution if outside_is_obstacle else np.inf
+        padded = np.pad(self.sdf, 1, constant_values=outside)
+        self._padded_sdf = padded.ravel()
+        self._padded_potential = self.config.potential(padded).ravel()
+
+    def label(
+        self, footprint: Footprint, poses: np.ndarray, chunk: int = 4096
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Grid signed distance and potential of a footprint at many base poses.
+
+        Args:
+            footprint: the robot's footprint (base frame).
+            poses: `(N, 3)` world `x, y` metres, `theta` radians.
+            chunk: poses handled per vectorised step (bounds memory).
+
+        Returns:
+            `(distance (N,), potential (N,))`: the minimum SDF over the covered cells (metres)
+            and the aggregated J_o (the maximum, or for `integral` the sum times cell area).
+        """
+        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        points = footprint_samples(footprint, self.grid.resolution)
+        distance = np.empty(len(poses))
+        potential = np.empty(len(poses))
+        height, width = self.grid.shape
+        res, (x0, y0) = self.grid.resolution, self.grid.origin
+        for start in range(0, len(poses), chunk):
+            block = poses[start : start + chunk]
+            c, s = np.cos(block[:, 2:3]), np.sin(block[:, 2:3])
+            wx = block[:, 0:1] + c * points[:, 0] - s * points[:, 1]
+            wy = block[:, 1:2] + s * points[:, 0] + c * points[:, 1]
+            # Indices into the padded grid: anything beyond the edge lands on the border ring.
+            col = np.clip(np.floor((wx - x0) / res), -1, width).astype(np.int64) + 1
+            row = np.clip(np.floor((wy - y0) / res), -1, height).astype(np.int64) + 1
+            flat = row * (width + 2) + col
+            d = self._padded_sdf[flat]
+            distance[start : start + chunk] = d.min(axis=1)
+            if self.config.aggregation == "max":
+                potential[start : start + chunk] = self.config.potential(d.min(axis=1))
+            else:
+                # Each covered cell counts once, however many sample points fall in it.
+                flat.sort(axis=1)
+                first = np.ones(flat.shape, dtype=bool)
+                first[:, 1:] = flat[:, 1:] != flat[:, :-1]
+                total = (self._padded_potential[flat] * first).sum(axis=1)
+                potential[start : start + chunk] = total * res**2
+        return distance, potential

@@ -1,0 +1,144 @@
+"""Batch queries: the clearance of many whole-body poses (base pose + arm configuration)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from npfield_wb.errors import InputError
+from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.potential.config import PotentialConfig
+from npfield_wb.potential.exact_labels import ExactLabeller
+from npfield_wb.potential.grid_labels import GridLabeller
+
+POSE_COLUMNS = ("x", "y", "theta", "q1", "q2", "q3", "q4", "q5", "q6")
+"""Header of a pose table: world metres and radians, one arm configuration per row."""
+
+METHODS = ("exact", "grid")
+
+
+def read_pose_table(path: str | Path) -> np.ndarray:
+    """Read a CSV pose table with the header `x,y,theta,q1,...,q6`.
+
+    Returns:
+        `(N, 9) float64`.
+
+    Raises:
+        InputError: a missing file, a wrong header, or a row with a missing or non-finite
+            value (the message gives the row number, 1 being the first row under the header).
+    """
+    path = Path(path)
+    try:
+        with path.open(newline="") as handle:
+            rows = list(csv.reader(handle))
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such pose file") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text file") from None
+    if not rows or [c.strip() for c in rows[0]] != list(POSE_COLUMNS):
+        raise InputError(f"{path}: the header must be '{','.join(POSE_COLUMNS)}'")
+    table = []
+    for number, row in enumerate(rows[1:], start=1):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) != len(POSE_COLUMNS):
+            raise InputError(f"{path}: row {number} has {len(row)} values, expected 9")
+        try:
+            values = [float(c) for c in row]
+        except ValueError:
+            raise InputError(f"{path}: row {number} has a value that is not a number") from None
+        bad = [POSE_COLUMNS[i] for i, v in enumerate(values) if not np.isfinite(v)]
+        if bad:
+            raise InputError(f"{path}: row {number} has a non-finite {bad[0]}")
+        table.append(values)
+    if not table:
+        raise InputError(f"{path}: no poses under the header")
+    return np.array(table)
+
+
+def check_arm_configurations(robot: WholeBodyRobot, table: np.ndarray, source: str = "poses"):
+    """Validate every row's arm configuration, naming the row of the first bad one."""
+    for number, q in enumerate(table[:, 3:], start=1):
+        try:
+            robot.validate_q(q)
+        except InputError as exc:
+            raise InputError(f"{source}: row {number}: {exc}") from None
+
+
+def query_poses(
+    grid: OccupancyGrid,
+    table: np.ndarray,
+    method: str = "exact",
+    config: PotentialConfig | None = None,
+    robot: WholeBodyRobot | None = None,
+) -> dict:
+    """Clearance of whole-body poses on a map.
+
+    Args:
+        grid: the map (world frame of the map issue).
+        table: `(N, 9)` rows `x, y, theta, q1..q6`.
+        method: `exact` (Coal whole-body signed distance) or `grid` (footprint-max SDF).
+        config: potential settings (default: paper values with `s` = the map's resolution).
+        robot: the whole-body model (default: the shipped Husky+UR5).
+
+    Returns:
+        `{"config", "distance_m", "potential"}` (lists in row order); `exact` adds
+        `gradient`, per row `[dJ/dx, dJ/dy, dJ/dtheta]` in the world frame.
+    """
+    if method not in METHODS:
+        raise InputError(f"unknown potential '{method}' (known: {', '.join(METHODS)})")
+    robot = robot or WholeBodyRobot()
+    config = config or PotentialConfig(resolution=grid.resolution)
+    check_arm_configurations(robot, table)
+    distance = np.empty(len(table))
+    gradient = np.zeros((len(table), 3))
+    arms, group = np.unique(table[:, 3:], axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    if method == "exact":
+        labeller = ExactLabeller(robot, grid)
+        for k, q in enumerate(arms):
+            rows = np.flatnonzero(group == k)
+            result = labeller.distance(table[rows, :3], q)
+            distance[rows] = result.distance
+            gradient[rows] = result.gradient
+        potential = config.potential(distance)
+        # dJ/dd * dd/dpose; J_o' = -w1 w2 / s / (1 + (w2 - w2 d / s)^2).
+        u = config.w2 - config.w2 * distance / config.scale
+        slope = -config.w1 * config.w2 / config.scale / (1.0 + u**2)
+        gradient = np.where(np.isfinite(distance)[:, None], slope[:, None] * gradient, 0.0)
+        return {
+            "config": config.to_dict(),
+            "distance_m": distance.tolist(),
+            "potential": potential.tolist(),
+            "gradient": gradient.tolist(),
+        }
+    labeller = GridLabeller(grid, config)
+    potential = np.empty(len(table))
+    for k, q in enumerate(arms):
+        rows = np.flatnonzero(group == k)
+        distance[rows], potential[rows] = labeller.label(robot.footprint(q), table[rows, :3])
+    return {
+        "config": config.to_dict(),
+        "distance_m": distance.tolist(),
+        "potential": potential.tolist(),
+    }
+
+
+def write_query_csv(path: str | Path, table: np.ndarray, result: dict) -> Path:
+    """Write the input columns plus `distance_m` and `potential` (and the gradient if any)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    extra = ["distance_m", "potential"]
+    columns = [np.asarray(result["distance_m"])[:, None], np.asarray(result["potential"])[:, None]]
+    if "gradient" in result:
+        extra += ["dJ_dx", "dJ_dy", "dJ_dtheta"]
+        columns.append(np.asarray(result["gradient"]))
+    data = np.hstack([table, *columns])
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow([*POSE_COLUMNS, *extra])
+        writer.writerows([[repr(float(v)) for v in row] for row in data])
+    return path

@@ -1,0 +1,181 @@
+"""Dataset generation: determinism, kill -9 and resume, checksums, and what the samples hold."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from npfield_wb.footprint import preset
+from npfield_wb.maps import MapGeneratorConfig, generate_map
+from npfield_wb.potential.dataset import (
+    DatasetConfig,
+    generate_dataset,
+    inspect_dataset,
+    shard_name,
+)
+from npfield_wb.potential.exact_labels import ExactLabeller
+from npfield_wb.potential.shard_io import read_npz
+
+SMALL = dict(
+    shards=5,
+    maps_per_shard=1,
+    windows_per_map=2,
+    arms_per_shard=4,
+    arms_per_window=2,
+    poses_per_arm=20,
+)
+CLI_FLAGS = [
+    "--shards",
+    "5",
+    "--maps-per-shard",
+    "1",
+    "--windows-per-map",
+    "2",
+    "--arms-per-shard",
+    "4",
+    "--arms-per-window",
+    "2",
+    "--poses-per-arm",
+    "20",
+]
+
+
+def checksums(folder):
+    manifest = json.loads((folder / "manifest.json").read_text())
+    return {k: v["sha256"] for k, v in manifest["shards"].items()}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("reference")
+    generate_dataset(DatasetConfig(**SMALL), folder, workers=1)
+    return folder
+
+
+def test_same_seed_gives_byte_identical_shards_with_any_worker_count(reference, tmp_path):
+    generate_dataset(DatasetConfig(**SMALL), tmp_path, workers=2)
+    assert checksums(tmp_path) == checksums(reference)
+    for index in range(SMALL["shards"]):
+        name = shard_name(index)
+        assert (tmp_path / name).read_bytes() == (reference / name).read_bytes()
+    other = tmp_path / "other-seed"
+    generate_dataset(DatasetConfig(**{**SMALL, "shards": 1, "seed": 1}), other, workers=1)
+    assert checksums(other)["0"] != checksums(reference)["0"]
+
+
+def test_kill_minus_nine_then_resume_loses_and_duplicates_nothing(reference, tmp_path):
+    folder = tmp_path / "killed"
+    command = [
+        sys.executable,
+        "-m",
+        "npfield_wb",
+        "dataset",
+        "generate",
+        "--out",
+        str(folder),
+        *CLI_FLAGS,
+        "--workers",
+        "1",
+    ]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (folder / shard_name(0)).exists():
+        time.sleep(0.02)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    done_before = set(checksums(folder)) if (folder / "manifest.json").exists() else set()
+    assert len(done_before) < SMALL["shards"], "killed too late to test resuming"
+    result = subprocess.run(
+        [*command, "--resume", "--json"], capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["samples"] == SMALL["shards"] * 2 * 2 * 20
+    assert checksums(folder) == checksums(reference)
+    assert sorted(p.name for p in folder.iterdir()) == sorted(
+        ["manifest.json", *(shard_name(i) for i in range(SMALL["shards"]))]
+    )
+
+
+def test_inspect_verifies_checksums_and_resume_repairs(reference, tmp_path):
+    report = inspect_dataset(reference)
+    assert report["checksums_ok"] and report["samples"] == 5 * 2 * 2 * 20
+    assert report["maps"] == 5 and report["arm_configs"] >= 4
+    assert report["in_band_fraction"] >= 0.7
+    assert 0 <= report["label"]["min"] <= report["label"]["max"] <= 15 * np.pi
+    folder = tmp_path / "copy"
+    folder.mkdir()
+    for path in reference.iterdir():
+        (folder / path.name).write_bytes(path.read_bytes())
+    shard = folder / shard_name(2)
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    shard.write_bytes(bytes(data))
+    report = inspect_dataset(folder)
+    assert not report["checksums_ok"] and report["corrupt_shards"] == [2]
+    cli = subprocess.run(
+        [sys.executable, "-m", "npfield_wb", "dataset", "inspect", str(folder)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert cli.returncode == 1 and "FAILED" in cli.stdout
+    generate_dataset(DatasetConfig(**SMALL), folder, resume=True)
+    assert checksums(folder) == checksums(reference) and inspect_dataset(folder)["checksums_ok"]
+
+
+def test_refuses_to_overwrite_or_mix_configs(reference, tmp_path):
+    from npfield_wb import InputError
+
+    with pytest.raises(InputError, match="--resume"):
+        generate_dataset(DatasetConfig(**SMALL), reference)
+    with pytest.raises(InputError, match="another config"):
+        generate_dataset(DatasetConfig(**{**SMALL, "seed": 9}), reference, resume=True)
+
+
+def test_samples_hold_what_they_claim(robot, reference):
+    arrays = read_npz(reference / shard_name(0))
+    config = DatasetConfig(**SMALL)
+    pc = config.potential
+    n = len(arrays["label"])
+    assert n == 2 * 2 * 20
+    for key, shape in [
+        ("pose", (n, 3)),
+        ("gradient", (n, 3)),
+        ("distance", (n,)),
+        ("windows", (2, 50, 50)),
+        ("footprints", (4, 50, 50)),
+        ("arm_q", (4, 6)),
+    ]:
+        assert arrays[key].shape == shape, key
+    np.testing.assert_allclose(arrays["label"], pc.potential(arrays["distance"]))
+    # Presets first, then random valid configurations; footprint images are theirs.
+    np.testing.assert_allclose(arrays["arm_q"][0], preset("folded"))
+    for q, image in zip(arrays["arm_q"], arrays["footprints"], strict=True):
+        assert robot.is_valid(q)
+        np.testing.assert_array_equal(image, robot.footprint(q).image(0.1, 50))
+    half = 2.5 - config.pose_margin_m
+    assert np.all(np.abs(arrays["pose"][:, :2]) <= half + 1e-9)
+    # 80% of each (window, arm) group lies in the band.
+    assert arrays["in_band"].mean() == pytest.approx(16 / 20)
+    lo, hi = sorted(pc.distance_of(np.array(config.band)))
+    banded = arrays["distance"][arrays["in_band"]]
+    assert np.all((banded >= lo) & (banded <= hi))
+    # Labels are the exact distances on the map the shard names (regenerated from its seed).
+    source, kind, name = str(arrays["map_ids"][0]).split(":")
+    assert source == "generated" and name.startswith(kind)
+    grid = generate_map(int(name.split("-")[1]), MapGeneratorConfig(kind=kind))
+    window = arrays["window_index"] == 0
+    centre = arrays["window_centers"][0]
+    np.testing.assert_array_equal(arrays["windows"][0], grid.window(centre, 50).blocked)
+    labeller = ExactLabeller(robot, grid)
+    for k in np.flatnonzero(window)[:10]:
+        pose = arrays["pose"][k] + [*centre, 0.0]
+        q = arrays["arm_q"][arrays["arm_index"][k]]
+        assert labeller.distance([pose], q).distance[0] == pytest.approx(
+            arrays["distance"][k], abs=1e-9
+        )

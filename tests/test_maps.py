@@ -1,0 +1,249 @@
+"""Map loaders (each format written by the test), frames, windows, rectangles, generator."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from npfield_wb import InputError
+from npfield_wb.maps import (
+    MapGeneratorConfig,
+    OccupancyGrid,
+    generate_map,
+    load_map,
+    load_movingai_scenarios,
+    merge_rectangles,
+)
+from npfield_wb.maps.load import save_numpy_map
+from npfield_wb.maps.map_server import occupancy_from_pixels
+
+SHARED_MAPS = Path(__file__).resolve().parents[1].parent / "shared" / "maps"
+
+
+def write_movingai(path, rows, height=None, width=None, kind="octile"):
+    height = len(rows) if height is None else height
+    width = len(rows[0]) if width is None else width
+    path.write_text(f"type {kind}\nheight {height}\nwidth {width}\nmap\n" + "\n".join(rows) + "\n")
+    return path
+
+
+def test_movingai_frame_convention(tmp_path):
+    # Printed top row first: the '@' at printed row 0, column 3 is the top-right cell.
+    path = write_movingai(tmp_path / "m.map", ["...@", "G...", "T..."])
+    grid = load_map(path, resolution=0.5)
+    assert grid.shape == (3, 4) and grid.resolution == 0.5
+    assert grid.blocked[2, 3] and grid.blocked[0, 0]  # top-right '@', bottom-left 'T'
+    assert not grid.blocked[1, 0]  # 'G' is free
+    # Centre of MovingAI cell (row 0, col 3): x = 3.5 * res, y = (H - 0 - 0.5) * res.
+    assert grid.is_blocked_at(np.array([3.5 * 0.5, 2.5 * 0.5]))
+    assert grid.counts() == {"occupied": 2, "free": 10, "unknown": 0}
+
+
+@pytest.mark.parametrize(
+    "text,needle",
+    [
+        ("type octile\nheight 2\nwidth 3\nmap\n...\n..\n", "2 characters"),
+        ("type octile\nheight 3\nwidth 2\nmap\n..\n..\n", "height 3, found 2"),
+        ("typ octile\nheight 2\nwidth 2\nmap\n..\n..\n", "'type <value>'"),
+        ("type octile\nheight x\nwidth 2\nmap\n..\n..\n", "integers"),
+        ("type octile\nheight 2\nwidth 2\n..\n..\n", "'map'"),
+    ],
+)
+def test_malformed_movingai_names_file_and_problem(tmp_path, text, needle):
+    path = tmp_path / "bad.map"
+    path.write_text(text)
+    with pytest.raises(InputError, match=r"bad\.map") as info:
+        load_map(path)
+    assert needle in str(info.value)
+
+
+def test_movingai_scenarios(tmp_path):
+    path = tmp_path / "m.map.scen"
+    path.write_text("version 1\n0\tm.map\t4\t3\t0\t2\t3\t0\t3.41421356\n")
+    (scenario,) = load_movingai_scenarios(path)
+    assert scenario.start == (0, 2) and scenario.goal == (3, 0)
+    start, goal = scenario.world(0.5)
+    np.testing.assert_allclose(start, [0.25, 0.25])  # bottom-left cell
+    np.testing.assert_allclose(goal, [1.75, 1.25])  # top-right cell
+    bad = tmp_path / "bad.scen"
+    bad.write_text("version 1\n0\tm.map\t4\t3\t0\t2\n")
+    with pytest.raises(InputError, match=r"bad\.scen:2"):
+        load_movingai_scenarios(bad)
+
+
+def write_map_server(tmp_path, pixels, **keys):
+    image = tmp_path / "map.png"
+    Image.fromarray(np.asarray(pixels, dtype=np.uint8)).save(image)
+    meta = {"image": "map.png", "resolution": 0.05, "origin": [1.0, 2.0, 0.0], **keys}
+    text = "\n".join(f"{k}: {v}" for k, v in meta.items())
+    path = tmp_path / "map.yaml"
+    path.write_text(text + "\n")
+    return path
+
+
+def test_nav2_trinary_thresholds_exactly():
+    occ, free = 0.65, 0.196
+    # p = (255 - v) / 255: v = 89.25 gives p = 0.65 exactly (occupied, >=); choose integers
+    # on each side and the threshold values themselves via floats.
+    shade = np.array(
+        [[255 * (1 - occ), 255 * (1 - free), 255 * (1 - occ) + 1, 255 * (1 - free) - 1]]
+    )
+    occupied, unknown = occupancy_from_pixels(shade, False, occ, free)
+    assert occupied.tolist() == [[True, False, False, False]]
+    assert unknown.tolist() == [[False, False, True, True]]
+    # negate: p = v / 255
+    occupied, unknown = occupancy_from_pixels(
+        np.array([[255 * occ, 255 * free, 128]]), True, occ, free
+    )
+    assert occupied.tolist() == [[True, False, False]]
+    assert unknown.tolist() == [[False, False, True]]
+
+
+def test_map_server_rgb_flip_origin_and_unknown(tmp_path):
+    # 2 x 3 RGB image: top row black (occupied), bottom row: white, grey (unknown), white.
+    pixels = np.array(
+        [[[0, 0, 0], [0, 0, 0], [0, 0, 0]], [[255, 255, 255], [200, 180, 160], [254, 254, 254]]]
+    )
+    path = write_map_server(tmp_path, pixels, negate=0, occupied_thresh=0.65, free_thresh=0.196)
+    grid = load_map(path)
+    assert grid.origin == (1.0, 2.0) and grid.resolution == 0.05
+    assert grid.occupied[1].all() and not grid.occupied[0].any()  # flipped: top row is row 1
+    # mean(200, 180, 160) = 180 -> p = 0.294: unknown
+    assert grid.unknown[0].tolist() == [False, True, False]
+    assert grid.blocked[0, 1]  # unknown counts as an obstacle by default
+    assert not load_map(path, unknown_is_obstacle=False).blocked[0, 1]
+    assert grid.counts() == {"occupied": 3, "free": 2, "unknown": 1}
+    assert grid.is_blocked_at(np.array([1.0 + 0.025, 2.0 + 0.075]))  # row 1, col 0
+
+
+@pytest.mark.parametrize(
+    "change,needle",
+    [
+        ({"image": "missing.png"}, "not found"),
+        ({"resolution": "fine"}, "resolution"),
+        ({"resolution": -1}, "positive"),
+        ({"origin": "[0, 0]"}, "origin"),
+        ({"mode": "fancy"}, "mode"),
+        ({"colour": 3}, "unknown key 'colour'"),
+        ({"free_thresh": 0.9}, "free_thresh <= occupied_thresh"),
+    ],
+)
+def test_malformed_map_server_names_file_and_key(tmp_path, change, needle):
+    path = write_map_server(tmp_path, np.zeros((2, 2)))
+    text = path.read_text()
+    for key, value in change.items():
+        lines = [ln for ln in text.splitlines() if not ln.startswith(f"{key}:")]
+        text = "\n".join([*lines, f"{key}: {value}"]) + "\n"
+    path.write_text(text)
+    with pytest.raises(InputError, match=r"map\.yaml") as info:
+        load_map(path)
+    assert needle in str(info.value)
+
+
+def test_map_server_missing_key_and_bad_yaml(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_text("image: m.png\nresolution: 0.05\n")
+    with pytest.raises(InputError, match="missing key 'origin'"):
+        load_map(path)
+    path.write_text("image: [unclosed\n")
+    with pytest.raises(InputError, match="not valid YAML"):
+        load_map(path)
+
+
+def test_numpy_maps_round_trip(tmp_path):
+    array = np.zeros((4, 5), dtype=np.uint8)
+    array[1, 2] = 1
+    np.save(tmp_path / "a.npy", array)
+    grid = load_map(tmp_path / "a.npy", resolution=0.2)
+    assert grid.blocked[1, 2] and grid.blocked.sum() == 1 and grid.resolution == 0.2
+    saved = save_numpy_map(OccupancyGrid(array, 0.25, (3.0, -1.0)), tmp_path / "b.npz")
+    again = load_map(saved)
+    assert again.resolution == 0.25 and again.origin == (3.0, -1.0)
+    np.testing.assert_array_equal(again.blocked, array != 0)
+    np.save(tmp_path / "c.npy", np.zeros(3))
+    with pytest.raises(InputError, match="2D"):
+        load_map(tmp_path / "c.npy")
+
+
+def test_unknown_format_and_missing_file(tmp_path):
+    with pytest.raises(InputError, match="unknown map format"):
+        load_map(tmp_path / "x.bmp")
+    with pytest.raises(InputError, match="no such map file"):
+        load_map(tmp_path / "x.map")
+
+
+def test_window_same_resolution_is_a_crop():
+    rng = np.random.default_rng(0)
+    grid = OccupancyGrid(rng.random((40, 60)) < 0.3, 0.1, (2.0, 3.0))
+    window = grid.window((2.0 + 3.0, 3.0 + 2.0), 10)  # centre on a cell corner
+    np.testing.assert_array_equal(window.blocked, grid.blocked[15:25, 25:35])
+    assert window.origin == pytest.approx((4.5, 4.5))
+
+
+def test_window_downsampling_keeps_thin_obstacles_and_outside_is_blocked():
+    occupied = np.zeros((100, 100), dtype=bool)
+    occupied[:, 50] = True  # a 2 cm wall
+    grid = OccupancyGrid(occupied, 0.02)
+    window = grid.window((1.0, 1.0), 10, resolution=0.1)
+    assert window.blocked[:, 5].all() and window.blocked.sum() == 10
+    edge = grid.window((0.0, 1.0), 10, resolution=0.1)  # half the window is off the map
+    assert edge.blocked[:, :5].all()
+    assert not grid.window((0.0, 1.0), 10, 0.1, outside_is_obstacle=False).blocked[:, :5].any()
+
+
+def test_window_upsampling_takes_the_nearest_cell():
+    occupied = np.zeros((4, 4), dtype=bool)
+    occupied[2, 1] = True
+    grid = OccupancyGrid(occupied, 0.1)
+    window = grid.window((0.2, 0.2), 20, resolution=0.02)
+    expected = np.kron(occupied, np.ones((5, 5), dtype=bool))
+    np.testing.assert_array_equal(window.blocked, expected)
+
+
+def test_merge_rectangles_covers_exactly_once():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        blocked = rng.random((17, 23)) < 0.4
+        rects = merge_rectangles(blocked)
+        cover = np.zeros(blocked.shape, dtype=int)
+        for r0, c0, r1, c1 in rects:
+            cover[r0:r1, c0:c1] += 1
+        np.testing.assert_array_equal(cover, blocked.astype(int))
+    block = np.zeros((10, 10), dtype=bool)
+    block[2:6, 3:9] = True
+    assert merge_rectangles(block).tolist() == [[2, 3, 6, 9]]
+
+
+@pytest.mark.parametrize("kind", ["city", "corridors"])
+def test_generator_is_seeded_closed_and_has_narrow_passages(kind):
+    config = MapGeneratorConfig(kind=kind)
+    a, b, c = generate_map(5, config), generate_map(5, config), generate_map(6, config)
+    np.testing.assert_array_equal(a.blocked, b.blocked)
+    assert not np.array_equal(a.blocked, c.blocked)
+    assert a.blocked[0].all() and a.blocked[-1].all() and a.blocked[:, 0].all()
+    assert 0.05 < a.blocked.mean() < 0.6
+
+
+def test_generator_refuses_unknown_kind():
+    with pytest.raises(InputError, match="unknown map kind"):
+        MapGeneratorConfig(kind="forest")
+
+
+@pytest.mark.skipif(not SHARED_MAPS.is_dir(), reason="../shared/maps is not present")
+def test_shared_maps_load_and_crop():
+    for path in sorted((SHARED_MAPS / "movingai").glob("*.map")):
+        grid = load_map(path)
+        assert grid.width == grid.height and grid.width in (256, 512)
+        scenarios = load_movingai_scenarios(path.with_name(path.name + ".scen"))
+        start, goal = scenarios[0].world(grid.resolution)
+        assert not grid.is_blocked_at(start) and not grid.is_blocked_at(goal)
+        window = grid.window(start, 50)
+        assert window.shape == (50, 50)
+        assert not window.is_blocked_at(start)
+    slam = load_map(SHARED_MAPS / "slam" / "freiburg.yaml")
+    assert slam.shape == (368, 911) and slam.resolution == 0.05
+    counts = slam.counts()
+    assert counts["occupied"] > 0 and counts["unknown"] > 0 and counts["free"] > counts["occupied"]
+    window = slam.window((20.0, 9.0), 50, resolution=0.1)
+    assert window.shape == (50, 50) and 0 < window.blocked.mean() < 1
