@@ -148,7 +148,13 @@ def _add_query(sub) -> None:
     p.add_argument("--map", type=Path, required=True, help="map file")
     p.add_argument("--resolution", type=float, help="m per cell for .map/.npy (default 0.1)")
     p.add_argument("--poses", type=Path, required=True, help="CSV: x,y,theta,q1,...,q6")
-    p.add_argument("--potential", choices=("exact", "grid"), default="exact")
+    p.add_argument(
+        "--potential",
+        choices=("exact", "grid"),
+        default=None,
+        help="exact (Coal) or grid labels; without it (or with --model) the NPField model answers",
+    )
+    p.add_argument("--model", type=Path, help="NPField checkpoint (default: the shipped model)")
     p.add_argument("--w1", type=float, default=15.0)
     p.add_argument("--w2", type=float, default=10.0)
     p.add_argument("--s", type=float, default=None, help="m per SDF unit (default: resolution)")
@@ -163,6 +169,22 @@ def _run_query(args) -> None:
 
     grid = _load_map_arg(args.map, args.resolution)
     table = read_pose_table(args.poses)
+    if args.potential is not None and args.model is not None:
+        raise NPFieldError("give either --potential or --model, not both")
+    if args.potential is None:
+        from npfield_wb.potential.query import query_model
+
+        result = query_model(grid, table, args.model)
+        if args.out:
+            result["out"] = str(write_query_csv(args.out, table, result))
+        j = np.asarray(result["potential"])
+        threshold = result["config"]["w1"] * np.pi / 2
+        _emit(
+            result,
+            args.json,
+            f"{len(j)} poses (model): {int((j > threshold).sum())} flagged unsafe",
+        )
+        return
     config = PotentialConfig(w1=args.w1, w2=args.w2, s=args.s, resolution=grid.resolution)
     result = query_poses(grid, table, args.potential, config)
     if args.out:
@@ -287,6 +309,232 @@ def _run_dataset_inspect(args) -> None:
         raise SystemExit(1)
 
 
+# --------------------------------------------------------------------------------------- train
+def _add_train(sub) -> None:
+    p = sub.add_parser("train", help="train the NPField network on a dataset (resumable)")
+    p.add_argument("--dataset", type=Path, required=True, help="dataset directory")
+    p.add_argument("--out", type=Path, required=True, help="checkpoint directory")
+    p.add_argument("--epochs", type=int, default=20)
+    p.add_argument("--groups-per-batch", type=int, default=32)
+    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--gradient-weight", type=float, default=0.05)
+    p.add_argument("--reconstruction-weight", type=float, default=0.1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--device", default="cpu", help="cpu | cuda | auto")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=_run_train)
+
+
+def _run_train(args) -> None:
+    from tqdm import tqdm
+
+    from npfield_wb.potential.training import TrainConfig, train
+
+    if args.epochs <= 0 or args.groups_per_batch <= 0 or args.lr <= 0 or args.threads <= 0:
+        raise NPFieldError("--epochs, --groups-per-batch, --lr and --threads must be positive")
+    config = TrainConfig(
+        epochs=args.epochs,
+        groups_per_batch=args.groups_per_batch,
+        learning_rate=args.lr,
+        gradient_weight=args.gradient_weight,
+        reconstruction_weight=args.reconstruction_weight,
+        seed=args.seed,
+        threads=args.threads,
+        device=args.device,
+    )
+    bar = tqdm(desc="training", unit="step", file=sys.stderr, disable=None)
+
+    def progress(done, total, running):
+        bar.total = total
+        bar.n = done
+        bar.set_postfix(
+            value=f"{running.get('value', 0):.4f}", grad=f"{running.get('gradient', 0):.3f}"
+        )
+        bar.refresh()
+
+    with bar:
+        result = train(args.dataset, args.out, config, args.resume, progress, log=bar.write)
+    last = result["history"][-1] if result["history"] else {}
+    summary = {
+        "best": result["best"],
+        "last": result["last"],
+        "epochs": len(result["history"]),
+        "final": last,
+    }
+    _emit(
+        summary, args.json, f"trained {len(result['history'])} epochs; best model {result['best']}"
+    )
+
+
+# ---------------------------------------------------------------------------------------- eval
+def _add_eval(sub) -> None:
+    p = sub.add_parser("eval", help="evaluate a model on unseen maps and arm configurations")
+    p.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")
+    p.add_argument("--maps", nargs="+", type=Path, help="map files (default: 4 fresh generated)")
+    p.add_argument("--resolution", type=float, help="m per cell for .map/.npy files (0.1)")
+    p.add_argument("--arm-seed", type=int, default=2024, help="seed of the unseen arm poses")
+    p.add_argument("--unseen-arms", type=int, default=4)
+    p.add_argument("--poses", type=int, default=300, help="poses per map and arm configuration")
+    p.add_argument("--out", type=Path, help="also write the JSON to this file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=_run_eval)
+
+
+def _run_eval(args) -> None:
+    from tqdm import tqdm
+
+    from npfield_wb.footprint import WholeBodyRobot
+    from npfield_wb.potential.evaluation import EvalConfig, default_eval_maps, evaluate
+    from npfield_wb.potential.npfield import NPField
+
+    if args.poses <= 0 or args.unseen_arms <= 0:
+        raise NPFieldError("--poses and --unseen-arms must be positive")
+    npfield = NPField(args.model)
+    if args.maps:
+        grids = [_load_map_arg(path, args.resolution) for path in args.maps]
+    else:
+        grids = default_eval_maps(resolution=npfield.resolution)
+    config = EvalConfig(
+        poses_per_arm=args.poses, unseen_arms=args.unseen_arms, arm_seed=args.arm_seed
+    )
+    robot = WholeBodyRobot()
+    total = len(grids) * (3 + args.unseen_arms)
+    with tqdm(total=total, desc="map x arm", file=sys.stderr, disable=None) as bar:
+        report = evaluate(npfield, robot, grids, config, progress=bar.update)
+    _write_result(report, args.out)
+    seen, unseen = report["seen_arms"], report["unseen_arms"]
+    _emit(
+        report,
+        args.json,
+        f"seen arms: F1 {seen['collision_f1']:.3f}, grad cos {seen['grad_cosine']:.3f}, "
+        f"RMSE {seen['rmse']:.2f}; unseen arms: F1 {unseen['collision_f1']:.3f}, "
+        f"grad cos {unseen['grad_cosine']:.3f}, RMSE {unseen['rmse']:.2f}",
+    )
+
+
+# ---------------------------------------------------------------------------------------- plan
+def _add_plan(sub) -> None:
+    p = sub.add_parser("plan", help="plan and simulate a run with the MPC")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--map", type=Path, help="map file")
+    where.add_argument("--generated", type=int, help="seed of a generated scenario")
+    p.add_argument("--resolution", type=float, help="m per cell for .map/.npy (default 0.1)")
+    p.add_argument("--start", help="x,y,theta (world frame); default: the scenario's")
+    p.add_argument("--goal", help="x,y,theta; default: the scenario's")
+    arm = p.add_mutually_exclusive_group()
+    arm.add_argument("--arm", default="folded", help="folded | outstretched | side (folded)")
+    arm.add_argument("--arm-schedule", type=Path, help="CSV t,q1,...,q6 (t in seconds from 0)")
+    p.add_argument("--model", type=Path, help="NPField checkpoint (default: the shipped model)")
+    p.add_argument(
+        "--potential",
+        choices=("npfield", "none"),
+        default="npfield",
+        help="obstacle term: the NPField model, or none (tracking only)",
+    )
+    p.add_argument("--vehicle", choices=("diff_drive", "bicycle"), default="diff_drive")
+    p.add_argument("--speed", type=float, default=0.6, help="reference speed, m/s")
+    p.add_argument("--time-limit", type=float, default=60.0, help="simulated seconds")
+    p.add_argument("--out", type=Path, default=Path("out/plan"), help="run directory")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=_run_plan)
+
+
+def _read_schedule(path: Path):
+    from npfield_wb.mpc.closed_loop import ArmSchedule
+
+    try:
+        rows = [line.split(",") for line in path.read_text().splitlines() if line.strip()]
+    except FileNotFoundError:
+        raise NPFieldError(f"{path}: no such arm schedule") from None
+    if not rows or [c.strip() for c in rows[0]] != ["t", "q1", "q2", "q3", "q4", "q5", "q6"]:
+        raise NPFieldError(f"{path}: the header must be 't,q1,q2,q3,q4,q5,q6'")
+    try:
+        data = np.array([[float(v) for v in row] for row in rows[1:]])
+    except ValueError:
+        raise NPFieldError(f"{path}: a value is not a number") from None
+    if data.ndim != 2 or data.shape[1] != 7:
+        raise NPFieldError(f"{path}: every row needs 7 values")
+    return ArmSchedule(data[:, 0], data[:, 1:])
+
+
+def _run_plan(args) -> None:
+    import json as json_module
+
+    from npfield_wb.footprint import ARM_PRESETS, WholeBodyRobot, preset
+    from npfield_wb.mpc.closed_loop import ArmSchedule, LoopConfig, run_closed_loop
+    from npfield_wb.mpc.controller import MPCConfig
+    from npfield_wb.mpc.providers import NPFieldProvider, ZeroPotential
+    from npfield_wb.mpc.run_io import read_trajectory, write_run
+    from npfield_wb.mpc.scenarios import generated_scenario
+    from npfield_wb.potential.npfield import NPField
+    from npfield_wb.viz.figures import plot_run
+
+    robot = WholeBodyRobot()
+    if args.generated is not None:
+        scenario = generated_scenario(args.generated)
+        grid, start, goal = scenario.grid, scenario.start, scenario.goal
+        map_ref = {"generated": args.generated, "name": grid.name}
+    else:
+        grid = _load_map_arg(args.map, args.resolution)
+        if args.start is None or args.goal is None:
+            raise NPFieldError("--start and --goal are needed with --map")
+        start = goal = None
+        map_ref = {"file": str(args.map), "resolution": grid.resolution}
+    if args.start is not None:
+        start = _floats(args.start, "--start")
+    if args.goal is not None:
+        goal = _floats(args.goal, "--goal")
+    for name, value in (("--start", start), ("--goal", goal)):
+        if len(value) != 3 or not np.all(np.isfinite(value)):
+            raise NPFieldError(f"{name} must be three finite numbers x,y,theta")
+    if args.arm_schedule is not None:
+        schedule = _read_schedule(args.arm_schedule)
+        for q in schedule.configurations:
+            robot.validate_q(q)
+    else:
+        if args.arm not in ARM_PRESETS:
+            raise NPFieldError(f"unknown arm pose '{args.arm}' (known: {', '.join(ARM_PRESETS)})")
+        schedule = ArmSchedule.constant(preset(args.arm))
+    if args.potential == "npfield":
+        npfield = NPField(args.model)
+        provider, size, res = NPFieldProvider(npfield), npfield.image_size, npfield.resolution
+    else:
+        provider, size, res = ZeroPotential(), 50, 0.1
+    if args.speed <= 0 or args.time_limit <= 0:
+        raise NPFieldError("--speed and --time-limit must be positive")
+    mpc_config = MPCConfig(model=args.vehicle)
+    loop = LoopConfig(speed=args.speed, time_limit_s=args.time_limit)
+    run = run_closed_loop(grid, robot, provider, start, goal, schedule, mpc_config, loop, size, res)
+    meta = {
+        "map": map_ref,
+        "start": list(map(float, start)),
+        "goal": list(map(float, goal)),
+        "potential": args.potential,
+        "model": str(provider.npfield.path) if args.potential == "npfield" else None,
+        "mpc": {k: v for k, v in vars(mpc_config).items()},
+        "loop": {k: v for k, v in vars(loop).items()},
+    }
+    write_run(args.out, run, json_module.loads(json_module.dumps(meta, default=list)))
+    picture = plot_run(
+        grid,
+        read_trajectory(args.out),
+        run.global_path,
+        robot,
+        args.out / "run.png",
+        title=f"{map_ref}, {args.potential}",
+    )
+    result = {**run.metrics(), "out": str(args.out), "png": str(picture)}
+    _emit(
+        result,
+        args.json,
+        f"{'reached the goal' if result['success'] else 'did not reach the goal'} in "
+        f"{result['time_s']:.1f} s, min clearance {result['min_clearance_m']:.3f} m, "
+        f"median step {result['step_ms_median']:.1f} ms; run written to {args.out}",
+    )
+
+
 # ---------------------------------------------------------------------------------------- demo
 def _add_demo(sub) -> None:
     p = sub.add_parser("demo", help="run the embedded demo and write its pictures")
@@ -321,6 +569,12 @@ def _add_bench(sub) -> None:
     lab.add_argument("--out", type=Path, help="also write the JSON to this file")
     lab.add_argument("--json", action="store_true", help="print one JSON object")
     lab.set_defaults(run=_run_bench_labels)
+    mod = bench.add_parser("model", help="encoder and exported NPFunction timings")
+    mod.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")
+    mod.add_argument("--repeats", type=int, default=200)
+    mod.add_argument("--out", type=Path, help="also write the JSON to this file")
+    mod.add_argument("--json", action="store_true", help="print one JSON object")
+    mod.set_defaults(run=_run_bench_model)
 
 
 def _run_bench_footprint(args) -> None:
@@ -366,6 +620,22 @@ def _run_bench_labels(args) -> None:
     )
 
 
+def _run_bench_model(args) -> None:
+    from npfield_wb.bench.model_timing import bench_model
+    from npfield_wb.potential.npfield import NPField
+
+    if args.repeats <= 0:
+        raise NPFieldError("--repeats must be positive")
+    result = bench_model(NPField(args.model), args.repeats)
+    _write_result(result, args.out)
+    _emit(
+        result,
+        args.json,
+        f"encode {result['encode_ms']:.2f} ms, NPFunction {result['npfunction_us']:.1f} us, "
+        f"with gradient {result['npfunction_grad_us']:.1f} us",
+    )
+
+
 def _write_result(result: dict, path: Path | None) -> None:
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -377,7 +647,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description="Neural Potential Field planning for a Husky+UR5.")
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for add in (_add_footprint, _add_map, _add_query, _add_dataset, _add_demo, _add_bench):
+    for add in (
+        _add_footprint,
+        _add_map,
+        _add_query,
+        _add_dataset,
+        _add_train,
+        _add_eval,
+        _add_plan,
+        _add_demo,
+        _add_bench,
+    ):
         add(sub)
     return parser
 

@@ -5,17 +5,24 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset, sample_arm_configurations
 from npfield_wb.footprint.robot import WholeBodyRobot
-from npfield_wb.viz.figures import plot_footprint
+from npfield_wb.maps.generate import MapGeneratorConfig, generate_map
+from npfield_wb.potential.exact_labels import ExactLabeller
+from npfield_wb.potential.npfield import NPField
+from npfield_wb.potential.sdf import sample_free_near_obstacles
+from npfield_wb.viz.figures import plot_footprint, plot_potential_comparison
 
 
-def run_demo(out: Path, seed: int = 0) -> dict:
-    """Write footprint pictures for the preset arm poses and a few random valid ones.
+def run_demo(out: Path, seed: int = 0, model: Path | None = None) -> dict:
+    """Write footprint pictures and learned-vs-exact potential fields on a generated map.
 
     Args:
         out: folder for the pictures and `summary.json`.
-        seed: seed of the random arm configurations.
+        seed: seed of the map and of the random arm configurations.
+        model: NPField checkpoint (default: the shipped one).
 
     Returns:
         The summary (also written to `out/summary.json`).
@@ -26,7 +33,7 @@ def run_demo(out: Path, seed: int = 0) -> dict:
     poses = {name: preset(name) for name in ARM_PRESETS}
     for k, q in enumerate(sample_arm_configurations(robot, 3, seed)):
         poses[f"random_{k}"] = q
-    summary = {"out": str(out), "footprints": {}}
+    summary = {"out": str(out), "footprints": {}, "potential_fields": {}}
     for name, q in poses.items():
         footprint = robot.footprint(q)
         picture = plot_footprint(
@@ -38,5 +45,26 @@ def run_demo(out: Path, seed: int = 0) -> dict:
             "bbox_m": footprint.bbox.tolist(),
             "png": str(picture),
         }
+
+    npfield = NPField(model)
+    grid = generate_map(seed, MapGeneratorConfig(kind="corridors"))
+    labeller = ExactLabeller(robot, grid)
+    # A window centred on a free cell close to walls, where the potential has structure.
+    rng = np.random.default_rng(seed)
+    centre = sample_free_near_obstacles(grid, 1, rng, within_m=0.8, beyond_m=0.4)[0]
+    for name in ("folded", "outstretched"):
+        q = poses[name]
+        image = robot.footprint(q).image(npfield.resolution, npfield.image_size)
+        picture = plot_potential_comparison(
+            npfield,
+            labeller,
+            grid,
+            q,
+            image,
+            centre,
+            out / f"potential_{name}.png",
+            title=f"{name} arm, heading 0 deg, map {grid.name}",
+        )
+        summary["potential_fields"][name] = str(picture)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

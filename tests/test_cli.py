@@ -71,9 +71,9 @@ def test_map_info_json(tmp_path):
     result = run("map", "info", str(write_wall_map(tmp_path / "w.map")), "--json")
     assert result.returncode == 0, result.stderr
     info = json.loads(result.stdout)
-    assert {k: info[k] for k in ("width", "height", "resolution", "occupied", "free", "unknown")} == {
-        "width": 40, "height": 40, "resolution": 0.1, "occupied": 80, "free": 1520, "unknown": 0
-    }
+    assert {
+        k: info[k] for k in ("width", "height", "resolution", "occupied", "free", "unknown")
+    } == {"width": 40, "height": 40, "resolution": 0.1, "occupied": 80, "free": 1520, "unknown": 0}
 
 
 def test_malformed_map_file_is_a_one_line_error(tmp_path):
@@ -98,7 +98,12 @@ def test_query_exact_and_grid(tmp_path):
     assert result.returncode == 0, result.stderr
     data = json.loads(result.stdout)
     assert data["config"] == {
-        "w1": 15.0, "w2": 10.0, "s": 0.1, "aggregation": "max", "resolution": 0.1, "window_size": 50
+        "w1": 15.0,
+        "w2": 10.0,
+        "s": 0.1,
+        "aggregation": "max",
+        "resolution": 0.1,
+        "window_size": 50,
     }
     assert data["distance_m"][0] == pytest.approx(0.3, abs=1e-6)
     assert len(data["potential"]) == 2 and len(data["gradient"]) == 2
@@ -106,7 +111,9 @@ def test_query_exact_and_grid(tmp_path):
     lines = out.read_text().splitlines()
     assert lines[0].startswith("x,y,theta,q1,q2,q3,q4,q5,q6,distance_m,potential")
     assert len(lines) == 3
-    grid = run("query", "--map", str(mapfile), "--poses", str(poses), "--potential", "grid", "--json")
+    grid = run(
+        "query", "--map", str(mapfile), "--poses", str(poses), "--potential", "grid", "--json"
+    )
     assert grid.returncode == 0, grid.stderr
     assert json.loads(grid.stdout)["distance_m"][0] == pytest.approx(0.3, abs=0.1)
 
@@ -127,3 +134,82 @@ def test_query_refuses_bad_rows_by_number(tmp_path, row, needle):
     result = run("query", "--map", str(mapfile), "--poses", str(poses))
     assert result.returncode == 2
     assert needle in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_query_with_the_shipped_model(tmp_path):
+    mapfile = write_wall_map(tmp_path / "w.map")
+    poses = tmp_path / "poses.csv"
+    poses.write_text(
+        "x,y,theta,q1,q2,q3,q4,q5,q6\n"
+        "2.7,2.0,0.0,-1.5707963,0,-2.8,1.5707963,0,0\n"  # bumper 0.2 m inside the wall
+        "1.0,2.0,3.14159,-1.5707963,0,-2.8,1.5707963,0,0\n"  # 1.5 m clear of it, facing away
+    )
+    result = run("query", "--map", str(mapfile), "--poses", str(poses), "--json")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert set(data) >= {"config", "potential", "gradient", "model"}
+    assert len(data["gradient"]) == 2 and len(data["gradient"][0]) == 3
+    assert data["potential"][0] > data["potential"][1]
+    both = run(
+        "query",
+        "--map",
+        str(mapfile),
+        "--poses",
+        str(poses),
+        "--model",
+        "x.pt",
+        "--potential",
+        "exact",
+    )
+    assert both.returncode == 2 and "either --potential or --model" in both.stderr
+
+
+def test_eval_and_bench_model_report_their_keys(tmp_path):
+    result = run("eval", "--poses", "20", "--unseen-arms", "1", "--json")
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    for part in ("seen_arms", "unseen_arms"):
+        keys = {
+            "rmse",
+            "mae",
+            "collision_f1",
+            "collision_recall",
+            "false_alarm_rate",
+            "grad_cosine",
+            "samples",
+        }
+        assert keys <= report[part].keys()
+        assert 0.0 <= report[part]["collision_f1"] <= 1.0
+    bench = run("bench", "model", "--repeats", "5", "--json")
+    assert bench.returncode == 0, bench.stderr
+    assert {"encode_ms", "npfunction_us", "npfunction_grad_us"} <= json.loads(bench.stdout).keys()
+
+
+def test_model_for_another_resolution_is_refused_by_the_cli(tmp_path):
+    from npfield_wb.potential import PotentialConfig
+    from npfield_wb.potential.checkpoint import save_checkpoint
+    from npfield_wb.potential.model import ModelConfig, NPFieldModel
+
+    config = ModelConfig(
+        resolution=0.02,
+        image_size=256,
+        map_channels=(4, 4, 4),
+        map_embedding=8,
+        footprint_channels=(4, 4, 4),
+        footprint_embedding=4,
+    )
+    path = save_checkpoint(
+        tmp_path / "fine.pt", NPFieldModel(config), PotentialConfig(resolution=0.02)
+    )
+    mapfile = write_wall_map(tmp_path / "w.map")
+    poses = tmp_path / "poses.csv"
+    poses.write_text("x,y,theta,q1,q2,q3,q4,q5,q6\n1,1,0,0,0,0,0,0,0\n")
+    broken = tmp_path / "broken.pt"
+    broken.write_text("garbage")
+    result = run("query", "--map", str(mapfile), "--poses", str(poses), "--model", str(broken))
+    assert result.returncode == 2 and "not a readable checkpoint" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    # A 2 cm model answers on a 10 cm map by resampling windows; its own settings are reported.
+    ok = run("query", "--map", str(mapfile), "--poses", str(poses), "--model", str(path), "--json")
+    assert ok.returncode == 0, ok.stderr
+    assert json.loads(ok.stdout)["config"]["resolution"] == 0.02

@@ -14,15 +14,7 @@ from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.dataset import DatasetConfig, generate_dataset
 from npfield_wb.potential.exact_labels import ExactLabeller
 from npfield_wb.potential.grid_labels import GridLabeller
-from npfield_wb.potential.sdf import signed_distance_field
-
-
-def _poses_near_obstacles(grid, count, rng, within=1.5):
-    sdf = signed_distance_field(grid)
-    cells = np.argwhere((sdf > 0) & (sdf < within))
-    picks = cells[rng.integers(len(cells), size=count)]
-    xy = grid.cell_centers(picks[:, 0], picks[:, 1]) + rng.uniform(-0.05, 0.05, (count, 2))
-    return np.column_stack([xy, rng.uniform(-np.pi, np.pi, count)])
+from npfield_wb.potential.sdf import sample_free_near_obstacles
 
 
 def bench_labels(
@@ -56,7 +48,8 @@ def bench_labels(
         grid_labeller = GridLabeller(grid, PotentialConfig(resolution=grid.resolution))
         exact = ExactLabeller(robot, grid)
         for q in arms:
-            poses = _poses_near_obstacles(grid, poses_per_arm, rng)
+            xy = sample_free_near_obstacles(grid, poses_per_arm, rng, within_m=1.5, jitter=True)
+            poses = np.column_stack([xy, rng.uniform(-np.pi, np.pi, poses_per_arm)])
             footprint = robot.footprint(q)
             exact.distance(poses[:1], q)  # per-arm set-up is not what is timed
             start = time.perf_counter()

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from npfield_wb import __version__
-from npfield_wb.errors import InputError, NPFieldError
+from npfield_wb.errors import InputError
 from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset, sample_arm_configurations
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.generate import MAP_KINDS, MapGeneratorConfig, generate_map
@@ -28,6 +28,7 @@ from npfield_wb.maps.load import load_map
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.exact_labels import ExactLabeller
 from npfield_wb.potential.grid_labels import GridLabeller
+from npfield_wb.potential.sdf import sample_free_near_obstacles
 from npfield_wb.potential.shard_io import read_npz, sha256_of, write_json_atomic, write_npz
 
 MANIFEST = "manifest.json"
@@ -163,16 +164,7 @@ class ShardMaker:
 
     def _window_centres(self, grid: OccupancyGrid, count: int, rng) -> np.ndarray:
         # Centres on free cells within 2 m of an obstacle, so that most windows hold some.
-        from npfield_wb.potential.sdf import signed_distance_field
-
-        sdf = signed_distance_field(grid)
-        candidates = np.argwhere((sdf > 0) & (sdf < 2.0))
-        if len(candidates) == 0:
-            candidates = np.argwhere(sdf > 0)
-        if len(candidates) == 0:
-            raise NPFieldError(f"map {grid.name} has no free cell to centre a window on")
-        picks = candidates[rng.integers(len(candidates), size=count)]
-        return grid.cell_centers(picks[:, 0], picks[:, 1])
+        return sample_free_near_obstacles(grid, count, rng, within_m=2.0)
 
     def _arms(self, rng) -> tuple[np.ndarray, list[str]]:
         c = self.config

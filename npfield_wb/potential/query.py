@@ -131,8 +131,11 @@ def write_query_csv(path: str | Path, table: np.ndarray, result: dict) -> Path:
     """Write the input columns plus `distance_m` and `potential` (and the gradient if any)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    extra = ["distance_m", "potential"]
-    columns = [np.asarray(result["distance_m"])[:, None], np.asarray(result["potential"])[:, None]]
+    extra = ["potential"]
+    columns = [np.asarray(result["potential"])[:, None]]
+    if "distance_m" in result:
+        extra.insert(0, "distance_m")
+        columns.insert(0, np.asarray(result["distance_m"])[:, None])
     if "gradient" in result:
         extra += ["dJ_dx", "dJ_dy", "dJ_dtheta"]
         columns.append(np.asarray(result["gradient"]))
@@ -142,3 +145,35 @@ def write_query_csv(path: str | Path, table: np.ndarray, result: dict) -> Path:
         writer.writerow([*POSE_COLUMNS, *extra])
         writer.writerows([[repr(float(v)) for v in row] for row in data])
     return path
+
+
+def query_model(grid: OccupancyGrid, table: np.ndarray, model=None, robot=None) -> dict:
+    """Potential and world-frame gradient of whole-body poses from an NPField model.
+
+    Each pose gets its own window, placed as in one control step.
+
+    Args:
+        grid: the map.
+        table: `(N, 9)` rows `x, y, theta, q1..q6`.
+        model: checkpoint path (default: the shipped model) or an `NPField`.
+        robot: the whole-body model (default: the shipped Husky+UR5).
+
+    Returns:
+        `{"config", "potential", "gradient"}`; gradient rows are `[dJ/dx, dJ/dy, dJ/dtheta]`.
+    """
+    from npfield_wb.potential.npfield import NPField
+
+    npfield = model if isinstance(model, NPField) else NPField(model)
+    robot = robot or WholeBodyRobot()
+    check_arm_configurations(robot, table)
+    arms, group = np.unique(table[:, 3:], axis=0, return_inverse=True)
+    images = np.stack(
+        [robot.footprint(q).image(npfield.resolution, npfield.image_size) for q in arms]
+    )
+    potential, gradient = npfield.query(grid, table[:, :3], images[group.reshape(-1)])
+    return {
+        "config": npfield.potential_config.to_dict(),
+        "model": str(npfield.path),
+        "potential": potential.tolist(),
+        "gradient": gradient.tolist(),
+    }

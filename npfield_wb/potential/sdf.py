@@ -34,3 +34,41 @@ def signed_distance_field(grid: OccupancyGrid) -> np.ndarray:
     outside = distance_transform_edt(~blocked) * res - half  # free cells: to nearest blocked
     inside = distance_transform_edt(blocked) * res - half  # blocked cells: to nearest free
     return np.where(blocked, -inside, outside)
+
+
+def sample_free_near_obstacles(
+    grid: OccupancyGrid,
+    count: int,
+    rng: np.random.Generator,
+    within_m: float = 1.5,
+    beyond_m: float = 0.0,
+    jitter: bool = False,
+) -> np.ndarray:
+    """World points on free cells whose signed distance lies in `(beyond_m, within_m)`.
+
+    Where no cell qualifies, any free cell is used.
+
+    Args:
+        grid: the map.
+        count: number of points.
+        rng: random generator.
+        within_m: upper bound of the cells' distance to the nearest obstacle, metres.
+        beyond_m: lower bound, metres.
+        jitter: spread points uniformly over their cells instead of at the centres.
+
+    Returns:
+        `(count, 2)` metres.
+    """
+    sdf = signed_distance_field(grid)
+    cells = np.argwhere((sdf > beyond_m) & (sdf < within_m))
+    if len(cells) == 0:
+        cells = np.argwhere(sdf > 0)
+    if len(cells) == 0:
+        from npfield_wb.errors import NPFieldError
+
+        raise NPFieldError(f"map {grid.name!r} has no free cell")
+    picks = cells[rng.integers(len(cells), size=count)]
+    points = grid.cell_centers(picks[:, 0], picks[:, 1])
+    if jitter:
+        points = points + rng.uniform(-0.5, 0.5, (count, 2)) * grid.resolution
+    return points

@@ -14,6 +14,15 @@ from matplotlib.patches import Polygon as PolygonPatch
 from npfield_wb.footprint.footprint import Footprint
 
 
+def _save(fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def plot_footprint(
     footprint: Footprint, path: Path, resolution: float = 0.10, size: int = 50, title: str = ""
 ) -> Path:
@@ -54,9 +63,120 @@ def plot_footprint(
     ax.set_ylabel("y (m, left)")
     ax.set_title(title or f"footprint, area {footprint.area_m2:.3f} m$^2$", fontsize=10)
     ax.grid(alpha=0.3)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
+
+
+def potential_grids(npfield, labeller, grid, q, footprint_image, center, theta: float, step: float):
+    """Learned and exact potential over base positions around `center` at one heading.
+
+    Args:
+        npfield: the trained model (`NPField`).
+        labeller: an `ExactLabeller` of `grid`.
+        grid: the map.
+        q: `(6,)` arm configuration.
+        footprint_image: the model's footprint image of `q`.
+        center: `(2,)` world position of the window centre (one window for all poses, as in
+            one control step).
+        theta: heading of every pose, radians.
+        step: spacing of the poses, metres.
+
+    Returns:
+        `(xs, ys, learned (ny, nx), exact (ny, nx), window)`.
+    """
+    window = grid.window(center, npfield.image_size, npfield.resolution)
+    half = npfield.image_size * npfield.resolution / 2.0 - 0.5
+    xs = np.arange(-half, half + 1e-9, step)
+    ys = np.arange(-half, half + 1e-9, step)
+    px, py = np.meshgrid(xs, ys)
+    local = np.column_stack([px.ravel(), py.ravel(), np.full(px.size, theta)])
+    bias = npfield.encode(window.blocked[None], footprint_image[None])[0]
+    learned, _ = npfield.potential_local(local, bias)
+    world = local + [center[0], center[1], 0.0]
+    exact = npfield.potential_config.potential(labeller.distance(world, q).distance)
+    return xs, ys, learned.reshape(px.shape), exact.reshape(px.shape), window
+
+
+def plot_potential_comparison(
+    npfield,
+    labeller,
+    grid,
+    q,
+    footprint_image,
+    center,
+    path: Path,
+    theta: float = 0.0,
+    step: float = 0.05,
+    title: str = "",
+) -> Path:
+    """Learned vs exact potential of one window side by side, with their difference."""
+    xs, ys, learned, exact, window = potential_grids(
+        npfield, labeller, grid, q, footprint_image, center, theta, step
+    )
+    vmax = npfield.potential_config.w1 * np.pi
+    half = npfield.image_size * npfield.resolution / 2.0
+    extent_window = (-half, half, -half, half)
+    extent = (xs[0], xs[-1], ys[0], ys[-1])
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.6), dpi=100)
+    panels = [
+        (exact, "exact J_o(d) (Coal)", "magma", 0, vmax),
+        (learned, "learned (NPField)", "magma", 0, vmax),
+        (learned - exact, "learned - exact", "coolwarm", -vmax / 2, vmax / 2),
+    ]
+    for ax, (field, name, cmap, lo, hi) in zip(axes, panels, strict=True):
+        ax.imshow(window.blocked, origin="lower", extent=extent_window, cmap="Greys", alpha=0.9)
+        im = ax.imshow(field, origin="lower", extent=extent, cmap=cmap, vmin=lo, vmax=hi, alpha=0.8)
+        ax.set_title(name, fontsize=10)
+        ax.set_xlabel("x (m, window frame)")
+        fig.colorbar(im, ax=ax, shrink=0.8)
+    axes[0].set_ylabel("y (m)")
+    fig.suptitle(title or f"base heading {np.degrees(theta):.0f} deg", fontsize=11)
+    return _save(fig, path)
+
+
+def plot_run(
+    grid,
+    trajectory: dict,
+    global_path: np.ndarray,
+    robot,
+    path: Path,
+    every: int = 10,
+    title: str = "",
+) -> Path:
+    """The run plot: map, global path, trajectory, and footprints along it.
+
+    Args:
+        grid: the map.
+        trajectory: columns of `trajectory.csv` (`x`, `y`, `theta`, `q1..q6`).
+        global_path: `(K, 2)` metres.
+        robot: the whole-body model (footprints drawn from each step's arm configuration).
+        path: PNG file to write.
+        every: draw the footprint every this many steps.
+    """
+    x0, y0, x1, y1 = grid.extent
+    fig, ax = plt.subplots(figsize=(7, 7 * (y1 - y0) / max(x1 - x0, 1e-9) + 0.5), dpi=110)
+    ax.imshow(grid.blocked, origin="lower", extent=(x0, x1, y0, y1), cmap="Greys", vmin=0, vmax=1.3)
+    q = np.column_stack([trajectory[f"q{k}"] for k in range(1, 7)])
+    images = {}
+    for k in range(0, len(q), every):
+        key = q[k].tobytes()
+        if key not in images:
+            images[key] = robot.footprint(q[k])
+        for ring in images[key].placed(
+            trajectory["x"][k], trajectory["y"][k], trajectory["theta"][k]
+        ):
+            if len(ring) >= 3:
+                ax.add_patch(
+                    PolygonPatch(ring, closed=True, fc="tab:orange", ec="none", alpha=0.25)
+                )
+    ax.plot(
+        global_path[:, 0], global_path[:, 1], "--", color="tab:blue", lw=1.2, label="Theta* path"
+    )
+    ax.plot(trajectory["x"], trajectory["y"], color="tab:red", lw=1.5, label="trajectory")
+    ax.plot(*global_path[0], "go", ms=6, label="start")
+    ax.plot(*global_path[-1], "r*", ms=10, label="goal")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)

@@ -1,0 +1,1 @@
+"""Local planning: vehicle models, the Theta* global path, path metrics (and the MPC to come)."""

@@ -1,0 +1,208 @@
+"""Closed-loop simulation: Theta* global path, MPC steps, a sliding window, an arm schedule."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from npfield_wb.errors import InputError
+from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.mpc.controller import MPC, MPCConfig
+from npfield_wb.mpc.dynamics import simulate
+from npfield_wb.mpc.metrics import angle_over_length, path_length, smoothness
+from npfield_wb.mpc.providers import PotentialProvider
+from npfield_wb.mpc.reference import reference_states
+from npfield_wb.mpc.theta_star import theta_star
+from npfield_wb.potential.exact_labels import ExactLabeller
+
+
+@dataclass(frozen=True)
+class ArmSchedule:
+    """The arm configuration over time: `q(t)` is the last entry whose time is <= t.
+
+    Attributes:
+        times: `(K,)` seconds, increasing, the first 0.
+        configurations: `(K, 6)` radians.
+    """
+
+    times: np.ndarray
+    configurations: np.ndarray
+
+    @classmethod
+    def constant(cls, q) -> ArmSchedule:
+        return cls(np.array([0.0]), np.asarray(q, dtype=float)[None])
+
+    def __post_init__(self):
+        times = np.asarray(self.times, dtype=float)
+        qs = np.atleast_2d(np.asarray(self.configurations, dtype=float))
+        if len(times) != len(qs) or len(times) == 0:
+            raise InputError("an arm schedule needs one time per configuration")
+        if times[0] != 0.0 or np.any(np.diff(times) <= 0):
+            raise InputError("arm schedule times must start at 0 and increase")
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "configurations", qs)
+
+    def at(self, t: float) -> np.ndarray:
+        k = int(np.searchsorted(self.times, t, side="right")) - 1
+        return self.configurations[max(k, 0)]
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Settings of the closed loop.
+
+    Attributes:
+        speed: reference speed, m/s.
+        time_limit_s: simulated seconds before giving up.
+        goal_tolerance_m: the goal is reached within this distance.
+        inflation_m: Theta* plans on the map inflated by this radius (None: half the base's
+            width, the robot's inscribed circle).
+        preview_arm: give each horizon stage the footprint of the arm pose it will have
+            (False: the current one for the whole horizon, as the paper does).
+    """
+
+    speed: float = 0.6
+    time_limit_s: float = 60.0
+    goal_tolerance_m: float = 0.1
+    inflation_m: float | None = None
+    preview_arm: bool = True
+
+
+@dataclass
+class Run:
+    """What a closed-loop run produced."""
+
+    times: np.ndarray
+    states: np.ndarray  # (T, 4) x, y, v, theta
+    controls: np.ndarray  # (T, 2)
+    arm: np.ndarray  # (T, 6)
+    global_path: np.ndarray  # (K, 2)
+    success: bool
+    step_ms: np.ndarray
+    solve_ms: np.ndarray
+    encode_ms: np.ndarray
+    solver_failures: int
+    clearance_m: np.ndarray = field(default_factory=lambda: np.empty(0))
+
+    def metrics(self) -> dict:
+        xy = self.states[:, :2]
+        return {
+            "success": bool(self.success),
+            "collision": bool(len(self.clearance_m) and self.clearance_m.min() < 0),
+            "min_clearance_m": float(self.clearance_m.min()) if len(self.clearance_m) else None,
+            "path_length_m": path_length(xy),
+            "smoothness": smoothness(xy),
+            "aol": angle_over_length(xy),
+            "time_s": float(self.times[-1]) if len(self.times) else 0.0,
+            "steps": len(self.times),
+            "step_ms_median": float(np.median(self.step_ms)) if len(self.step_ms) else None,
+            "step_ms_p95": float(np.percentile(self.step_ms, 95)) if len(self.step_ms) else None,
+            "solve_ms_median": float(np.median(self.solve_ms)) if len(self.solve_ms) else None,
+            "encode_ms_median": float(np.median(self.encode_ms)) if len(self.encode_ms) else None,
+            "solver_failures": int(self.solver_failures),
+            "global_path_length_m": path_length(self.global_path),
+        }
+
+
+def run_closed_loop(
+    grid: OccupancyGrid,
+    robot: WholeBodyRobot,
+    provider: PotentialProvider,
+    start,
+    goal,
+    schedule: ArmSchedule,
+    mpc_config: MPCConfig | None = None,
+    loop: LoopConfig | None = None,
+    image_size: int = 50,
+    resolution: float = 0.10,
+) -> Run:
+    """Drive from `start (x, y, theta)` to `goal` following Theta* with the MPC.
+
+    The simulated robot applies the first control of each plan. Every step, the provider
+    computes its parameters from the window around the current pose (what lies outside the
+    window is unknown to the potential, which treats it as free: the window is placed ahead of
+    the robot so that the horizon and the arm's reach lie inside it).
+
+    Raises:
+        InputError: no global path between start and goal.
+    """
+    mpc_config = mpc_config or MPCConfig()
+    loop = loop or LoopConfig()
+    start = np.asarray(start, dtype=float)
+    goal = np.asarray(goal, dtype=float)
+    inflation = loop.inflation_m
+    if inflation is None:
+        bbox = robot.chassis_bbox
+        inflation = (bbox[3] - bbox[1]) / 2.0
+    path = theta_star(grid, start[:2], goal[:2], inflation)
+    if path is None:
+        raise InputError("no global path between start and goal on the inflated map")
+    mpc = MPC(provider, mpc_config)
+    dt, n = mpc_config.dt, mpc_config.horizon
+    state = np.array([start[0], start[1], 0.0, start[2]])
+    vehicle = mpc_config.vehicle()
+    images: dict[bytes, np.ndarray] = {}
+
+    def footprint_image(q):
+        key = np.asarray(q).tobytes()
+        if key not in images:
+            images[key] = robot.footprint(q).image(resolution, image_size)
+        return images[key]
+
+    times, states, controls, arms = [], [], [], []
+    step_ms, solve_ms, encode_ms = [], [], []
+    failures = 0
+    success = False
+    t = 0.0
+    while t <= loop.time_limit_s:
+        if np.linalg.norm(state[:2] - goal[:2]) <= loop.goal_tolerance_m:
+            success = True
+            break
+        started = time.perf_counter()
+        stage_times = t + dt * np.arange(n) if loop.preview_arm else np.full(n, t)
+        stage_images = np.stack([footprint_image(schedule.at(s)) for s in stage_times])
+        params = provider.step_parameters(grid, state[[0, 1, 3]], stage_images)
+        reference = reference_states(path, state[:2], loop.speed, dt, n)
+        plan = mpc.solve(state, reference, params)
+        step_ms.append((time.perf_counter() - started) * 1e3)
+        solve_ms.append(plan.solve_s * 1e3)
+        encode_ms.append(params.encode_s * 1e3)
+        failures += int(plan.fallback)
+        times.append(t)
+        states.append(state.copy())
+        controls.append(plan.controls[0].copy())
+        arms.append(schedule.at(t).copy())
+        state = simulate(vehicle, state, plan.controls[:1], dt)[-1]
+        t += dt
+    times.append(t)
+    states.append(state.copy())
+    controls.append(np.zeros(2))
+    arms.append(schedule.at(t).copy())
+    run = Run(
+        times=np.array(times),
+        states=np.array(states),
+        controls=np.array(controls),
+        arm=np.array(arms),
+        global_path=path,
+        success=success,
+        step_ms=np.array(step_ms),
+        solve_ms=np.array(solve_ms),
+        encode_ms=np.array(encode_ms),
+        solver_failures=failures,
+    )
+    run.clearance_m = whole_body_clearance(robot, grid, run.states, run.arm)
+    return run
+
+
+def whole_body_clearance(robot, grid, states: np.ndarray, arm: np.ndarray) -> np.ndarray:
+    """Exact whole-body signed distance at each step (the arm as it was at that step)."""
+    labeller = ExactLabeller(robot, grid)
+    out = np.empty(len(states))
+    poses = states[:, [0, 1, 3]]
+    for q in np.unique(arm, axis=0):
+        rows = np.flatnonzero(np.all(arm == q, axis=1))
+        out[rows] = labeller.distance(poses[rows], q).distance
+    return out

@@ -1,0 +1,63 @@
+"""Generated planning problems: a map with narrow passages, a start and a goal."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from npfield_wb.errors import NPFieldError
+from npfield_wb.maps.generate import MAP_KINDS, MapGeneratorConfig, generate_map
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.mpc.theta_star import theta_star
+from npfield_wb.potential.sdf import signed_distance_field
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A planning problem.
+
+    Attributes:
+        grid: the map.
+        start, goal: `(3,)` world `x, y` metres and heading radians.
+        name: a label.
+    """
+
+    grid: OccupancyGrid
+    start: np.ndarray
+    goal: np.ndarray
+    name: str
+
+
+def generated_scenario(
+    seed: int,
+    size_m: float = 14.0,
+    clearance_m: float = 0.7,
+    min_distance_m: float = 6.0,
+    inflation_m: float = 0.35,
+) -> Scenario:
+    """A seeded map (corridors for even seeds, city for odd) with a start and goal far apart.
+
+    Start and goal lie at least `clearance_m` from obstacles and `min_distance_m` apart, with
+    a Theta* path between them on the map inflated by `inflation_m`; the start heading points
+    along the path.
+    """
+    kind = MAP_KINDS[(seed + 1) % 2]
+    grid = generate_map(seed, MapGeneratorConfig(kind=kind, size_m=(size_m, size_m)))
+    sdf = signed_distance_field(grid)
+    cells = np.argwhere(sdf >= clearance_m)
+    if len(cells) < 2:
+        raise NPFieldError(f"generated map {grid.name} has no room for a start and a goal")
+    rng = np.random.default_rng([seed, 7])
+    for _ in range(200):
+        a, b = cells[rng.integers(len(cells), size=2)]
+        start, goal = grid.cell_centers(*a), grid.cell_centers(*b)
+        if np.linalg.norm(goal - start) < min_distance_m:
+            continue
+        path = theta_star(grid, start, goal, inflation_m)
+        if path is None:
+            continue
+        heading = np.arctan2(*(path[1] - path[0])[::-1])
+        final = np.arctan2(*(path[-1] - path[-2])[::-1])
+        return Scenario(grid, np.r_[start, heading], np.r_[goal, final], f"{grid.name}")
+    raise NPFieldError(f"no connected start and goal found on {grid.name}")

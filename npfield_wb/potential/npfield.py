@@ -1,0 +1,191 @@
+"""The trained NPField at run time: encode a window and a footprint, evaluate the potential.
+
+The NPFunction head is evaluated with plain numpy (value and exact gradient), so queries, the
+evaluation and the planner need torch only for the encoders.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from npfield_wb.errors import InputError
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.potential.checkpoint import load_model
+from npfield_wb.resources import data_dir
+
+DEFAULT_MODEL = "npfield_default.pt"
+
+
+def default_model_path() -> Path:
+    """The shipped checkpoint, `data/npfield_default.pt`."""
+    path = data_dir() / DEFAULT_MODEL
+    if not path.exists():
+        raise InputError(f"the shipped model {path} is missing")
+    return path
+
+
+@dataclass(frozen=True)
+class WindowPlacement:
+    """Where the local window goes for a base pose: centred `lookahead_m` ahead of the base,
+    snapped to the map's cell corners so that window cells are map cells.
+
+    Attributes:
+        lookahead_m: metres ahead of the base along its heading.
+    """
+
+    lookahead_m: float = 1.0
+
+    def center(
+        self, grid: OccupancyGrid, x: float, y: float, theta: float, size: int
+    ) -> np.ndarray:
+        cx = x + self.lookahead_m * math.cos(theta)
+        cy = y + self.lookahead_m * math.sin(theta)
+        res = grid.resolution
+        # A window of even size is centred on a cell corner, of odd size on a cell centre.
+        offset = 0.0 if size % 2 == 0 else 0.5
+        snap = np.array([grid.origin[0], grid.origin[1]])
+        return snap + (np.round((np.array([cx, cy]) - snap) / res - offset) + offset) * res
+
+
+@dataclass(frozen=True)
+class HeadWeights:
+    """NPFunction weights as numpy arrays (float64)."""
+
+    pose_w: np.ndarray  # (E, 4)
+    pose_b: np.ndarray  # (E,)
+    first_pose_w: np.ndarray  # (H1, E)
+    hidden: tuple[tuple[np.ndarray, np.ndarray], ...]
+    out_w: np.ndarray  # (1, Hk)
+    out_b: np.ndarray  # (1,)
+    half_extent: float
+
+
+def head_weights(model) -> HeadWeights:
+    f = model.npfunction
+
+    def arr(t):
+        return t.detach().cpu().double().numpy()
+
+    return HeadWeights(
+        pose_w=arr(f.pose.weight),
+        pose_b=arr(f.pose.bias),
+        first_pose_w=arr(f.first_pose.weight),
+        hidden=tuple((arr(layer.weight), arr(layer.bias)) for layer in f.hidden),
+        out_w=arr(f.out.weight),
+        out_b=arr(f.out.bias),
+        half_extent=float(f.half_extent),
+    )
+
+
+def head_value_and_gradient(weights: HeadWeights, poses: np.ndarray, bias: np.ndarray):
+    """Potential (network units) and its gradient over `(x, y, theta)` for window-frame poses.
+
+    Args:
+        weights: the head's weights.
+        poses: `(N, 3)`.
+        bias: `(H1,)` or `(N, H1)` scene bias.
+
+    Returns:
+        `(value (N,), gradient (N, 3))`.
+    """
+    poses = np.atleast_2d(poses)
+    x, y, th = poses[:, 0], poses[:, 1], poses[:, 2]
+    L = weights.half_extent
+    feat = np.stack([x / L, y / L, np.sin(th), np.cos(th)], axis=1)
+    dfeat = np.zeros((len(poses), 4, 3))
+    dfeat[:, 0, 0] = 1.0 / L
+    dfeat[:, 1, 1] = 1.0 / L
+    dfeat[:, 2, 2] = np.cos(th)
+    dfeat[:, 3, 2] = -np.sin(th)
+    p = np.tanh(feat @ weights.pose_w.T + weights.pose_b)
+    jac = (1 - p**2)[:, :, None] * np.einsum("ef,nfk->nek", weights.pose_w, dfeat)
+    h = np.tanh(p @ weights.first_pose_w.T + bias)
+    jac = (1 - h**2)[:, :, None] * np.einsum("he,nek->nhk", weights.first_pose_w, jac)
+    for w, b in weights.hidden:
+        h = np.tanh(h @ w.T + b)
+        jac = (1 - h**2)[:, :, None] * np.einsum("ij,njk->nik", w, jac)
+    value = h @ weights.out_w[0] + weights.out_b[0]
+    gradient = np.einsum("j,njk->nk", weights.out_w[0], jac)
+    return value, gradient
+
+
+class NPField:
+    """A trained NPField model ready for queries.
+
+    Args:
+        path: checkpoint (default: the shipped model).
+        placement: where windows go for a pose.
+    """
+
+    def __init__(self, path: str | Path | None = None, placement: WindowPlacement | None = None):
+        self.path = Path(path) if path is not None else default_model_path()
+        self.model, self.potential_config, self.payload = load_model(self.path)
+        self.config = self.model.config
+        self.placement = placement or WindowPlacement()
+        self.weights = head_weights(self.model)
+        self.scale = self.potential_config.w1 * math.pi
+
+    @property
+    def resolution(self) -> float:
+        return self.config.resolution
+
+    @property
+    def image_size(self) -> int:
+        return self.config.image_size
+
+    @torch.no_grad()
+    def encode(self, windows: np.ndarray, footprints: np.ndarray) -> np.ndarray:
+        """Scene biases `(B, H1)` for `(B, S, S)` window and footprint images."""
+        windows = np.asarray(windows)
+        footprints = np.asarray(footprints)
+        s = self.image_size
+        if windows.shape[-2:] != (s, s) or footprints.shape[-2:] != (s, s):
+            raise InputError(f"the model takes {s}x{s} images, got {windows.shape[-2:]}")
+        _, bias = self.model.encode(
+            torch.as_tensor(windows.reshape(-1, s, s), dtype=torch.float32),
+            torch.as_tensor(footprints.reshape(-1, s, s), dtype=torch.float32),
+        )
+        return bias.double().numpy()
+
+    def window(self, grid: OccupancyGrid, pose) -> OccupancyGrid:
+        """The local window the model sees for a world pose `(x, y, theta)`."""
+        centre = self.placement.center(grid, *pose, self.image_size)
+        return grid.window(centre, self.image_size, self.resolution)
+
+    def potential_local(self, poses_local: np.ndarray, bias: np.ndarray):
+        """J (potential units) and dJ/d(x, y, theta) of window-frame poses for one scene."""
+        value, gradient = head_value_and_gradient(self.weights, poses_local, bias)
+        return value * self.scale, gradient * self.scale
+
+    def query(self, grid: OccupancyGrid, poses: np.ndarray, footprint_images: np.ndarray):
+        """Potential and world-frame gradient of world poses, each with its own window.
+
+        Args:
+            grid: the map.
+            poses: `(N, 3)` world poses.
+            footprint_images: `(N, S, S)` footprint image of each pose's arm configuration.
+
+        Returns:
+            `(potential (N,), gradient (N, 3))`.
+        """
+        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        windows, centres = [], []
+        for pose in poses:
+            w = self.window(grid, pose)
+            windows.append(w.blocked)
+            centres.append(np.array(w.origin) + self.image_size * self.resolution / 2)
+        potential = np.empty(len(poses))
+        gradient = np.empty((len(poses), 3))
+        for start in range(0, len(poses), 256):
+            block = slice(start, start + 256)
+            bias = self.encode(np.array(windows[block]), np.asarray(footprint_images[block]))
+            local = poses[block].copy()
+            local[:, :2] -= np.array(centres[block])
+            value, grad = head_value_and_gradient(self.weights, local, bias)
+            potential[block], gradient[block] = value * self.scale, grad * self.scale
+        return potential, gradient

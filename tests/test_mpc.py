@@ -1,0 +1,101 @@
+"""The MPC: reaching a goal, box constraints, fallback, the closed loop and its outputs."""
+
+import numpy as np
+import pytest
+
+from npfield_wb import InputError
+from npfield_wb.footprint import preset
+from npfield_wb.maps import OccupancyGrid
+from npfield_wb.mpc.closed_loop import ArmSchedule, LoopConfig, run_closed_loop
+from npfield_wb.mpc.controller import MPC, MPCConfig
+from npfield_wb.mpc.dynamics import simulate
+from npfield_wb.mpc.providers import ZeroPotential
+from npfield_wb.mpc.reference import reference_states
+from npfield_wb.mpc.run_io import read_trajectory, write_run
+
+
+def drive(mpc, state, path, steps, speed=0.8):
+    provider = mpc.provider
+    plans = []
+    for _ in range(steps):
+        ref = reference_states(path, state[:2], speed, mpc.config.dt, mpc.config.horizon)
+        params = provider.step_parameters(
+            None, state[[0, 1, 3]], np.zeros((mpc.config.horizon, 2, 2))
+        )
+        plan = mpc.solve(state, ref, params)
+        plans.append(plan)
+        state = simulate(mpc.config.vehicle(), state, plan.controls[:1], mpc.config.dt)[-1]
+        if np.linalg.norm(state[:2] - path[-1]) < 0.05 and abs(state[2]) < 0.05:
+            break
+    return state, plans
+
+
+@pytest.mark.parametrize("model", ["diff_drive", "bicycle"])
+def test_mpc_reaches_a_goal_in_free_space_within_its_bounds(model):
+    config = MPCConfig(model=model)
+    mpc = MPC(ZeroPotential(), config)
+    path = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0]])
+    state, plans = drive(mpc, np.array([0.0, 0.0, 0.0, 0.0]), path, 200)
+    assert np.linalg.norm(state[:2] - path[-1]) < 0.1
+    lo, hi = config.control_bounds
+    for plan in plans:
+        assert plan.success and not plan.fallback
+        assert np.all(plan.controls >= lo - 1e-6) and np.all(plan.controls <= hi + 1e-6)
+        assert np.all(np.abs(plan.states[:, 2]) <= config.v_max + 1e-6)
+
+
+def test_fallback_on_a_forced_solver_failure_never_sends_nan():
+    # A budget of zero seconds: every solve is too late and must fall back.
+    mpc = MPC(ZeroPotential(), MPCConfig(budget_s=0.0))
+    path = np.array([[0.0, 0.0], [3.0, 0.0]])
+    state = np.array([0.0, 0.0, 0.5, 0.0])
+    _, plans = drive(mpc, state, path, 5)
+    assert all(p.fallback and not p.success for p in plans)
+    for plan in plans:
+        assert np.all(np.isfinite(plan.controls)) and np.all(np.isfinite(plan.states))
+    # With no good plan to shift, the fallback brakes to a stop.
+    assert plans[0].controls[0, 0] < 0 and plans[0].states[-1, 2] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_arm_schedule_picks_the_last_entry_started():
+    schedule = ArmSchedule(np.array([0.0, 2.0]), np.array([preset("folded"), preset("side")]))
+    np.testing.assert_array_equal(schedule.at(1.99), preset("folded"))
+    np.testing.assert_array_equal(schedule.at(2.0), preset("side"))
+    with pytest.raises(InputError, match="start at 0"):
+        ArmSchedule(np.array([1.0]), preset("folded")[None])
+
+
+def test_closed_loop_in_free_space_writes_a_run(robot, tmp_path):
+    blocked = np.zeros((80, 80), dtype=bool)
+    blocked[[0, -1], :] = blocked[:, [0, -1]] = True
+    grid = OccupancyGrid(blocked, 0.1)
+    run = run_closed_loop(
+        grid,
+        robot,
+        ZeroPotential(),
+        (1.5, 1.5, 0.0),
+        (6.0, 5.0, 0.0),
+        ArmSchedule.constant(preset("folded")),
+        loop=LoopConfig(time_limit_s=30),
+    )
+    metrics = run.metrics()
+    assert metrics["success"] and not metrics["collision"]
+    assert metrics["min_clearance_m"] > 0.3
+    assert metrics["path_length_m"] >= np.hypot(4.5, 3.5) - 0.1
+    write_run(tmp_path, run, {"map": "free"})
+    trajectory = read_trajectory(tmp_path)
+    assert list(trajectory)[:11] == [
+        "t",
+        "x",
+        "y",
+        "theta",
+        "v",
+        "q1",
+        "q2",
+        "q3",
+        "q4",
+        "q5",
+        "q6",
+    ]
+    assert len(trajectory["t"]) == len(run.times)
+    np.testing.assert_allclose(trajectory["x"], run.states[:, 0], atol=1e-6)
