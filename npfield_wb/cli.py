@@ -572,6 +572,7 @@ def _add_bench(sub) -> None:
     mod = bench.add_parser("model", help="encoder and exported NPFunction timings")
     mod.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")
     mod.add_argument("--repeats", type=int, default=200)
+    mod.add_argument("--no-compile", action="store_true", help="skip the compiled (C) timings")
     mod.add_argument("--out", type=Path, help="also write the JSON to this file")
     mod.add_argument("--json", action="store_true", help="print one JSON object")
     mod.set_defaults(run=_run_bench_model)
@@ -626,7 +627,7 @@ def _run_bench_model(args) -> None:
 
     if args.repeats <= 0:
         raise NPFieldError("--repeats must be positive")
-    result = bench_model(NPField(args.model), args.repeats)
+    result = bench_model(NPField(args.model), args.repeats, compiled=not args.no_compile)
     _write_result(result, args.out)
     _emit(
         result,

@@ -94,7 +94,18 @@ def test_query_exact_and_grid(tmp_path):
         "1.0,2.0,1.5707963,1.5707963,0,0,0,0,0\n"
     )
     out = tmp_path / "out.csv"
-    result = run("query", "--map", str(mapfile), "--poses", str(poses), "--out", str(out), "--json")
+    result = run(
+        "query",
+        "--map",
+        str(mapfile),
+        "--poses",
+        str(poses),
+        "--potential",
+        "exact",
+        "--out",
+        str(out),
+        "--json",
+    )
     assert result.returncode == 0, result.stderr
     data = json.loads(result.stdout)
     assert data["config"] == {
@@ -180,7 +191,7 @@ def test_eval_and_bench_model_report_their_keys(tmp_path):
         }
         assert keys <= report[part].keys()
         assert 0.0 <= report[part]["collision_f1"] <= 1.0
-    bench = run("bench", "model", "--repeats", "5", "--json")
+    bench = run("bench", "model", "--repeats", "5", "--no-compile", "--json")
     assert bench.returncode == 0, bench.stderr
     assert {"encode_ms", "npfunction_us", "npfunction_grad_us"} <= json.loads(bench.stdout).keys()
 

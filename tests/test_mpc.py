@@ -99,3 +99,87 @@ def test_closed_loop_in_free_space_writes_a_run(robot, tmp_path):
     ]
     assert len(trajectory["t"]) == len(run.times)
     np.testing.assert_allclose(trajectory["x"], run.states[:, 0], atol=1e-6)
+
+
+def test_arm_schedule_reaches_the_trajectory_and_the_stages(robot):
+    blocked = np.zeros((60, 60), dtype=bool)
+    blocked[[0, -1], :] = blocked[:, [0, -1]] = True
+    grid = OccupancyGrid(blocked, 0.1)
+    schedule = ArmSchedule(np.array([0.0, 1.0]), np.array([preset("folded"), preset("side")]))
+    seen = []
+
+    class Recording(ZeroPotential):
+        def step_parameters(self, grid, pose, footprint_images):
+            seen.append(footprint_images.sum(axis=(1, 2)))
+            return super().step_parameters(grid, pose, footprint_images)
+
+    run = run_closed_loop(
+        grid,
+        robot,
+        Recording(),
+        (1.0, 1.0, 0.0),
+        (4.5, 1.0, 0.0),
+        schedule,
+        loop=LoopConfig(time_limit_s=20),
+    )
+    switch = np.flatnonzero(run.times >= 1.0 - 1e-9)[0]
+    np.testing.assert_allclose(run.arm[:switch], preset("folded")[None].repeat(switch, 0))
+    np.testing.assert_allclose(run.arm[switch], preset("side"))
+    # At t = 0 the horizon (3 s) already shows the side footprint from stage 10 on.
+    first = seen[0]
+    assert (
+        first[0] < first[-1] and np.all(first[10:] == first[-1]) and np.all(first[:10] == first[0])
+    )
+
+
+def test_plan_command_writes_a_run(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "npfield_wb",
+            "plan",
+            "--generated",
+            "3",
+            "--potential",
+            "none",
+            "--time-limit",
+            "30",
+            "--out",
+            str(out),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    for key in (
+        "success",
+        "collision",
+        "min_clearance_m",
+        "path_length_m",
+        "smoothness",
+        "aol",
+        "time_s",
+        "step_ms_median",
+        "step_ms_p95",
+        "solver_failures",
+    ):
+        assert key in data
+    assert data["success"]
+    assert (out / "trajectory.csv").exists() and (out / "run.png").exists()
+    assert json.loads((out / "run.json").read_text())["metrics"]["success"]
+    bad = subprocess.run(
+        [sys.executable, "-m", "npfield_wb", "plan", "--generated", "3", "--start", "1,2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert bad.returncode == 2 and "--start must be three" in bad.stderr

@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+import tempfile
 import time
 
 import numpy as np
 
+from npfield_wb.errors import NPFieldError
 from npfield_wb.footprint.arm_poses import preset
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.generate import generate_map
-from npfield_wb.potential.export import npfunction_casadi, npfunction_gradient_casadi
+from npfield_wb.potential.export import (
+    compile_function,
+    npfunction_casadi,
+    npfunction_gradient_casadi,
+)
 from npfield_wb.potential.npfield import NPField
 
 
@@ -22,9 +28,10 @@ def _median_us(fn, repeats: int) -> float:
     return float(np.median(times) * 1e6)
 
 
-def bench_model(npfield: NPField, repeats: int = 200) -> dict:
-    """Median timings: one map window + one footprint encoded (ms); one NPFunction call through
-    CasADi, without and with its gradient (microseconds); and the numpy head for 30 poses."""
+def bench_model(npfield: NPField, repeats: int = 200, compiled: bool = True) -> dict:
+    """Median timings: one map window + one footprint encoded (ms); one NPFunction evaluation in
+    CasADi, without and with its gradient (microseconds, from a mapped call over 1000 poses), a
+    single call from Python, and the numpy head (value and gradient) for 30 poses."""
     robot = WholeBodyRobot()
     grid = generate_map(0)
     window = npfield.window(grid, (10.0, 10.0, 0.0)).blocked
@@ -38,15 +45,35 @@ def bench_model(npfield: NPField, repeats: int = 200) -> dict:
     function = npfunction_casadi(npfield.weights, npfield.scale)
     with_grad = npfunction_gradient_casadi(function)
     pose = np.array([0.3, -0.2, 0.4])
-    value_us = _median_us(lambda: function(pose, bias), repeats * 5)
-    grad_us = _median_us(lambda: with_grad(pose, bias), repeats * 5)
-    poses = np.random.default_rng(0).uniform(-2, 2, (30, 3))
-    horizon_us = _median_us(lambda: npfield.potential_local(poses, bias), repeats)
+    # Inside a solver the function is called from compiled code; evaluating it over many poses
+    # in one mapped call measures that cost without Python's per-call overhead.
+    batch = 1000
+    poses = np.random.default_rng(0).uniform(-2, 2, (batch, 3)).T
+    biases = np.tile(bias[:, None], batch)
+    value_map, grad_map = function.map(batch), with_grad.map(batch)
+    value_us = _median_us(lambda: value_map(poses, biases), max(repeats // 10, 5)) / batch
+    grad_us = _median_us(lambda: grad_map(poses, biases), max(repeats // 10, 5)) / batch
+    call_us = _median_us(lambda: with_grad(pose, bias), repeats * 5)
+    native_figures = {}
+    targets = (("npfunction_compiled_us", value_map), ("npfunction_compiled_grad_us", grad_map))
+    with tempfile.TemporaryDirectory() as folder:
+        try:
+            for key, fn in targets if compiled else ():
+                native = compile_function(fn, folder)
+                native(poses, biases)
+                run = lambda native=native: native(poses, biases)  # noqa: E731
+                native_figures[key] = _median_us(run, 20) / batch
+        except NPFieldError as exc:
+            native_figures["compiled"] = f"not measured: {exc}"
+    horizon = poses[:, :30].T.copy()
+    horizon_us = _median_us(lambda: npfield.potential_local(horizon, bias), repeats)
     return {
         "benchmark": "model",
         "model": str(npfield.path),
         "encode_ms": encode_us / 1e3,
         "npfunction_us": value_us,
         "npfunction_grad_us": grad_us,
+        "npfunction_grad_python_call_us": call_us,
+        **native_figures,
         "numpy_head_30_poses_us": horizon_us,
     }

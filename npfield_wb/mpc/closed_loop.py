@@ -156,13 +156,14 @@ def run_closed_loop(
     step_ms, solve_ms, encode_ms = [], [], []
     failures = 0
     success = False
+    step = 0
     t = 0.0
     while t <= loop.time_limit_s:
         if np.linalg.norm(state[:2] - goal[:2]) <= loop.goal_tolerance_m:
             success = True
             break
         started = time.perf_counter()
-        stage_times = t + dt * np.arange(n) if loop.preview_arm else np.full(n, t)
+        stage_times = np.round(t + dt * np.arange(n), 9) if loop.preview_arm else np.full(n, t)
         stage_images = np.stack([footprint_image(schedule.at(s)) for s in stage_times])
         params = provider.step_parameters(grid, state[[0, 1, 3]], stage_images)
         reference = reference_states(path, state[:2], loop.speed, dt, n)
@@ -176,7 +177,8 @@ def run_closed_loop(
         controls.append(plan.controls[0].copy())
         arms.append(schedule.at(t).copy())
         state = simulate(vehicle, state, plan.controls[:1], dt)[-1]
-        t += dt
+        step += 1
+        t = round(step * dt, 9)  # no drift from summing dt
     times.append(t)
     states.append(state.copy())
     controls.append(np.zeros(2))

@@ -85,6 +85,9 @@ def head_weights(model) -> HeadWeights:
 def head_value_and_gradient(weights: HeadWeights, poses: np.ndarray, bias: np.ndarray):
     """Potential (network units) and its gradient over `(x, y, theta)` for window-frame poses.
 
+    The gradient is propagated forward (three tangents through the layers), which keeps it to
+    a few matrix products for any number of poses.
+
     Args:
         weights: the head's weights.
         poses: `(N, 3)`.
@@ -94,23 +97,26 @@ def head_value_and_gradient(weights: HeadWeights, poses: np.ndarray, bias: np.nd
         `(value (N,), gradient (N, 3))`.
     """
     poses = np.atleast_2d(poses)
+    n = len(poses)
     x, y, th = poses[:, 0], poses[:, 1], poses[:, 2]
     L = weights.half_extent
     feat = np.stack([x / L, y / L, np.sin(th), np.cos(th)], axis=1)
-    dfeat = np.zeros((len(poses), 4, 3))
-    dfeat[:, 0, 0] = 1.0 / L
-    dfeat[:, 1, 1] = 1.0 / L
-    dfeat[:, 2, 2] = np.cos(th)
-    dfeat[:, 3, 2] = -np.sin(th)
-    p = np.tanh(feat @ weights.pose_w.T + weights.pose_b)
-    jac = (1 - p**2)[:, :, None] * np.einsum("ef,nfk->nek", weights.pose_w, dfeat)
-    h = np.tanh(p @ weights.first_pose_w.T + bias)
-    jac = (1 - h**2)[:, :, None] * np.einsum("he,nek->nhk", weights.first_pose_w, jac)
-    for w, b in weights.hidden:
+    tangents = np.zeros((3, n, 4))  # d feat / d (x, y, theta)
+    tangents[0, :, 0] = 1.0 / L
+    tangents[1, :, 1] = 1.0 / L
+    tangents[2, :, 2] = np.cos(th)
+    tangents[2, :, 3] = -np.sin(th)
+
+    def layer(h, t, w, b):
         h = np.tanh(h @ w.T + b)
-        jac = (1 - h**2)[:, :, None] * np.einsum("ij,njk->nik", w, jac)
+        return h, (1.0 - h**2)[None] * (t @ w.T)
+
+    h, t = layer(feat, tangents, weights.pose_w, weights.pose_b)
+    h, t = layer(h, t, weights.first_pose_w, bias)
+    for w, b in weights.hidden:
+        h, t = layer(h, t, w, b)
     value = h @ weights.out_w[0] + weights.out_b[0]
-    gradient = np.einsum("j,njk->nk", weights.out_w[0], jac)
+    gradient = (t @ weights.out_w[0]).T
     return value, gradient
 
 
@@ -147,8 +153,8 @@ class NPField:
         if windows.shape[-2:] != (s, s) or footprints.shape[-2:] != (s, s):
             raise InputError(f"the model takes {s}x{s} images, got {windows.shape[-2:]}")
         _, bias = self.model.encode(
-            torch.as_tensor(windows.reshape(-1, s, s), dtype=torch.float32),
-            torch.as_tensor(footprints.reshape(-1, s, s), dtype=torch.float32),
+            torch.from_numpy(np.array(windows, dtype=np.float32).reshape(-1, s, s)),
+            torch.from_numpy(np.array(footprints, dtype=np.float32).reshape(-1, s, s)),
         )
         return bias.double().numpy()
 
