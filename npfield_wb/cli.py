@@ -322,6 +322,7 @@ def _add_train(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--device", default="cpu", help="cpu | cuda | auto")
+    p.add_argument("--no-augment", action="store_true", help="no D4 turn/mirror augmentation")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=_run_train)
@@ -343,6 +344,7 @@ def _run_train(args) -> None:
         seed=args.seed,
         threads=args.threads,
         device=args.device,
+        augment=not args.no_augment,
     )
     bar = tqdm(desc="training", unit="step", file=sys.stderr, disable=None)
 

@@ -13,6 +13,7 @@ import torch
 import torch.nn.functional as F
 
 from npfield_wb.errors import InputError
+from npfield_wb.potential.augment import D4Augmenter
 from npfield_wb.potential.checkpoint import check_compatible, read_checkpoint, save_checkpoint
 from npfield_wb.potential.dataset import DatasetConfig, read_manifest, shard_name, verify_dataset
 from npfield_wb.potential.model import ModelConfig, NPFieldModel
@@ -32,6 +33,8 @@ class TrainConfig:
         gradient_weight: weight of `1 - cos` between the predicted and the exact direction of
             steepest ascent, on poses with 0 < d < 3 s.
         validation_fraction: share of shards (hence of maps) held out for validation.
+        augment: turn and mirror each training group by a random element of D4 (labels stay
+            exact; see `augment.py`).
         seed: seed of initialisation, shuffling and the validation split.
         threads: torch CPU threads.
         device: `cpu`, `cuda` or `auto` (cuda when available).
@@ -45,6 +48,7 @@ class TrainConfig:
     reconstruction_weight: float = 0.1
     gradient_weight: float = 0.05
     validation_fraction: float = 0.1
+    augment: bool = True
     seed: int = 0
     threads: int = 2
     device: str = "cpu"
@@ -286,8 +290,11 @@ def train(
     elif resume is False and last.exists():
         raise InputError(f"{out} already holds a training run; pass --resume to continue it")
 
+    augmenter = D4Augmenter(config.model.image_size, config.seed) if config.augment else None
     started = time.perf_counter()
     for epoch in range(start_epoch, config.epochs):
+        if augmenter is not None:
+            augmenter.rng = np.random.default_rng([config.seed, epoch, 1])
         rng = np.random.default_rng([config.seed, epoch])
         order = rng.permutation(len(train_data))
         model.train()
@@ -296,7 +303,10 @@ def train(
             groups = order[step * config.groups_per_batch : (step + 1) * config.groups_per_batch]
             if len(groups) == 0:
                 continue
-            out_losses = losses(model, _batch(train_data, groups, device), config)
+            batch = _batch(train_data, groups, device)
+            if augmenter is not None:
+                batch = augmenter(batch)
+            out_losses = losses(model, batch, config)
             optimiser.zero_grad(set_to_none=True)
             out_losses["total"].backward()
             optimiser.step()
