@@ -63,7 +63,7 @@ class D4Augmenter:
         poses, direction = poses.clone(), direction.clone()
         side = self.size
         for g, k in enumerate(self.rng.integers(len(TRANSFORMS), size=len(maps))):
-            matrix, mirrored = TRANSFORMS[k]
+            mirrored = TRANSFORMS[k][1]
             maps[g] = maps[g].reshape(-1)[self.maps[k]].reshape(side, side)
             if mirrored:
                 footprints[g] = footprints[g].reshape(-1)[self.footprints[k]].reshape(side, side)
@@ -71,6 +71,6 @@ class D4Augmenter:
             poses[g, :, :2] = poses[g, :, :2] @ m.T
             direction[g] = direction[g] @ m.T
             # A heading turns with the scene; a mirror also reverses its sense.
-            theta = -poses[g, :, 2] if mirrored else poses[g, :, 2]
-            poses[g, :, 2] = torch.atan2(torch.sin(theta + self.angles[k]), torch.cos(theta + self.angles[k]))
+            theta = (-poses[g, :, 2] if mirrored else poses[g, :, 2]) + self.angles[k]
+            poses[g, :, 2] = torch.atan2(torch.sin(theta), torch.cos(theta))
         return maps, footprints, poses, target, direction
