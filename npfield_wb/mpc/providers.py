@@ -7,6 +7,7 @@ of each stage's footprint, for NPField), and computes those parameters once per 
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -90,8 +91,6 @@ class NPFieldProvider(PotentialProvider):
         return self._function
 
     def step_parameters(self, grid, pose, footprint_images) -> StepParameters:
-        import time
-
         start = time.perf_counter()
         window = self.npfield.window(grid, pose)
         center = np.array(window.origin) + self.npfield.image_size * self.npfield.resolution / 2
