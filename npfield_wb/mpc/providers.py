@@ -75,13 +75,27 @@ class ZeroPotential(PotentialProvider):
 
 
 class NPFieldProvider(PotentialProvider):
-    """The trained NPField: encoders once per step and footprint, the head inside the solver."""
+    """The trained NPField: encoders once per step and footprint, the head inside the solver.
+
+    The network's linear output can dip below zero in free space, where J_o is about 0; such dips
+    are wells that trap the optimiser, so the solver sees a smooth `max(J, 0)`,
+    `(J + sqrt(J^2 + floor^2)) / 2`.
+
+    Args:
+        npfield: the trained model.
+        floor: smoothing width of the clamp, potential units.
+    """
 
     name = "npfield"
 
-    def __init__(self, npfield: NPField):
+    def __init__(self, npfield: NPField, floor: float = 0.5):
         self.npfield = npfield
-        self._function = npfunction_casadi(npfield.weights, npfield.scale)
+        raw = npfunction_casadi(npfield.weights, npfield.scale)
+        pose, bias = ca.SX.sym("pose", 3), ca.SX.sym("bias", raw.size1_in(1))
+        j = raw(pose, bias)
+        self._function = ca.Function(
+            "npfield_potential", [pose, bias], [0.5 * (j + ca.sqrt(j**2 + floor**2))]
+        )
 
     @property
     def size(self) -> int:
