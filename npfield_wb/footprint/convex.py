@@ -132,3 +132,12 @@ def convex_polygons_2d(point_sets: list[np.ndarray]) -> list[np.ndarray]:
             continue
         rings.append(points[hull.vertices])  # qhull lists 2D hull vertices counter-clockwise
     return rings
+
+
+def is_axis_aligned_rectangle(ring: np.ndarray) -> bool:
+    """Whether a convex polygon `(K, 2)` fills its bounding box (an axis-aligned rectangle)."""
+    if len(ring) < 3:
+        return False
+    x, y = ring[:, 0], ring[:, 1]
+    area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    return bool(np.isclose(area, np.prod(ring.max(axis=0) - ring.min(axis=0))))

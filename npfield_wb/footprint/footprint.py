@@ -8,6 +8,8 @@ from functools import cached_property, lru_cache
 import numpy as np
 import shapely
 
+from npfield_wb.footprint.convex import is_axis_aligned_rectangle
+
 
 def rasterize_convex(pieces, resolution: float, size: int) -> np.ndarray:
     """Cells of a centred `size x size` grid whose centres lie in any of the convex polygons.
@@ -67,11 +69,11 @@ class BaseOutline:
     @cached_property
     def _rectangles(self) -> np.ndarray:
         """`(R, 4)` bounding boxes of the pieces that are axis-aligned rectangles."""
-        boxes = []
-        for ring in self.pieces:
-            lo, hi = ring.min(axis=0), ring.max(axis=0)
-            if len(ring) >= 3 and np.isclose(shapely.Polygon(ring).area, np.prod(hi - lo)):
-                boxes.append(np.concatenate([lo, hi]))
+        boxes = [
+            np.concatenate([ring.min(axis=0), ring.max(axis=0)])
+            for ring in self.pieces
+            if is_axis_aligned_rectangle(ring)
+        ]
         return np.array(boxes).reshape(-1, 4)
 
     def covers(self, ring: np.ndarray) -> bool:

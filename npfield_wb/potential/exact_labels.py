@@ -13,9 +13,8 @@ from dataclasses import dataclass
 
 import coal
 import numpy as np
-import shapely
 
-from npfield_wb.footprint.convex import convex_polygons_2d
+from npfield_wb.footprint.convex import convex_polygons_2d, is_axis_aligned_rectangle
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.rectangles import merge_rectangles, rectangles_to_world
@@ -118,12 +117,7 @@ class ExactLabeller:
         shadows = [v[:, :2] for v in self.robot.posed_vertices(q)]
         boxes = np.array([np.r_[p.min(axis=0), p.max(axis=0)] for p in shadows])
         rings = convex_polygons_2d(shadows)
-        rectangles = [
-            i
-            for i, ring in enumerate(rings)
-            if len(ring) >= 3
-            and np.isclose(shapely.Polygon(ring).area, np.prod(boxes[i, 2:] - boxes[i, :2]))
-        ]
+        rectangles = [i for i, ring in enumerate(rings) if is_axis_aligned_rectangle(ring)]
 
         def covered(i: int) -> bool:
             # Inside another piece's rectangular shadow: never the closest to a vertical prism.
