@@ -431,11 +431,16 @@ def _add_plan(sub) -> None:
     p.add_argument("--model", type=Path, help="NPField checkpoint (default: the shipped model)")
     p.add_argument(
         "--potential",
-        choices=("npfield", "none"),
+        choices=("npfield", "grid", "none"),
         default="npfield",
-        help="obstacle term: the NPField model, or none (tracking only)",
+        help="obstacle term: the NPField model, the exact grid potential, or none",
     )
     p.add_argument("--vehicle", choices=("diff_drive", "bicycle"), default="diff_drive")
+    p.add_argument(
+        "--no-compile",
+        action="store_true",
+        help="run the solver's functions in CasADi's virtual machine (no C compiler needed)",
+    )
     p.add_argument("--speed", type=float, default=0.6, help="reference speed, m/s")
     p.add_argument("--time-limit", type=float, default=60.0, help="simulated seconds")
     p.add_argument("--out", type=Path, default=Path("out/plan"), help="run directory")
@@ -467,11 +472,9 @@ def _run_plan(args) -> None:
     from npfield_wb.footprint import ARM_PRESETS, WholeBodyRobot, preset
     from npfield_wb.mpc.closed_loop import ArmSchedule, LoopConfig, run_closed_loop
     from npfield_wb.mpc.controller import MPCConfig
-    from npfield_wb.mpc.providers import NPFieldProvider, ZeroPotential
-    from npfield_wb.mpc.run_io import read_trajectory, write_run
+    from npfield_wb.mpc.provider_factory import make_provider
     from npfield_wb.mpc.scenarios import generated_scenario
-    from npfield_wb.potential.npfield import NPField
-    from npfield_wb.viz.figures import plot_run
+    from npfield_wb.viz.run_outputs import write_run_outputs
 
     robot = WholeBodyRobot()
     if args.generated is not None:
@@ -483,7 +486,7 @@ def _run_plan(args) -> None:
         if args.start is None or args.goal is None:
             raise NPFieldError("--start and --goal are needed with --map")
         start = goal = None
-        map_ref = {"file": str(args.map), "resolution": grid.resolution}
+        map_ref = {"file": str(args.map.resolve()), "resolution": grid.resolution}
     if args.start is not None:
         start = _floats(args.start, "--start")
     if args.goal is not None:
@@ -499,16 +502,14 @@ def _run_plan(args) -> None:
         if args.arm not in ARM_PRESETS:
             raise NPFieldError(f"unknown arm pose '{args.arm}' (known: {', '.join(ARM_PRESETS)})")
         schedule = ArmSchedule.constant(preset(args.arm))
-    if args.potential == "npfield":
-        npfield = NPField(args.model)
-        provider, size, res = NPFieldProvider(npfield), npfield.image_size, npfield.resolution
-    else:
-        provider, size, res = ZeroPotential(), 50, 0.1
     if args.speed <= 0 or args.time_limit <= 0:
         raise NPFieldError("--speed and --time-limit must be positive")
-    mpc_config = MPCConfig(model=args.vehicle)
+    if args.model is not None and args.potential != "npfield":
+        raise NPFieldError("--model goes with --potential npfield")
+    provider = make_provider(args.potential, robot, grid, schedule.configurations, args.model)
+    mpc_config = MPCConfig(model=args.vehicle, compile=not args.no_compile)
     loop = LoopConfig(speed=args.speed, time_limit_s=args.time_limit)
-    run = run_closed_loop(grid, robot, provider, start, goal, schedule, mpc_config, loop, size, res)
+    run = run_closed_loop(grid, robot, provider, start, goal, schedule, mpc_config, loop)
     meta = {
         "map": map_ref,
         "start": list(map(float, start)),
@@ -518,16 +519,10 @@ def _run_plan(args) -> None:
         "mpc": {k: v for k, v in vars(mpc_config).items()},
         "loop": {k: v for k, v in vars(loop).items()},
     }
-    write_run(args.out, run, json_module.loads(json_module.dumps(meta, default=list)))
-    picture = plot_run(
-        grid,
-        read_trajectory(args.out),
-        run.global_path,
-        robot,
-        args.out / "run.png",
-        title=f"{map_ref}, {args.potential}",
-    )
-    result = {**run.metrics(), "out": str(args.out), "png": str(picture)}
+    meta = json_module.loads(json_module.dumps(meta, default=list))
+    title = f"{map_ref}, {args.potential}"
+    written = write_run_outputs(args.out, run, meta, robot, grid, title)
+    result = {**run.metrics(), **written}
     _emit(
         result,
         args.json,
@@ -550,6 +545,46 @@ def _run_demo(args) -> None:
 
     summary = run_demo(args.out)
     _emit(summary, args.json, f"demo pictures written to {summary['out']}")
+
+
+# ---------------------------------------------------------------------------------------- view
+def _add_view(sub) -> None:
+    p = sub.add_parser("view", help="show a planned run in Meshcat (live, or as an HTML file)")
+    p.add_argument("run_dir", type=Path, metavar="RUN", help="the --out folder of `plan`")
+    p.add_argument("--html", type=Path, help="write a self-contained HTML page instead")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=_run_view)
+
+
+def _run_view(args) -> None:
+    import time
+
+    from npfield_wb.footprint import WholeBodyRobot
+    from npfield_wb.mpc.run_io import read_run_meta
+    from npfield_wb.viz.run_view import export_html, run_scene, start_visualizer, stop_visualizer
+
+    read_run_meta(args.run_dir)  # a clear error before any server starts
+    robot = WholeBodyRobot()
+    if args.html is not None:
+        page = export_html(args.run_dir, args.html, robot)
+        size = page.stat().st_size
+        _emit(
+            {"html": str(page), "bytes": size},
+            args.json,
+            f"wrote {page} ({size / 1e6:.1f} MB); open it in a browser, no server needed",
+        )
+        return
+    vis = start_visualizer()
+    try:
+        run_scene(vis, args.run_dir, robot)
+        _emit({"url": vis.url()}, args.json, f"Meshcat at {vis.url()} (Ctrl-C to stop)")
+        sys.stdout.flush()
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        stop_visualizer(vis)
 
 
 # --------------------------------------------------------------------------------------- bench
@@ -578,6 +613,25 @@ def _add_bench(sub) -> None:
     mod.add_argument("--out", type=Path, help="also write the JSON to this file")
     mod.add_argument("--json", action="store_true", help="print one JSON object")
     mod.set_defaults(run=_run_bench_model)
+    mpc = bench.add_parser(
+        "mpc", help="closed-loop MPC on generated scenarios: step timings and outcomes"
+    )
+    mpc.add_argument("--scenarios", type=int, default=20, help="generated scenarios (20)")
+    mpc.add_argument("--first-seed", type=int, default=0, help="seed of the first scenario")
+    mpc.add_argument("--arms", default="folded,outstretched,side", help="comma-separated presets")
+    mpc.add_argument("--providers", default="npfield,grid", help="comma-separated potentials")
+    mpc.add_argument("--no-mismatch", action="store_true", help="skip planned-folded runs")
+    mpc.add_argument("--time-limit", type=float, default=40.0, help="simulated s per run")
+    mpc.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")
+    mpc.add_argument("--no-compile", action="store_true", help="NPField solver in the VM")
+    mpc.add_argument("--out", type=Path, default=Path("out/bench_mpc"), help="run folder")
+    mpc.add_argument("--json", action="store_true", help="print one JSON object")
+    mpc.set_defaults(run=_run_bench_mpc)
+    scene = bench.add_parser("scene", help="Meshcat scene build time for a large map")
+    scene.add_argument("--size", type=float, default=50.0, help="map side, metres (50)")
+    scene.add_argument("--out", type=Path, help="also write the JSON to this file")
+    scene.add_argument("--json", action="store_true", help="print one JSON object")
+    scene.set_defaults(run=_run_bench_scene)
 
 
 def _run_bench_footprint(args) -> None:
@@ -639,6 +693,49 @@ def _run_bench_model(args) -> None:
     )
 
 
+def _run_bench_mpc(args) -> None:
+    from tqdm import tqdm
+
+    from npfield_wb.bench.mpc_study import MPCStudyConfig, run_study
+
+    config = MPCStudyConfig(
+        scenarios=args.scenarios,
+        first_seed=args.first_seed,
+        arms=tuple(a for a in args.arms.split(",") if a),
+        providers=tuple(p for p in args.providers.split(",") if p),
+        mismatch=not args.no_mismatch,
+        time_limit_s=args.time_limit,
+        compile=not args.no_compile,
+    )
+    # Runs already in --out are kept: an interrupted study resumes.
+    with tqdm(total=len(config.jobs()), desc="runs", file=sys.stderr, disable=None) as bar:
+        result = run_study(config, args.out, args.model, bar.update)
+    _write_result(result, args.out / "summary.json")
+    lines = []
+    for name, entry in result["providers"].items():
+        lines.append(
+            f"{name}: success {entry['success_rate']:.2f}, collisions {entry['collisions']}, "
+            f"step median {entry['step_ms_median']:.1f} ms, p95 {entry['step_ms_p95']:.1f} ms"
+        )
+    _emit(result, args.json, "\n".join(lines))
+
+
+def _run_bench_scene(args) -> None:
+    from npfield_wb.bench.scene_timing import bench_scene
+    from npfield_wb.footprint import WholeBodyRobot
+
+    if not args.size > 0:
+        raise NPFieldError("--size must be positive")
+    result = bench_scene(WholeBodyRobot(), args.size)
+    _write_result(result, args.out)
+    _emit(
+        result,
+        args.json,
+        f"{args.size:g} m map ({result['obstacle_boxes']} boxes): scene built in "
+        f"{result['scene_build_s']:.2f} s, robot posed in {result['pose_update_s'] * 1e3:.0f} ms",
+    )
+
+
 def _write_result(result: dict, path: Path | None) -> None:
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -659,6 +756,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_eval,
         _add_plan,
         _add_demo,
+        _add_view,
         _add_bench,
     ):
         add(sub)

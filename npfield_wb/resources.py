@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.metadata
+import os
 from functools import cache
 from pathlib import Path
 
@@ -52,3 +53,14 @@ def example_robot_data_share() -> Path:
 def ur5_description_dir() -> Path:
     """`.../example-robot-data/robots/ur_description` of the installed example-robot-data."""
     return example_robot_data_share() / "example-robot-data" / "robots" / "ur_description"
+
+
+def cache_dir() -> Path:
+    """Where compiled solver code is kept between runs.
+
+    `$NPFIELD_WB_CACHE` when set, else `$XDG_CACHE_HOME/npfield-wb`, else `~/.cache/npfield-wb`.
+    """
+    if os.environ.get("NPFIELD_WB_CACHE"):
+        return Path(os.environ["NPFIELD_WB_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "npfield-wb"

@@ -19,9 +19,7 @@ def drive(mpc, state, path, steps, speed=0.8):
     plans = []
     for _ in range(steps):
         ref = reference_states(path, state[:2], speed, mpc.config.dt, mpc.config.horizon)
-        params = provider.step_parameters(
-            None, state[[0, 1, 3]], np.zeros((mpc.config.horizon, 2, 2))
-        )
+        params = provider.step_parameters(None, state[[0, 1, 3]], np.zeros((mpc.config.horizon, 6)))
         plan = mpc.solve(state, ref, params)
         plans.append(plan)
         state = simulate(mpc.config.vehicle(), state, plan.controls[:1], mpc.config.dt)[-1]
@@ -109,9 +107,9 @@ def test_arm_schedule_reaches_the_trajectory_and_the_stages(robot):
     seen = []
 
     class Recording(ZeroPotential):
-        def step_parameters(self, grid, pose, footprint_images):
-            seen.append(footprint_images.sum(axis=(1, 2)))
-            return super().step_parameters(grid, pose, footprint_images)
+        def step_parameters(self, grid, pose, arm):
+            seen.append(arm.copy())
+            return super().step_parameters(grid, pose, arm)
 
     run = run_closed_loop(
         grid,
@@ -125,11 +123,10 @@ def test_arm_schedule_reaches_the_trajectory_and_the_stages(robot):
     switch = np.flatnonzero(run.times >= 1.0 - 1e-9)[0]
     np.testing.assert_allclose(run.arm[:switch], preset("folded")[None].repeat(switch, 0))
     np.testing.assert_allclose(run.arm[switch], preset("side"))
-    # At t = 0 the horizon (3 s) already shows the side footprint from stage 10 on.
+    # At t = 0 the horizon (3 s) already shows the side arm from stage 10 on.
     first = seen[0]
-    assert (
-        first[0] < first[-1] and np.all(first[10:] == first[-1]) and np.all(first[:10] == first[0])
-    )
+    np.testing.assert_array_equal(first[:10], np.tile(preset("folded"), (10, 1)))
+    np.testing.assert_array_equal(first[10:], np.tile(preset("side"), (len(first) - 10, 1)))
 
 
 def test_plan_command_writes_a_run(tmp_path):

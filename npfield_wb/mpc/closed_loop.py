@@ -10,13 +10,13 @@ import numpy as np
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.mpc.clearance import whole_body_clearance
 from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
-from npfield_wb.mpc.metrics import angle_over_length, path_length, smoothness
+from npfield_wb.mpc.metrics import path_length, path_metrics
 from npfield_wb.mpc.providers import PotentialProvider
 from npfield_wb.mpc.reference import reference_states
 from npfield_wb.mpc.theta_star import theta_star
-from npfield_wb.potential.exact_labels import ExactLabeller
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,9 @@ class LoopConfig:
         goal_tolerance_m: the goal is reached within this distance.
         inflation_m: Theta* plans on the map inflated by this radius (None: half the base's
             width, the robot's inscribed circle).
+        path_margin_m: Theta* first tries the map inflated by this much more, so the
+            reference keeps off corners that the footprint would sweep while turning; where
+            that closes every path, it plans with the bare inflation.
         preview_arm: give each horizon stage the footprint of the arm pose it will have
             (False: the current one for the whole horizon, as the paper does).
     """
@@ -68,6 +71,7 @@ class LoopConfig:
     time_limit_s: float = 60.0
     goal_tolerance_m: float = 0.1
     inflation_m: float | None = None
+    path_margin_m: float = 0.15
     preview_arm: bool = True
 
 
@@ -93,9 +97,7 @@ class Run:
             "success": bool(self.success),
             "collision": bool(len(self.clearance_m) and self.clearance_m.min() < 0),
             "min_clearance_m": float(self.clearance_m.min()) if len(self.clearance_m) else None,
-            "path_length_m": path_length(xy),
-            "smoothness": smoothness(xy),
-            "aol": angle_over_length(xy),
+            **path_metrics(xy),
             "time_s": float(self.times[-1]) if len(self.times) else 0.0,
             "steps": len(self.times),
             "step_ms_median": float(np.median(self.step_ms)) if len(self.step_ms) else None,
@@ -116,10 +118,13 @@ def run_closed_loop(
     schedule: ArmSchedule,
     mpc_config: MPCConfig | None = None,
     loop: LoopConfig | None = None,
-    image_size: int = 50,
-    resolution: float = 0.10,
+    planned_schedule: ArmSchedule | None = None,
 ) -> Run:
     """Drive from `start (x, y, theta)` to `goal` following Theta* with the MPC.
+
+    The robot's arm follows `schedule`; the planner is told `planned_schedule` (default: the
+    same), so a run planned with one footprint and driven with another shows what the
+    footprint is worth.
 
     The simulated robot applies the first control of each plan. Every step, the provider
     computes its parameters from the window around the current pose (what lies outside the
@@ -131,27 +136,25 @@ def run_closed_loop(
     """
     mpc_config = mpc_config or MPCConfig()
     loop = loop or LoopConfig()
+    planned = planned_schedule or schedule
     start = np.asarray(start, dtype=float)
     goal = np.asarray(goal, dtype=float)
     inflation = loop.inflation_m
     if inflation is None:
         bbox = robot.chassis_bbox
         inflation = (bbox[3] - bbox[1]) / 2.0
-    path = theta_star(grid, start[:2], goal[:2], inflation)
+    path = None
+    if loop.path_margin_m > 0:
+        path = theta_star(grid, start[:2], goal[:2], inflation + loop.path_margin_m)
+    if path is None:
+        path = theta_star(grid, start[:2], goal[:2], inflation)
     if path is None:
         raise InputError("no global path between start and goal on the inflated map")
     mpc = MPC(provider, mpc_config)
+    provider.reset()
     dt, n = mpc_config.dt, mpc_config.horizon
     state = np.array([start[0], start[1], 0.0, start[2]])
     vehicle = mpc_config.vehicle()
-    images: dict[bytes, np.ndarray] = {}
-
-    def footprint_image(q):
-        key = np.asarray(q).tobytes()
-        if key not in images:
-            images[key] = robot.footprint(q).image(resolution, image_size)
-        return images[key]
-
     times, states, controls, arms = [], [], [], []
     step_ms, solve_ms, encode_ms = [], [], []
     failures = 0
@@ -164,8 +167,8 @@ def run_closed_loop(
             break
         started = time.perf_counter()
         stage_times = np.round(t + dt * np.arange(n), 9) if loop.preview_arm else np.full(n, t)
-        stage_images = np.stack([footprint_image(schedule.at(s)) for s in stage_times])
-        params = provider.step_parameters(grid, state[[0, 1, 3]], stage_images)
+        stage_arm = np.stack([planned.at(s) for s in stage_times])
+        params = provider.step_parameters(grid, state[[0, 1, 3]], stage_arm)
         reference = reference_states(path, state[:2], loop.speed, dt, n)
         plan = mpc.solve(state, reference, params)
         step_ms.append((time.perf_counter() - started) * 1e3)
@@ -195,16 +198,5 @@ def run_closed_loop(
         encode_ms=np.array(encode_ms),
         solver_failures=failures,
     )
-    run.clearance_m = whole_body_clearance(robot, grid, run.states, run.arm)
+    run.clearance_m = whole_body_clearance(robot, grid, run.states, run.arm).distance
     return run
-
-
-def whole_body_clearance(robot, grid, states: np.ndarray, arm: np.ndarray) -> np.ndarray:
-    """Exact whole-body signed distance at each step (the arm as it was at that step)."""
-    labeller = ExactLabeller(robot, grid)
-    out = np.empty(len(states))
-    poses = states[:, [0, 1, 3]]
-    for q in np.unique(arm, axis=0):
-        rows = np.flatnonzero(np.all(arm == q, axis=1))
-        out[rows] = labeller.distance(poses[rows], q).distance
-    return out

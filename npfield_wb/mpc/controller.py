@@ -1,10 +1,18 @@
-"""Nonlinear MPC: tracking cost plus obstacle potential, box constraints, warm starts."""
+"""Nonlinear MPC: tracking cost plus obstacle potential, box constraints, warm starts.
+
+The problem is solved by a Gauss-Newton SQP: the cost is a sum of squares (the weighted tracking
+errors and controls, and `sqrt(w J + eps)` for the potential of each stage), so its Hessian is
+approximated by `2 Jr' Jr`, which needs only first derivatives of the potential. The exact
+Hessian of a network is what made exact-Hessian SQP slow (and indefinite); Gauss-Newton is
+positive semi-definite by construction and cheap to evaluate.
+"""
 
 from __future__ import annotations
 
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -12,9 +20,11 @@ import numpy as np
 from npfield_wb.errors import InputError
 from npfield_wb.mpc.dynamics import Bicycle, DiffDrive, rk4_function, simulate
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
+from npfield_wb.potential.export import compile_function
+from npfield_wb.resources import cache_dir
 
 MODELS = ("diff_drive", "bicycle")
-_USABLE = ("solve_succeeded", "maximum_iterations_exceeded")
+_EPS = 1e-3  # keeps sqrt(w J + eps) differentiable where J = 0
 
 
 @dataclass(frozen=True)
@@ -34,8 +44,12 @@ class MPCConfig:
         omega_max: |omega| bound, rad/s (Husky: 2.0).
         a_max: |a| bound, m/s^2 (Husky: 3.0).
         delta_max: |delta| bound for the bicycle, rad.
-        max_iter: SQP iterations per control step.
-        budget_s: wall-clock budget of one solve; past it the plan is marked late.
+        max_iter: Gauss-Newton SQP iterations per control step (warm-started, 1-2 suffice).
+        step_tol: stop iterating once the largest step component is below this.
+        budget_s: wall-clock budget of one solve; past it the step falls back.
+        compile: generate C code for the problem's functions and compile it (once per problem,
+            cached on disk under `cache_dir`); about 10x faster per step.
+        cache_dir: folder for compiled code (None: `npfield_wb.resources.cache_dir()`).
     """
 
     horizon: int = 30
@@ -50,14 +64,19 @@ class MPCConfig:
     omega_max: float = 2.0
     a_max: float = 3.0
     delta_max: float = 0.6
-    max_iter: int = 3
+    max_iter: int = 2
+    step_tol: float = 1e-3
     budget_s: float = 0.1
+    compile: bool = False
+    cache_dir: str | None = None
 
     def __post_init__(self):
         if self.model not in MODELS:
             raise InputError(f"unknown vehicle model '{self.model}' (known: {', '.join(MODELS)})")
         if self.horizon <= 0 or self.dt <= 0:
             raise InputError("horizon and dt must be positive")
+        if self.max_iter < 1:
+            raise InputError("max_iter must be at least 1")
 
     def vehicle(self):
         return DiffDrive() if self.model == "diff_drive" else Bicycle(self.wheelbase)
@@ -76,10 +95,11 @@ class Plan:
     Attributes:
         states: `(N + 1, 4)` planned states.
         controls: `(N, 2)` planned controls.
-        success: whether the solver converged (or stopped at its iteration cap without error).
+        success: whether every QP of the step was solved and the result is finite.
         fallback: whether the plan is the shifted previous one (or a stop) after a failure.
         solve_s: seconds the solver took.
         cost: objective value.
+        iterations: SQP iterations taken.
     """
 
     states: np.ndarray
@@ -88,10 +108,11 @@ class Plan:
     fallback: bool
     solve_s: float
     cost: float
+    iterations: int = 0
 
 
 class MPC:
-    """Multiple-shooting NMPC solved by CasADi's SQP method (qrqp QPs), warm-started.
+    """Multiple-shooting NMPC solved by Gauss-Newton SQP (qrqp QPs), warm-started.
 
     Args:
         provider: the obstacle potential.
@@ -104,78 +125,110 @@ class MPC:
         c = self.config
         n = c.horizon
         step = rk4_function(c.vehicle(), c.dt)
-        potential = provider.function()
-
-        # Stage cost and dynamics as SX functions, mapped over the horizon in an MX graph.
-        x = ca.SX.sym("x", 4)
-        u = ca.SX.sym("u", 2)
-        xr = ca.SX.sym("xr", 4)
-        centre = ca.SX.sym("c", 2)
-        p = ca.SX.sym("p", provider.size)
-        err = x - xr
-        err[3] = ca.atan2(ca.sin(err[3]), ca.cos(err[3]))
-        q = ca.DM(c.state_weights)
-        r = ca.DM(c.control_weights)
-        pose = ca.vertcat(x[0] - centre[0], x[1] - centre[1], x[3])
-        stage = ca.sum1(q * err**2) + ca.sum1(r * u**2) + c.potential_weight * potential(pose, p)
-        stage_f = ca.Function("stage", [x, u, xr, centre, p], [stage])
-        terminal_f = ca.Function(
-            "terminal",
-            [x, xr, centre, p],
-            [c.terminal_factor * ca.sum1(q * err**2) + c.potential_weight * potential(pose, p)],
-        )
 
         X = ca.MX.sym("X", 4, n + 1)
         U = ca.MX.sym("U", 2, n)
         x0 = ca.MX.sym("x0", 4)
         XR = ca.MX.sym("XR", 4, n + 1)
-        C = ca.MX.sym("C", 2)
         P = ca.MX.sym("P", provider.size, n)
-        cost = ca.sum2(stage_f.map(n)(X[:, :n], U, XR[:, :n], ca.repmat(C, 1, n), P))
-        cost += terminal_f(X[:, n], XR[:, n], C, P[:, n - 1])
+        w = ca.vertcat(ca.vec(X), ca.vec(U))
+        p = ca.vertcat(x0, ca.vec(XR), ca.vec(P))
+
+        # Tracking residuals: sqrt-weighted state errors (heading wrapped) and controls.
+        err = X - XR
+        err = ca.vertcat(err[:3, :], ca.atan2(ca.sin(err[3, :]), ca.cos(err[3, :])))
+        q = np.sqrt(np.asarray(c.state_weights, dtype=float))[:, None]
+        weights = np.hstack([np.tile(q, (1, n)), q * np.sqrt(c.terminal_factor)])
+        r = np.sqrt(np.asarray(c.control_weights, dtype=float))[:, None]
+        tracking = ca.vertcat(ca.vec(ca.DM(weights) * err), ca.vec(ca.DM(np.tile(r, (1, n))) * U))
+
+        # Potential of states 1..N (state 0 is fixed), stage k's parameters for state k.
+        poses = ca.vertcat(X[0, 1:], X[1, 1:], X[3, 1:])
+        stage_params = ca.horzcat(P[:, 1:], P[:, n - 1])
+        value, gradient = provider.function().map(n)(poses, stage_params)
+        scaled = c.potential_weight * value
+        obstacle = ca.sqrt(scaled + _EPS)
+        # d obstacle / d pose, held fixed while the Jacobian is formed from the pose map alone.
+        slope = ca.MX.sym("slope", 3, n)
+        frozen = ca.Function(
+            "obstacle_jacobian", [slope], [ca.jacobian(ca.sum1(slope * poses).T, w)]
+        )
+        d_obstacle = frozen(c.potential_weight * gradient / (2 * ca.repmat(obstacle, 3, 1)))
+
+        residual = ca.vertcat(tracking, obstacle.T)
+        jac = ca.vertcat(ca.jacobian(tracking, w), d_obstacle)
+        cost = ca.sumsqr(tracking) + ca.sum2(scaled)
         dynamics = step.map(n)(X[:, :n], U) - X[:, 1:]
         g = ca.vertcat(X[:, 0] - x0, ca.vec(dynamics))
-        w = ca.vertcat(ca.vec(X), ca.vec(U))
-        params = ca.vertcat(x0, ca.vec(XR), C, ca.vec(P))
-        options = {
-            "qpsol": "qrqp",
-            "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
-            "convexify_strategy": "eigen-clip",
-            "max_iter": c.max_iter,
-            "max_iter_ls": 10,
-            "print_header": False,
-            "print_iteration": False,
-            "print_status": False,
-            "print_time": False,
-            "error_on_fail": False,
-        }
-        self.solver = ca.nlpsol(
-            "mpc", "sqpmethod", {"x": w, "f": cost, "g": g, "p": params}, options
+        hessian = 2 * ca.mtimes(jac.T, jac)
+        linearise = ca.Function(
+            "mpc_linearise",
+            [w, p],
+            [hessian, 2 * ca.mtimes(jac.T, residual), g, ca.jacobian(g, w)],
+            ["w", "p"],
+            ["H", "grad", "g", "A"],
+        )
+        merit = ca.Function("mpc_merit", [w, p], [cost, g], ["w", "p"], ["f", "g"])
+        if c.compile and provider.compilable:
+            folder = Path(c.cache_dir) if c.cache_dir else cache_dir()
+            linearise = compile_function(linearise, folder)
+            merit = compile_function(merit, folder)
+        self._linearise, self._merit = linearise, merit
+        self._qp = ca.conic(
+            "mpc_qp",
+            "qrqp",
+            {"h": hessian.sparsity(), "a": linearise.sparsity_out(3)},
+            {"print_iter": False, "print_header": False, "error_on_fail": False},
         )
         lo_u, hi_u = c.control_bounds
         state_lo = np.array([-np.inf, -np.inf, -c.v_max, -np.inf])
         state_hi = -state_lo
         self._lbw = np.concatenate([np.tile(state_lo, n + 1), np.tile(lo_u, n)])
         self._ubw = np.concatenate([np.tile(state_hi, n + 1), np.tile(hi_u, n)])
+        # The initial state is fixed by the equality constraint, whatever its speed.
+        self._lbw[:4], self._ubw[:4] = -np.inf, np.inf
         self._previous: Plan | None = None
-        self._lam_g = None
 
     def reset(self) -> None:
         self._previous = None
-        self._lam_g = None
 
-    def _initial_guess(
-        self, state: np.ndarray, reference: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def _initial_guess(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = self.config.horizon
         if self._previous is None:
-            states = np.tile(state, (n + 1, 1))
-            return states, np.zeros((n, 2))
+            return np.tile(state, (n + 1, 1)), np.zeros((n, 2))
         prev = self._previous
         states = np.vstack([prev.states[1:], prev.states[-1:]])
         controls = np.vstack([prev.controls[1:], prev.controls[-1:]])
         states[0] = state
         return states, controls
+
+    def _iterate(self, w: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, float, int, bool]:
+        """Gauss-Newton SQP from `w` with a backtracking line search on an L1 merit."""
+        c = self.config
+        f, g = (np.asarray(v).ravel() for v in self._merit(w, p))
+        mu = 10.0
+        iterations = 0
+        for _ in range(c.max_iter):
+            h, grad, g, a = self._linearise(w, p)
+            g = np.asarray(g).ravel()
+            sol = self._qp(h=h, g=grad, a=a, lba=-g, uba=-g, lbx=self._lbw - w, ubx=self._ubw - w)
+            if not self._qp.stats().get("success", False):
+                return w, float(f[0]), iterations, False
+            dw = np.asarray(sol["x"]).ravel()
+            mu = max(mu, 2.0 * float(np.max(np.abs(np.asarray(sol["lam_a"])))))
+            phi = float(f[0]) + mu * float(np.abs(g).sum())
+            alpha = 1.0
+            while True:
+                trial = w + alpha * dw
+                f_t, g_t = (np.asarray(v).ravel() for v in self._merit(trial, p))
+                if float(f_t[0]) + mu * float(np.abs(g_t).sum()) <= phi or alpha < 0.2:
+                    break
+                alpha *= 0.5
+            w, f = trial, f_t
+            iterations += 1
+            if alpha * float(np.max(np.abs(dw))) < c.step_tol:
+                break
+        return w, float(f[0]), iterations, True
 
     def solve(self, state, reference: np.ndarray, parameters: StepParameters) -> Plan:
         """Plan from `state (4,)` along `reference (N + 1, 4)`.
@@ -189,39 +242,27 @@ class MPC:
         reference = np.array(reference, dtype=float)
         if reference.shape != (n + 1, 4):
             raise InputError(f"reference must be ({n + 1}, 4), got {reference.shape}")
+        stage = np.asarray(parameters.stage, dtype=float)
+        if stage.shape != (n, self.provider.size):
+            raise InputError(
+                f"stage parameters must be ({n}, {self.provider.size}), got {stage.shape}"
+            )
         # Unwrap the reference heading around the current one, so the cost sees the short way.
         reference[:, 3] = state[3] + np.angle(np.exp(1j * (reference[:, 3] - state[3])))
-        guess_x, guess_u = self._initial_guess(state, reference)
+        guess_x, guess_u = self._initial_guess(state)
         w0 = np.concatenate([guess_x.ravel(), guess_u.ravel()])
-        p = np.concatenate(
-            [
-                state,
-                reference.ravel(),
-                parameters.center,
-                np.asarray(parameters.stage, dtype=float).ravel(),
-            ]
-        )
-        args = {"x0": w0, "p": p, "lbx": self._lbw, "ubx": self._ubw, "lbg": 0.0, "ubg": 0.0}
-        if self._lam_g is not None:
-            args["lam_g0"] = self._lam_g
+        p = np.concatenate([state, reference.ravel(), stage.ravel()])
         start = time.perf_counter()
         try:
-            result = self.solver(**args)
-            solution = np.asarray(result["x"]).ravel()
-            ok = bool(np.all(np.isfinite(solution)))
-            stats = self.solver.stats()
-            status = stats.get("return_status", "")
-            # An SQP step cut short at its iteration cap is a usable (real-time) iterate.
-            ok = ok and (stats.get("success", False) or status.lower() in _USABLE)
-            cost = float(result["f"])
+            solution, cost, iterations, ok = self._iterate(w0, p)
+            ok = ok and bool(np.all(np.isfinite(solution)))
         except RuntimeError:
-            ok, solution, cost = False, None, math.nan
+            ok, solution, cost, iterations = False, None, math.nan, 0
         elapsed = time.perf_counter() - start
         if ok and elapsed <= c.budget_s:
             states = solution[: 4 * (n + 1)].reshape(n + 1, 4)
             controls = solution[4 * (n + 1) :].reshape(n, 2)
-            self._lam_g = np.asarray(result["lam_g"]).ravel()
-            plan = Plan(states, controls, True, False, elapsed, cost)
+            plan = Plan(states, controls, True, False, elapsed, cost, iterations)
         else:
             plan = self._fallback(state, elapsed)
         self._previous = plan
@@ -229,7 +270,6 @@ class MPC:
 
     def _fallback(self, state: np.ndarray, elapsed: float) -> Plan:
         n = self.config.horizon
-        self._lam_g = None
         if self._previous is not None and not self._previous.fallback:
             prev = self._previous
             controls = np.vstack([prev.controls[1:], np.zeros((1, 2))])

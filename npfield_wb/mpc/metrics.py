@@ -47,3 +47,28 @@ def _distinct(points: np.ndarray, tol: float = 1e-9) -> np.ndarray:
         return p
     keep = np.r_[True, np.linalg.norm(np.diff(p, axis=0), axis=1) > tol]
     return p[keep]
+
+
+def resample(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Points every `spacing` metres of arc length along the polyline `(N, 2)`, ends kept.
+
+    Smoothness and AOL depend on how densely a path is sampled (and explode on the near-repeated
+    points of a robot standing still), so every path is compared at one spacing.
+    """
+    p = _distinct(points)
+    if len(p) < 2:
+        return p
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]
+    count = max(int(np.ceil(s[-1] / spacing)), 1)
+    at = np.linspace(0.0, s[-1], count + 1)
+    return np.column_stack([np.interp(at, s, p[:, 0]), np.interp(at, s, p[:, 1])])
+
+
+def path_metrics(points: np.ndarray, spacing: float = 0.1) -> dict[str, float]:
+    """`path_length_m` of the points, `smoothness` and `aol` of them resampled at `spacing`."""
+    even = resample(points, spacing)
+    return {
+        "path_length_m": path_length(points),
+        "smoothness": smoothness(even),
+        "aol": angle_over_length(even),
+    }

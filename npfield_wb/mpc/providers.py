@@ -1,8 +1,10 @@
 """Potential providers: what the MPC adds to its tracking cost, as CasADi expressions.
 
-A provider gives the obstacle potential `J(pose, p_k)` of a base pose in the local window's
-frame, with per-stage parameters `p_k` that are fixed during one optimisation (the scene bias
-of each stage's footprint, for NPField), and computes those parameters once per control step.
+A provider gives the obstacle potential `J(pose, p_k)` of a world base pose and its gradient,
+with per-stage parameters `p_k` that are fixed during one optimisation (for NPField, the window's
+centre and the scene bias of each stage's footprint), and computes those parameters once per
+control step. The MPC enters `J` as a Gauss-Newton term, so a provider gives first derivatives
+only: the solver never differentiates through the network or the spline.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.potential.export import npfunction_casadi
 from npfield_wb.potential.npfield import NPField
@@ -24,20 +27,25 @@ class StepParameters:
     """What one control step hands the solver.
 
     Attributes:
-        center: `(2,)` world metres, origin of the window frame the poses are expressed in.
-        stage: `(N, n)` per-stage parameters.
+        stage: `(N, n)` per-stage parameters, stage k for the state k steps ahead.
         encode_s: seconds spent computing them.
     """
 
-    center: np.ndarray
     stage: np.ndarray
     encode_s: float = 0.0
 
 
 class PotentialProvider(ABC):
-    """The obstacle potential the MPC sees."""
+    """The obstacle potential the MPC sees.
+
+    Attributes:
+        name: a label.
+        compilable: whether compiling the solver's functions pays (the MPC's `compile` setting
+            is ignored otherwise).
+    """
 
     name: str = "provider"
+    compilable: bool = True
 
     @property
     @abstractmethod
@@ -46,13 +54,16 @@ class PotentialProvider(ABC):
 
     @abstractmethod
     def function(self) -> ca.Function:
-        """`J = f(pose (3,), p (size,))`, pose in the window frame."""
+        """`(J, dJ) = f(pose (3,), p (size,))`: potential and its gradient `(3,)`, world pose."""
 
     @abstractmethod
     def step_parameters(
-        self, grid: OccupancyGrid, pose: np.ndarray, footprint_images: np.ndarray
+        self, grid: OccupancyGrid, pose: np.ndarray, arm: np.ndarray
     ) -> StepParameters:
-        """Parameters for a step from `pose` with the footprint image of each stage `(N, S, S)`."""
+        """Parameters for a step from world `pose (3,)`, the arm of each stage given `(N, 6)`."""
+
+    def reset(self) -> None:  # noqa: B027 - most providers keep nothing between steps
+        """Forget what earlier steps left behind (a new run starts)."""
 
 
 class ZeroPotential(PotentialProvider):
@@ -66,12 +77,33 @@ class ZeroPotential(PotentialProvider):
 
     def function(self) -> ca.Function:
         pose, p = ca.SX.sym("pose", 3), ca.SX.sym("p", 1)
-        return ca.Function("zero_potential", [pose, p], [0 * p[0]])
+        return ca.Function("zero_potential", [pose, p], [0 * p[0], ca.SX.zeros(3)])
 
-    def step_parameters(self, grid, pose, footprint_images) -> StepParameters:
-        return StepParameters(
-            np.asarray(pose[:2], dtype=float), np.zeros((len(footprint_images), 1))
-        )
+    def step_parameters(self, grid, pose, arm) -> StepParameters:
+        return StepParameters(np.zeros((len(arm), 1)))
+
+
+class FootprintImages:
+    """Footprint images of arm configurations, computed once each.
+
+    Args:
+        robot: the robot.
+        resolution: metres per pixel.
+        size: pixels per side.
+    """
+
+    def __init__(self, robot: WholeBodyRobot, resolution: float, size: int):
+        self.robot = robot
+        self.resolution = resolution
+        self.size = size
+        self._images: dict[bytes, np.ndarray] = {}
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        """`(size, size)` image of configuration `q (6,)`."""
+        key = np.asarray(q, dtype=float).tobytes()
+        if key not in self._images:
+            self._images[key] = self.robot.footprint(q).image(self.resolution, self.size)
+        return self._images[key]
 
 
 class NPFieldProvider(PotentialProvider):
@@ -81,20 +113,39 @@ class NPFieldProvider(PotentialProvider):
     are wells that trap the optimiser, so the solver sees a smooth `max(J, 0)`,
     `(J + sqrt(J^2 + floor^2)) / 2`.
 
+    The window stays where it is until the place it would go for the current pose has moved
+    more than `recenter_m` away: a window that shifts every step re-encodes the same obstacles
+    at a new offset, and the network's small shift-dependence then makes the field flicker
+    under the solver. The encoders still run every step (the arm may have changed).
+
     Args:
         npfield: the trained model.
+        robot: the robot whose footprints the encoder sees.
         floor: smoothing width of the clamp, potential units.
+        recenter_m: how far the wanted window centre may drift before the window follows.
     """
 
     name = "npfield"
 
-    def __init__(self, npfield: NPField, floor: float = 0.5):
+    def __init__(
+        self,
+        npfield: NPField,
+        robot: WholeBodyRobot,
+        floor: float = 0.5,
+        recenter_m: float = 0.5,
+    ):
         self.npfield = npfield
+        self.recenter_m = recenter_m
+        self._window = None
+        self.footprints = FootprintImages(robot, npfield.resolution, npfield.image_size)
         raw = npfunction_casadi(npfield.weights, npfield.scale)
-        pose, bias = ca.SX.sym("pose", 3), ca.SX.sym("bias", raw.size1_in(1))
-        j = raw(pose, bias)
+        pose = ca.SX.sym("pose", 3)
+        p = ca.SX.sym("p", 2 + raw.size1_in(1))
+        local = ca.vertcat(pose[0] - p[0], pose[1] - p[1], pose[2])
+        j = raw(local, p[2:])
+        clamped = 0.5 * (j + ca.sqrt(j**2 + floor**2))
         self._function = ca.Function(
-            "npfield_potential", [pose, bias], [0.5 * (j + ca.sqrt(j**2 + floor**2))]
+            "npfield_potential", [pose, p], [clamped, ca.gradient(clamped, pose)]
         )
 
     @property
@@ -104,14 +155,27 @@ class NPFieldProvider(PotentialProvider):
     def function(self) -> ca.Function:
         return self._function
 
-    def step_parameters(self, grid, pose, footprint_images) -> StepParameters:
+    def reset(self) -> None:
+        self._window = None
+
+    def step_parameters(self, grid, pose, arm) -> StepParameters:
         start = time.perf_counter()
-        window = self.npfield.window(grid, pose)
+        wanted = self.npfield.placement.center(grid, *pose, self.npfield.image_size)
+        if (
+            self._window is None
+            or self._window[0] is not grid
+            or (np.linalg.norm(wanted - self._window[1]) > self.recenter_m)
+        ):
+            window = grid.window(wanted, self.npfield.image_size, self.npfield.resolution)
+            self._window = (grid, wanted, window)
+        window = self._window[2]
         center = np.array(window.origin) + self.npfield.image_size * self.npfield.resolution / 2
-        images = np.asarray(footprint_images)
-        unique, index = np.unique(images.reshape(len(images), -1), axis=0, return_inverse=True)
-        side = images.shape[-1]
-        biases = self.npfield.encode(
-            np.repeat(window.blocked[None], len(unique), axis=0), unique.reshape(-1, side, side)
-        )
-        return StepParameters(center, biases[index.reshape(-1)], time.perf_counter() - start)
+        # Usually one arm configuration per horizon, two around a change: encode each once.
+        keys = [np.asarray(q, dtype=float).tobytes() for q in arm]
+        unique = list(dict.fromkeys(keys))
+        images = np.stack([self.footprints(np.frombuffer(k)) for k in unique])
+        windows = np.repeat(window.blocked[None], len(unique), axis=0)
+        biases = self.npfield.encode(windows, images)
+        index = [unique.index(k) for k in keys]
+        stage = np.hstack([np.tile(center, (len(arm), 1)), biases[index]])
+        return StepParameters(stage, time.perf_counter() - start)

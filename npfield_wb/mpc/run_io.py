@@ -65,3 +65,35 @@ def read_trajectory(folder: str | Path) -> dict[str, np.ndarray]:
     except ValueError:
         raise InputError(f"{path}: a value is not a number") from None
     return {name: data[:, header.index(name)] for name in header}
+
+
+def read_run_meta(folder: str | Path) -> dict:
+    """`run.json` of a run directory."""
+    path = Path(folder) / "run.json"
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(f"{folder}: no run.json (not a run directory)") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc.msg})") from None
+
+
+def read_run_map(folder: str | Path):
+    """The map a run was planned on, as its `run.json` names it (generated seed or file)."""
+    from npfield_wb.maps.load import load_map
+    from npfield_wb.mpc.scenarios import generated_scenario
+
+    ref = read_run_meta(folder).get("map", {})
+    if "generated" in ref:
+        return generated_scenario(int(ref["generated"])).grid
+    if "file" in ref:
+        return load_map(ref["file"], ref.get("resolution"))
+    raise InputError(f"{folder}/run.json names no map")
+
+
+def read_global_path(folder: str | Path) -> np.ndarray:
+    """`(K, 2)` metres, the run's Theta* path."""
+    path = Path(folder) / "global_path.csv"
+    if not path.exists():
+        return np.empty((0, 2))
+    return np.atleast_2d(np.loadtxt(path, delimiter=",", skiprows=1))

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import coal
 import numpy as np
 
+from npfield_wb.errors import InputError
 from npfield_wb.footprint.convex import convex_polygons_2d, is_axis_aligned_rectangle
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
@@ -96,12 +97,22 @@ class ExactLabeller:
         grid: the map, or prebuilt `ObstacleBoxes` to share between labellers.
         search_m: first search radius beyond the robot's reach, metres; widened when no
             obstacle lies that close.
+        pieces: indices into `robot.pieces` to measure (default all): the distance of a part
+            of the robot, such as one arm link.
     """
 
     def __init__(
-        self, robot: WholeBodyRobot, grid: OccupancyGrid | ObstacleBoxes, search_m: float = 1.0
+        self,
+        robot: WholeBodyRobot,
+        grid: OccupancyGrid | ObstacleBoxes,
+        search_m: float = 1.0,
+        pieces: np.ndarray | None = None,
     ):
         self.robot = robot
+        everything = np.arange(len(robot.pieces))
+        self._subset = everything if pieces is None else np.asarray(pieces, dtype=np.int64)
+        if len(self._subset) == 0:
+            raise InputError("the exact labeller needs at least one robot piece")
         self.obstacles = grid if isinstance(grid, ObstacleBoxes) else ObstacleBoxes(grid)
         self.search_m = float(search_m)
         self._request = coal.DistanceRequest()
@@ -122,6 +133,8 @@ class ExactLabeller:
         def covered(i: int) -> bool:
             # Inside another piece's rectangular shadow: never the closest to a vertical prism.
             for j in rectangles:
+                if j not in subset:
+                    continue
                 inside = np.all(boxes[i, :2] >= boxes[j, :2]) and np.all(
                     boxes[i, 2:] <= boxes[j, 2:]
                 )
@@ -130,7 +143,8 @@ class ExactLabeller:
                     return True
             return False
 
-        keep = [i for i in range(len(shadows)) if not covered(i)]
+        subset = set(self._subset.tolist())
+        keep = [i for i in self._subset.tolist() if not covered(i)]
         self._keep = np.array(keep)
         self._rot = rotations[self._keep]
         self._trans = translations[self._keep]

@@ -34,6 +34,10 @@ class ModelConfig:
         footprint_channels: channels of the footprint encoder's three stages.
         footprint_embedding: size of the footprint embedding (the paper's 9 told two footprints
             apart; ours must tell many).
+        footprint_squash: the footprint embedding's output layer: `layernorm`, or `tanh` as
+            the map's. Footprint images differ in a few cells out of thousands, and a tanh
+            there saturated to the same signs for every arm (a model trained so ignored the
+            arm); a layer norm keeps the differences and never saturates.
         pose_embedding: width of the pose embedding inside the NPFunction.
         first_hidden: width of the NPFunction's first (fused) layer.
         hidden: widths of the NPFunction's hidden layers after the first.
@@ -49,6 +53,7 @@ class ModelConfig:
     attention: bool = True
     footprint_channels: tuple[int, int, int] = (8, 16, 32)
     footprint_embedding: int = 32
+    footprint_squash: str = "layernorm"
     pose_embedding: int = 64
     first_hidden: int = 128
     hidden: tuple[int, ...] = (32,)
@@ -67,6 +72,8 @@ class ModelConfig:
     @classmethod
     def from_dict(cls, data: dict) -> ModelConfig:
         fields = {f.name for f in dataclasses.fields(cls)}
+        # Checkpoints from before the setting existed used a tanh.
+        data = {"footprint_squash": "tanh", **data}
         unknown = sorted(set(data) - fields)
         if unknown:
             raise InputError(f"unknown model setting '{unknown[0]}'")
@@ -114,7 +121,15 @@ class ImageEncoder(nn.Module):
     Input `(B, 1, S, S)` float (1 = occupied); output `(B, embedding)`.
     """
 
-    def __init__(self, image_size: int, channels, embedding: int, attention: bool, coords=False):
+    def __init__(
+        self,
+        image_size: int,
+        channels,
+        embedding: int,
+        attention: bool,
+        coords: bool = False,
+        squash: str = "tanh",
+    ):
         super().__init__()
         self.use_coords = coords
         if coords:
@@ -132,8 +147,12 @@ class ImageEncoder(nn.Module):
             self.attention = nn.TransformerEncoderLayer(
                 width, nhead=4, dim_feedforward=2 * width, dropout=0.0, batch_first=True
             )
+        if squash not in ("tanh", "layernorm"):
+            raise InputError(f"unknown embedding squash '{squash}' (tanh | layernorm)")
         self.project = nn.Sequential(
-            nn.Flatten(), nn.Linear(width * side * side, embedding), nn.Tanh()
+            nn.Flatten(),
+            nn.Linear(width * side * side, embedding),
+            nn.Tanh() if squash == "tanh" else nn.LayerNorm(embedding),
         )
 
     def forward(self, image):
@@ -228,7 +247,11 @@ class NPFieldModel(nn.Module):
             c.image_size, c.map_channels, c.map_embedding, c.attention, c.coord_channels
         )
         self.footprint_encoder = ImageEncoder(
-            c.image_size, c.footprint_channels, c.footprint_embedding, attention=False
+            c.image_size,
+            c.footprint_channels,
+            c.footprint_embedding,
+            attention=False,
+            squash=c.footprint_squash,
         )
         self.decoder = MapDecoder(c.image_size, c.map_embedding)
         self.npfunction = NPFunction(c)

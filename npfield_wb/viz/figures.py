@@ -180,3 +180,19 @@ def plot_run(
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title, fontsize=10)
     return _save(fig, path)
+
+
+def plot_clearance(report: dict, path: Path, title: str = "") -> Path:
+    """Clearance over time per robot part (a report from `clearance_report`)."""
+    fig, ax = plt.subplots(figsize=(8, 4), dpi=110)
+    t = np.asarray(report["t"])
+    for name, values in report["parts"].items():
+        label = name.removeprefix("ur5_").removesuffix("_link")
+        ax.plot(t, values, lw=2.0 if name == "base" else 1.2, label=label)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("exact clearance (m)")
+    ax.set_ylim(min(-0.05, min(report["min_m"].values()) - 0.05), None)
+    ax.legend(loc="upper right", fontsize=7, ncol=3)
+    ax.set_title(title or f"closest: {report['closest_part']} at t = {report['closest_t']:.1f} s")
+    return _save(fig, path)

@@ -1,0 +1,211 @@
+"""Closed-loop MPC benchmark: step timings and outcomes on generated scenarios, both providers.
+
+Every (scenario, provider, arm) run is appended to `runs.jsonl` in the output folder as soon
+as it ends, so an interrupted study resumes where it stopped and loses nothing.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from npfield_wb.errors import InputError
+from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset
+from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.mpc.closed_loop import ArmSchedule, LoopConfig, run_closed_loop
+from npfield_wb.mpc.controller import MPCConfig
+from npfield_wb.mpc.provider_factory import make_provider
+from npfield_wb.mpc.scenarios import generated_scenario
+from npfield_wb.potential.npfield import NPField
+
+RUNS_FILE = "runs.jsonl"
+
+
+@dataclass(frozen=True)
+class MPCStudyConfig:
+    """What the study runs.
+
+    Attributes:
+        scenarios: generated scenarios, seeds `first_seed, first_seed + 1, ...`.
+        first_seed: seed of the first scenario.
+        arms: arm presets, each run with the footprint it has.
+        providers: potentials compared (`npfield`, `grid`).
+        mismatch: also drive each scenario outstretched while each provider is told the arm
+            is folded.
+        time_limit_s: simulated seconds per run.
+        speed: reference speed, m/s.
+        compile: compile the NPField solver (cached on disk).
+    """
+
+    scenarios: int = 20
+    first_seed: int = 0
+    arms: tuple[str, ...] = ("folded", "outstretched", "side")
+    providers: tuple[str, ...] = ("npfield", "grid")
+    mismatch: bool = True
+    time_limit_s: float = 40.0
+    speed: float = 0.6
+    compile: bool = True
+
+    def __post_init__(self):
+        if self.scenarios <= 0:
+            raise InputError("the study needs at least one scenario")
+        for arm in self.arms:
+            if arm not in ARM_PRESETS:
+                raise InputError(f"unknown arm pose '{arm}' (known: {', '.join(ARM_PRESETS)})")
+        for name in self.providers:
+            if name not in ("npfield", "grid"):
+                raise InputError(f"the study compares npfield and grid, not '{name}'")
+
+    def jobs(self) -> list[tuple[int, str, str, str]]:
+        """`(seed, provider, arm driven, arm planned)` of every run."""
+        out = []
+        for k in range(self.scenarios):
+            seed = self.first_seed + k
+            for provider in self.providers:
+                out += [(seed, provider, arm, arm) for arm in self.arms]
+                if self.mismatch:
+                    out.append((seed, provider, "outstretched", "folded"))
+        return out
+
+
+def _key(job) -> str:
+    return "/".join(map(str, job))
+
+
+def read_runs(folder: Path) -> dict[str, dict]:
+    """The runs already written to `folder/runs.jsonl`, by job key (a torn last line is
+    dropped: it is run again)."""
+    path = Path(folder) / RUNS_FILE
+    runs = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            runs[record["key"]] = record
+    return runs
+
+
+def run_study(
+    config: MPCStudyConfig,
+    folder: Path,
+    model: str | Path | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> dict:
+    """Run every job not yet in `folder`, then summarise all of them (see `summarise`)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    done = read_runs(folder)
+    robot = WholeBodyRobot()
+    npfield = NPField(model) if "npfield" in config.providers else None
+    mpc_config = MPCConfig(compile=config.compile)
+    loop = LoopConfig(speed=config.speed, time_limit_s=config.time_limit_s)
+    jobs = config.jobs()
+    if progress:
+        progress(sum(_key(j) in done for j in jobs))
+    scenarios = {}
+    with open(folder / RUNS_FILE, "a") as sink:
+        for job in jobs:
+            key = _key(job)
+            if key in done:
+                continue
+            seed, name, arm, planned_arm = job
+            if seed not in scenarios:
+                scenarios = {seed: generated_scenario(seed)}
+            scenario = scenarios[seed]
+            driven = ArmSchedule.constant(preset(arm))
+            planned = ArmSchedule.constant(preset(planned_arm))
+            provider = make_provider(name, robot, scenario.grid, planned.configurations, npfield)
+            run = run_closed_loop(
+                scenario.grid,
+                robot,
+                provider,
+                scenario.start,
+                scenario.goal,
+                driven,
+                mpc_config,
+                loop,
+                planned_schedule=planned,
+            )
+            record = {
+                "key": key,
+                "seed": seed,
+                "provider": name,
+                "arm": arm,
+                "planned_arm": planned_arm,
+                "build_s": getattr(provider, "build_s", 0.0),
+                **run.metrics(),
+                "step_ms": np.round(run.step_ms, 4).tolist(),
+                "solve_ms": np.round(run.solve_ms, 4).tolist(),
+                "encode_ms": np.round(run.encode_ms, 4).tolist(),
+            }
+            sink.write(json.dumps(record) + "\n")
+            sink.flush()
+            done[key] = record
+            if progress:
+                progress(1)
+    wanted = {_key(j) for j in jobs}
+    summary = summarise([r for k, r in done.items() if k in wanted])
+    summary["config"] = asdict(config)
+    return summary
+
+
+def _timings(records: list[dict]) -> dict:
+    out = {}
+    for name in ("step_ms", "solve_ms", "encode_ms"):
+        values = np.concatenate([r[name] for r in records]) if records else np.empty(0)
+        out[f"{name}_median"] = float(np.median(values)) if len(values) else None
+        if name == "step_ms":
+            out["step_ms_p95"] = float(np.percentile(values, 95)) if len(values) else None
+    return out
+
+
+def _outcomes(records: list[dict]) -> dict:
+    solved = [r for r in records if r["success"] and not r["collision"]]
+    return {
+        "runs": len(records),
+        "success_rate": sum(r["success"] for r in records) / len(records) if records else None,
+        "collisions": sum(r["collision"] for r in records),
+        "solver_failures": sum(r["solver_failures"] for r in records),
+        "min_clearance_m": min(r["min_clearance_m"] for r in records) if records else None,
+        "time_s_mean": float(np.mean([r["time_s"] for r in solved])) if solved else None,
+        "path_length_m_mean": (
+            float(np.mean([r["path_length_m"] for r in solved])) if solved else None
+        ),
+        "smoothness_mean": float(np.mean([r["smoothness"] for r in solved])) if solved else None,
+    }
+
+
+def summarise(records: list[dict]) -> dict:
+    """Per provider: step timings over all steps, outcomes per arm and for the mismatch runs.
+
+    The top-level timing keys are NPField's (the grid provider's are under `grid`).
+    """
+    result: dict = {"providers": {}}
+    for name in sorted({r["provider"] for r in records}):
+        mine = [r for r in records if r["provider"] == name]
+        matched = [r for r in mine if r["arm"] == r["planned_arm"]]
+        mismatched = [r for r in mine if r["arm"] != r["planned_arm"]]
+        entry = {**_timings(matched), **_outcomes(matched)}
+        entry["arms"] = {
+            arm: _outcomes([r for r in matched if r["arm"] == arm])
+            for arm in sorted({r["arm"] for r in matched})
+        }
+        if mismatched:
+            entry["planned_folded_driven_outstretched"] = _outcomes(mismatched)
+        entry["build_s_median"] = float(np.median([r["build_s"] for r in mine]))
+        result["providers"][name] = entry
+    if "npfield" in result["providers"]:
+        for key in ("step_ms_median", "step_ms_p95", "solve_ms_median", "encode_ms_median"):
+            result[key] = result["providers"]["npfield"][key]
+    if "grid" in result["providers"]:
+        result["grid"] = {
+            k: result["providers"]["grid"][k]
+            for k in ("step_ms_median", "step_ms_p95", "solve_ms_median", "encode_ms_median")
+        }
+    return result

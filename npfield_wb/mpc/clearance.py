@@ -1,0 +1,78 @@
+"""Exact clearance of a run: the whole body, and each part of the robot, at every step."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.potential.exact_labels import ExactLabeller, ExactResult, ObstacleBoxes
+
+BASE_PART = "base"
+
+
+def _per_arm(labeller: ExactLabeller, states: np.ndarray, arm: np.ndarray) -> ExactResult:
+    # One labeller call per distinct arm configuration (it prepares the posed pieces once).
+    n = len(states)
+    out = ExactResult(np.empty(n), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
+    poses = np.asarray(states)[:, [0, 1, 3]]
+    for q in np.unique(arm, axis=0):
+        rows = np.flatnonzero(np.all(arm == q, axis=1))
+        part = labeller.distance(poses[rows], q)
+        for name in ("distance", "gradient", "robot_point", "obstacle_point"):
+            getattr(out, name)[rows] = getattr(part, name)
+    return out
+
+
+def whole_body_clearance(
+    robot: WholeBodyRobot, grid: OccupancyGrid, states: np.ndarray, arm: np.ndarray
+) -> ExactResult:
+    """Exact whole-body signed distance and its witness points at each step.
+
+    Args:
+        states: `(T, 4)` `x, y, v, theta`.
+        arm: `(T, 6)` the arm configuration at each step.
+    """
+    return _per_arm(ExactLabeller(robot, grid), states, np.asarray(arm))
+
+
+def robot_parts(robot: WholeBodyRobot) -> dict[str, np.ndarray]:
+    """Piece indices of each part: `base` (everything not on the arm) and each arm link."""
+    parts = {BASE_PART: [i for i, p in enumerate(robot.pieces) if not p.is_arm]}
+    for i, piece in enumerate(robot.pieces):
+        if piece.is_arm:
+            parts.setdefault(piece.link, []).append(i)
+    return {name: np.array(indices) for name, indices in parts.items()}
+
+
+def clearance_by_part(
+    robot: WholeBodyRobot, grid: OccupancyGrid, states: np.ndarray, arm: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Exact signed distance `(T,)` metres of each robot part (see `robot_parts`) per step."""
+    boxes = ObstacleBoxes(grid)
+    arm = np.asarray(arm)
+    return {
+        name: _per_arm(ExactLabeller(robot, boxes, pieces=indices), states, arm).distance
+        for name, indices in robot_parts(robot).items()
+    }
+
+
+def clearance_report(
+    robot: WholeBodyRobot, grid: OccupancyGrid, trajectory: dict[str, np.ndarray]
+) -> dict:
+    """Per-part clearance of a run read with `read_trajectory`: `t`, `parts` (name -> list,
+    metres per step), `min_m` and `closest_part` (the part that came closest, and when)."""
+    states = np.column_stack(
+        [trajectory["x"], trajectory["y"], trajectory["v"], trajectory["theta"]]
+    )
+    arm = np.column_stack([trajectory[f"q{k}"] for k in range(1, 7)])
+    parts = clearance_by_part(robot, grid, states, arm)
+    minima = {name: float(d.min()) for name, d in parts.items()}
+    closest = min(minima, key=minima.get)
+    return {
+        "t": trajectory["t"].tolist(),
+        "parts": {name: d.tolist() for name, d in parts.items()},
+        "min_m": minima,
+        "closest_part": closest,
+        "closest_t": float(trajectory["t"][int(np.argmin(parts[closest]))]),
+    }

@@ -1,0 +1,141 @@
+"""The exact grid potential as an MPC provider: a pose table per arm pose, smoothed by B-splines.
+
+The non-neural baseline: the footprint-max grid potential (the paper's labels) is tabulated over
+(x, y, theta) for each arm configuration the run will use, once, and the solver evaluates a cubic
+tensor-product B-spline whose coefficients are the table's values. With the values as control
+points the spline never overshoots them (each value is a convex combination of nearby table
+entries), so it adds no wells or bumps; it smooths the field over about a cell and a heading
+step. Its gradient is the derivative spline, built from differences of the coefficients.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from npfield_wb.errors import InputError
+from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.mpc.providers import PotentialProvider, StepParameters
+from npfield_wb.potential.config import PotentialConfig
+from npfield_wb.potential.pose_table import PoseTable, pose_table
+
+_PAD = 3  # cells beyond the map's edge, so the spline is valid up to it
+
+
+@dataclass(frozen=True)
+class GridProviderConfig:
+    """Settings of the grid provider.
+
+    Attributes:
+        headings: table headings over the full turn (48: 7.5 degrees, which moves an
+            outstretched arm's tip by about 0.16 m).
+        potential: potential settings (None: the paper's, `s` = the map's resolution).
+    """
+
+    headings: int = 48
+    potential: PotentialConfig | None = None
+
+
+def _uniform_knots(first: float, step: float, count: int) -> list[float]:
+    # Cubic basis function i is centred on node i: knots run from two steps before the first.
+    return list(first + step * (np.arange(count + 4) - 2.0))
+
+
+def table_spline(table: PoseTable) -> ca.Function:
+    """`(J, dJ) = f(pose (3,))`: the cubic B-spline of a pose table and its gradient.
+
+    Headings wrap: the table is extended periodically by three headings on each side.
+    """
+    res, step = table.resolution, 2 * np.pi / len(table.headings)
+    coeffs = np.concatenate([table.potential[-3:], table.potential, table.potential[:3]])
+    a, h, w = coeffs.shape
+    kx = _uniform_knots(table.x0, res, w)
+    ky = _uniform_knots(table.y0, res, h)
+    kt = _uniform_knots(table.headings[0] - 3 * step, step, a)
+    pose = ca.MX.sym("pose", 3)
+    point = ca.vertcat(pose[0], pose[1], ca.atan2(ca.sin(pose[2]), ca.cos(pose[2])))
+
+    def spline(c, knots, degree):
+        # Coefficients run x fastest, then y, then heading (column-major over (x, y, theta)).
+        return ca.bspline(point, ca.DM(np.ascontiguousarray(c).ravel()), knots, degree, 1, {})
+
+    value = spline(coeffs, [kx, ky, kt], [3, 3, 3])
+    # The derivative of a uniform cubic spline: differences over the step, degree 2, inner knots.
+    grad = ca.vertcat(
+        spline(np.diff(coeffs, axis=2) / res, [kx[1:-1], ky, kt], [2, 3, 3]),
+        spline(np.diff(coeffs, axis=1) / res, [kx, ky[1:-1], kt], [3, 2, 3]),
+        spline(np.diff(coeffs, axis=0) / step, [kx, ky, kt[1:-1]], [3, 3, 2]),
+    )
+    return ca.Function("pose_table_spline", [pose], [value, grad], ["pose"], ["J", "dJ"])
+
+
+class GridPotentialProvider(PotentialProvider):
+    """Exact grid potential for a known set of arm configurations on one map.
+
+    The tables are built at construction (about 0.2 s per configuration on a 14 m map); the
+    per-stage parameter is a one-hot choice of configuration, so an arm schedule known ahead is
+    previewed over the horizon as with NPField.
+
+    Args:
+        robot: the robot.
+        grid: the map.
+        configurations: `(K, 6)` arm configurations the run may use.
+        config: provider settings.
+    """
+
+    name = "grid"
+    # The coefficients (millions, new for every map and arm) would become C constants: compiling
+    # would take longer than the run, while the VM evaluates a spline natively in microseconds.
+    compilable = False
+
+    def __init__(
+        self,
+        robot: WholeBodyRobot,
+        grid: OccupancyGrid,
+        configurations: np.ndarray,
+        config: GridProviderConfig | None = None,
+    ):
+        self.config = config or GridProviderConfig()
+        start = time.perf_counter()
+        qs = np.unique(np.atleast_2d(np.asarray(configurations, dtype=float)), axis=0)
+        self.grid = grid
+        self.configurations = qs
+        self.tables = [
+            pose_table(
+                grid, robot.footprint(q), self.config.headings, self.config.potential, pad=_PAD
+            )
+            for q in qs
+        ]
+        splines = [table_spline(t) for t in self.tables]
+        pose = ca.MX.sym("pose", 3)
+        choice = ca.MX.sym("choice", len(qs))
+        value, grad = 0, 0
+        for k, spline in enumerate(splines):
+            v, g = spline(pose)
+            value, grad = value + choice[k] * v, grad + choice[k] * g
+        self._function = ca.Function("grid_potential", [pose, choice], [value, grad])
+        self.build_s = time.perf_counter() - start
+
+    @property
+    def size(self) -> int:
+        return len(self.configurations)
+
+    def function(self) -> ca.Function:
+        return self._function
+
+    def step_parameters(self, grid, pose, arm) -> StepParameters:
+        if grid is not self.grid:
+            raise InputError("the grid provider was built for another map")
+        arm = np.atleast_2d(np.asarray(arm, dtype=float))
+        match = np.all(arm[:, None, :] == self.configurations[None], axis=2)
+        missing = ~match.any(axis=1)
+        if missing.any():
+            raise InputError(
+                f"arm configuration {arm[np.argmax(missing)].tolist()} is not among the "
+                f"{self.size} the grid provider was built for"
+            )
+        return StepParameters(match.astype(float))

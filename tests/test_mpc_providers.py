@@ -1,0 +1,138 @@
+"""Potential providers: the pose table, its spline, the grid and NPField providers in the MPC."""
+
+import numpy as np
+import pytest
+
+from npfield_wb import InputError
+from npfield_wb.footprint import preset
+from npfield_wb.maps import OccupancyGrid
+from npfield_wb.maps.generate import generate_map
+from npfield_wb.mpc.closed_loop import ArmSchedule, LoopConfig, run_closed_loop
+from npfield_wb.mpc.controller import MPC, MPCConfig
+from npfield_wb.mpc.dynamics import simulate
+from npfield_wb.mpc.grid_provider import GridPotentialProvider, table_spline
+from npfield_wb.mpc.providers import NPFieldProvider
+from npfield_wb.mpc.reference import reference_states
+from npfield_wb.potential.exact_labels import ExactLabeller
+from npfield_wb.potential.grid_labels import GridLabeller
+from npfield_wb.potential.npfield import NPField
+from npfield_wb.potential.pose_table import pose_table
+
+
+@pytest.fixture(scope="module")
+def small_map():
+    return generate_map(11).window((7.0, 7.0), 60, 0.1)
+
+
+def test_pose_table_equals_the_grid_labels_at_cell_centres(robot, small_map):
+    footprint = robot.footprint(preset("outstretched"))
+    table = pose_table(small_map, footprint, headings=24, pad=2)
+    assert table.potential.shape == (24, 64, 64)
+    rng = np.random.default_rng(0)
+    k, i, j = (rng.integers(n, size=800) for n in table.potential.shape)
+    poses = np.column_stack(
+        [table.x0 + j * table.resolution, table.y0 + i * table.resolution, table.headings[k]]
+    )
+    distance, potential = GridLabeller(small_map).label(footprint, poses)
+    np.testing.assert_allclose(table.distance[k, i, j], distance, atol=1e-12)
+    np.testing.assert_allclose(table.potential[k, i, j], potential, atol=1e-9)
+    # Some of those poses collide and some are free: the comparison is not vacuous.
+    assert (distance < 0).any() and (distance > 0.3).any()
+
+
+def test_table_spline_gradient_periodicity_and_no_overshoot(robot, small_map):
+    table = pose_table(small_map, robot.footprint(preset("side")), headings=24, pad=3)
+    spline = table_spline(table)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        offset = np.r_[rng.uniform(0.5, 5.5, 2), rng.uniform(-3.0, 3.0)]
+        pose = np.array([table.x0, table.y0, 0.0]) + offset
+        value, gradient = (np.asarray(v).ravel() for v in spline(pose))
+        numeric = [
+            (float(spline(pose + 1e-6 * e)[0]) - float(spline(pose - 1e-6 * e)[0])) / 2e-6
+            for e in np.eye(3)
+        ]
+        np.testing.assert_allclose(gradient, numeric, rtol=1e-5, atol=1e-6)
+        wrapped = float(spline(pose + np.array([0.0, 0.0, 2 * np.pi]))[0])
+        assert wrapped == pytest.approx(value[0], abs=1e-9)
+        assert table.potential.min() - 1e-9 <= value[0] <= table.potential.max() + 1e-9
+
+
+def test_grid_provider_one_hot_and_unknown_arm(robot, small_map):
+    qs = [preset("folded"), preset("outstretched")]
+    provider = GridPotentialProvider(robot, small_map, qs)
+    arm = np.array([qs[1]] * 3 + [qs[0]] * 2)
+    stage = provider.step_parameters(small_map, np.zeros(3), arm).stage
+    assert stage.shape == (5, 2) and np.all(stage.sum(axis=1) == 1)
+    # Rows of the one-hot follow the provider's own order of configurations.
+    for q, row in zip(arm, stage, strict=True):
+        assert np.all(provider.configurations[np.argmax(row)] == q)
+    with pytest.raises(InputError, match="not among"):
+        provider.step_parameters(small_map, np.zeros(3), [preset("side")])
+
+
+def test_npfield_provider_matches_the_model_and_tells_arms_apart(robot):
+    npfield = NPField()
+    provider = NPFieldProvider(npfield, robot)
+    grid = generate_map(12)
+    pose = np.array([7.0, 7.0, 0.3])
+    arm = np.array([preset("folded")] * 2 + [preset("outstretched")] * 2)
+    stage = provider.step_parameters(grid, pose, arm).stage
+    # The same window for every stage; a different scene bias once the arm differs.
+    assert np.all(stage[:, :2] == stage[0, :2])
+    assert np.array_equal(stage[0], stage[1])
+    assert np.abs(stage[1, 2:] - stage[2, 2:]).max() > 1e-3
+    local = pose - np.r_[stage[0, :2], 0.0]
+    value, gradient = npfield.potential_local(local[None], stage[2, 2:][None])
+    j, dj = (np.asarray(v).ravel() for v in provider.function()(pose, stage[2]))
+    clamp = 0.5 * (value[0] + np.sqrt(value[0] ** 2 + 0.25))
+    assert j[0] == pytest.approx(clamp, rel=1e-9)
+    np.testing.assert_allclose(
+        dj, gradient[0] * 0.5 * (1 + value[0] / np.sqrt(value[0] ** 2 + 0.25)), rtol=1e-6
+    )
+
+
+def test_a_start_inside_an_obstacle_still_leaves_it(robot):
+    # A wall above y = 1.2 m; the base's left side (half-width 0.34 m) starts 0.14 m inside.
+    blocked = np.zeros((40, 80), dtype=bool)
+    blocked[12:, 20:60] = True
+    grid = OccupancyGrid(blocked, 0.1)
+    q = preset("folded")
+    provider = GridPotentialProvider(robot, grid, [q])
+    mpc = MPC(provider, MPCConfig())
+    exact = ExactLabeller(robot, grid)
+    state = np.array([2.5, 1.0, 0.0, 0.0])
+    path = np.array([[2.5, 0.6], [7.5, 0.6]])
+    assert exact.distance(state[None, [0, 1, 3]], q).distance[0] < -0.05
+    for _ in range(40):
+        reference = reference_states(path, state[:2], 0.3, 0.1, 30)
+        plan = mpc.solve(state, reference, provider.step_parameters(grid, None, [q] * 30))
+        assert plan.success and np.all(np.isfinite(plan.controls))
+        state = simulate(mpc.config.vehicle(), state, plan.controls[:1], 0.1)[-1]
+    assert exact.distance(state[None, [0, 1, 3]], q).distance[0] > 0.05
+
+
+def test_an_arm_change_midway_is_planned_without_collision(robot):
+    # A corridor from y = 0.5 to 2.2 m. After 3 s the arm reaches out to the left, 0.86 m from
+    # the base's centre line: the base must then keep below y = 1.34 m.
+    blocked = np.zeros((30, 120), dtype=bool)
+    blocked[[0, -1], :] = blocked[:, [0, -1]] = True
+    blocked[:5, :] = blocked[22:, :] = True
+    grid = OccupancyGrid(blocked, 0.1)
+    schedule = ArmSchedule(np.array([0.0, 3.0]), np.array([preset("folded"), preset("side")]))
+    provider = GridPotentialProvider(robot, grid, schedule.configurations)
+    runs = {}
+    for name, planned in (("aware", schedule), ("folded", ArmSchedule.constant(preset("folded")))):
+        runs[name] = run_closed_loop(
+            grid,
+            robot,
+            provider,
+            (1.2, 1.5, 0.0),
+            (10.5, 1.1, 0.0),
+            schedule,
+            loop=LoopConfig(time_limit_s=40, path_margin_m=0.0),
+            planned_schedule=planned,
+        ).metrics()
+    assert runs["aware"]["success"] and not runs["aware"]["collision"], runs["aware"]
+    # Planned as if the arm stayed folded, the same run hits the wall.
+    assert runs["folded"]["collision"], runs["folded"]
