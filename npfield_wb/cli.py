@@ -627,6 +627,25 @@ def _add_bench(sub) -> None:
     mpc.add_argument("--out", type=Path, default=Path("out/bench_mpc"), help="run folder")
     mpc.add_argument("--json", action="store_true", help="print one JSON object")
     mpc.set_defaults(run=_run_bench_mpc)
+    plan = bench.add_parser(
+        "planning", help="Theta* + MPC (NPField, grid) against OMPL's sampling planners"
+    )
+    plan.add_argument("--scenarios", type=int, default=20, help="generated problems (20)")
+    plan.add_argument("--first-seed", type=int, default=0)
+    plan.add_argument(
+        "--maps",
+        type=Path,
+        help="folder of real maps to crop problems from (default: ../shared/maps if present)",
+    )
+    plan.add_argument("--crops-per-map", type=int, default=2)
+    plan.add_argument("--sampling-time", type=float, default=2.0, help="s for RRT*, Informed")
+    plan.add_argument("--ablation", choices=("integral", "w2_1"), help="a grid-MPC variant")
+    plan.add_argument("--quick", action="store_true", help="a few problems, for CI (< 2 min)")
+    plan.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")
+    plan.add_argument("--no-compile", action="store_true", help="NPField solver in the VM")
+    plan.add_argument("--out", type=Path, default=Path("out/bench_planning"), help="run folder")
+    plan.add_argument("--json", action="store_true", help="print one JSON object")
+    plan.set_defaults(run=_run_bench_planning)
     scene = bench.add_parser("scene", help="Meshcat scene build time for a large map")
     scene.add_argument("--size", type=float, default=50.0, help="map side, metres (50)")
     scene.add_argument("--out", type=Path, help="also write the JSON to this file")
@@ -717,6 +736,59 @@ def _run_bench_mpc(args) -> None:
             f"{name}: success {entry['success_rate']:.2f}, collisions {entry['collisions']}, "
             f"step median {entry['step_ms_median']:.1f} ms, p95 {entry['step_ms_p95']:.1f} ms"
         )
+    _emit(result, args.json, "\n".join(lines))
+
+
+def _real_maps(folder: Path | None) -> tuple[str, ...]:
+    if folder is None:
+        # The workspace's real maps sit beside the checkout; a user's machine has none.
+        default = Path("..") / "shared" / "maps"
+        folder = default if default.is_dir() else None
+    if folder is None:
+        return ()
+    if not folder.is_dir():
+        raise NPFieldError(f"{folder}: no such maps folder")
+    files = sorted(folder.rglob("*.map")) + sorted(folder.rglob("*.yaml"))
+    return tuple(str(f) for f in files)
+
+
+def _run_bench_planning(args) -> None:
+    from tqdm import tqdm
+
+    from npfield_wb.bench.planning import PlanningBenchConfig, run_benchmark
+
+    if args.quick:
+        config = PlanningBenchConfig(
+            scenarios=2,
+            first_seed=args.first_seed,
+            arm_cases=("folded", "schedule"),
+            sampling_time_s=0.5,
+            time_limit_s=30.0,
+            ablation=args.ablation,
+        )
+    else:
+        config = PlanningBenchConfig(
+            scenarios=args.scenarios,
+            first_seed=args.first_seed,
+            maps=_real_maps(args.maps),
+            crops_per_map=args.crops_per_map,
+            sampling_time_s=args.sampling_time,
+            ablation=args.ablation,
+        )
+    with tqdm(desc="planning runs", file=sys.stderr, disable=None) as bar:
+
+        def progress(done: int, total: int | None = None) -> None:
+            if total is not None:
+                bar.total = total
+            bar.update(done)
+
+        result = run_benchmark(config, args.out, args.model, progress, not args.no_compile)
+    _write_result(result, args.out / "summary.json")
+    lines = [
+        f"{name}: success {e['success_rate']:.2f}, collisions {e['collisions']}"
+        for name, e in result["planners"].items()
+    ]
+    lines.append(f"table: {result['files']['table']}")
     _emit(result, args.json, "\n".join(lines))
 
 

@@ -13,6 +13,7 @@ from npfield_wb.mpc.dynamics import simulate
 from npfield_wb.mpc.grid_provider import GridPotentialProvider, table_spline
 from npfield_wb.mpc.providers import NPFieldProvider
 from npfield_wb.mpc.reference import reference_states
+from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.exact_labels import ExactLabeller
 from npfield_wb.potential.grid_labels import GridLabeller
 from npfield_wb.potential.npfield import NPField
@@ -24,16 +25,25 @@ def small_map():
     return generate_map(11).window((7.0, 7.0), 60, 0.1)
 
 
-def test_pose_table_equals_the_grid_labels_at_cell_centres(robot, small_map):
+@pytest.mark.parametrize("aggregation", ["max", "integral"])
+def test_pose_table_equals_the_grid_labels_at_cell_centres(robot, small_map, aggregation):
     footprint = robot.footprint(preset("outstretched"))
-    table = pose_table(small_map, footprint, headings=24, pad=2)
+    config = PotentialConfig(aggregation=aggregation)
+    table = pose_table(small_map, footprint, headings=24, config=config, pad=2)
     assert table.potential.shape == (24, 64, 64)
     rng = np.random.default_rng(0)
-    k, i, j = (rng.integers(n, size=800) for n in table.potential.shape)
+    # Footprints inside the map (the labeller folds everything beyond the edge into one ring).
+    reach = int(np.ceil(footprint.radius_m / 0.1)) + 3
+    k = rng.integers(24, size=800)
+    if aggregation == "integral":
+        # At axis-aligned headings sample points sit exactly on cell borders, where rounding
+        # decides which cell counts; the sum (unlike the minimum) sees that.
+        k = k[k % 6 != 0]
+    i, j = (rng.integers(reach, 64 - reach, size=len(k)) for _ in range(2))
     poses = np.column_stack(
         [table.x0 + j * table.resolution, table.y0 + i * table.resolution, table.headings[k]]
     )
-    distance, potential = GridLabeller(small_map).label(footprint, poses)
+    distance, potential = GridLabeller(small_map, config).label(footprint, poses)
     np.testing.assert_allclose(table.distance[k, i, j], distance, atol=1e-12)
     np.testing.assert_allclose(table.potential[k, i, j], potential, atol=1e-9)
     # Some of those poses collide and some are free: the comparison is not vacuous.

@@ -1,18 +1,18 @@
 """Closed-loop MPC benchmark: step timings and outcomes on generated scenarios, both providers.
 
-Every (scenario, provider, arm) run is appended to `runs.jsonl` in the output folder as soon
-as it ends, so an interrupted study resumes where it stopped and loses nothing.
+Every (scenario, provider, arm) run is appended to the output folder's records as soon as it
+ends (`bench.records`), so an interrupted study resumes where it stopped and loses nothing.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from npfield_wb.bench.records import append_record, read_records
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset
 from npfield_wb.footprint.robot import WholeBodyRobot
@@ -21,8 +21,6 @@ from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.provider_factory import make_provider
 from npfield_wb.mpc.scenarios import generated_scenario
 from npfield_wb.potential.npfield import NPField
-
-RUNS_FILE = "runs.jsonl"
 
 
 @dataclass(frozen=True)
@@ -76,21 +74,6 @@ def _key(job) -> str:
     return "/".join(map(str, job))
 
 
-def read_runs(folder: Path) -> dict[str, dict]:
-    """The runs already written to `folder/runs.jsonl`, by job key (a torn last line is
-    dropped: it is run again)."""
-    path = Path(folder) / RUNS_FILE
-    runs = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                record = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            runs[record["key"]] = record
-    return runs
-
-
 def run_study(
     config: MPCStudyConfig,
     folder: Path,
@@ -100,7 +83,7 @@ def run_study(
     """Run every job not yet in `folder`, then summarise all of them (see `summarise`)."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    done = read_runs(folder)
+    done = read_records(folder)
     robot = WholeBodyRobot()
     npfield = NPField(model) if "npfield" in config.providers else None
     mpc_config = MPCConfig(compile=config.compile)
@@ -109,46 +92,44 @@ def run_study(
     if progress:
         progress(sum(_key(j) in done for j in jobs))
     scenarios = {}
-    with open(folder / RUNS_FILE, "a") as sink:
-        for job in jobs:
-            key = _key(job)
-            if key in done:
-                continue
-            seed, name, arm, planned_arm = job
-            if seed not in scenarios:
-                scenarios = {seed: generated_scenario(seed)}
-            scenario = scenarios[seed]
-            driven = ArmSchedule.constant(preset(arm))
-            planned = ArmSchedule.constant(preset(planned_arm))
-            provider = make_provider(name, robot, scenario.grid, planned.configurations, npfield)
-            run = run_closed_loop(
-                scenario.grid,
-                robot,
-                provider,
-                scenario.start,
-                scenario.goal,
-                driven,
-                mpc_config,
-                loop,
-                planned_schedule=planned,
-            )
-            record = {
-                "key": key,
-                "seed": seed,
-                "provider": name,
-                "arm": arm,
-                "planned_arm": planned_arm,
-                "build_s": getattr(provider, "build_s", 0.0),
-                **run.metrics(),
-                "step_ms": np.round(run.step_ms, 4).tolist(),
-                "solve_ms": np.round(run.solve_ms, 4).tolist(),
-                "encode_ms": np.round(run.encode_ms, 4).tolist(),
-            }
-            sink.write(json.dumps(record) + "\n")
-            sink.flush()
-            done[key] = record
-            if progress:
-                progress(1)
+    for job in jobs:
+        key = _key(job)
+        if key in done:
+            continue
+        seed, name, arm, planned_arm = job
+        if seed not in scenarios:
+            scenarios = {seed: generated_scenario(seed)}
+        scenario = scenarios[seed]
+        driven = ArmSchedule.constant(preset(arm))
+        planned = ArmSchedule.constant(preset(planned_arm))
+        provider = make_provider(name, robot, scenario.grid, planned.configurations, npfield)
+        run = run_closed_loop(
+            scenario.grid,
+            robot,
+            provider,
+            scenario.start,
+            scenario.goal,
+            driven,
+            mpc_config,
+            loop,
+            planned_schedule=planned,
+        )
+        record = {
+            "key": key,
+            "seed": seed,
+            "provider": name,
+            "arm": arm,
+            "planned_arm": planned_arm,
+            "build_s": getattr(provider, "build_s", 0.0),
+            **run.metrics(),
+            "step_ms": np.round(run.step_ms, 4).tolist(),
+            "solve_ms": np.round(run.solve_ms, 4).tolist(),
+            "encode_ms": np.round(run.encode_ms, 4).tolist(),
+        }
+        append_record(folder, record)
+        done[key] = record
+        if progress:
+            progress(1)
     wanted = {_key(j) for j in jobs}
     summary = summarise([r for k, r in done.items() if k in wanted])
     summary["config"] = asdict(config)

@@ -65,6 +65,13 @@ class LoopConfig:
             that closes every path, it plans with the bare inflation.
         preview_arm: give each horizon stage the footprint of the arm pose it will have
             (False: the current one for the whole horizon, as the paper does).
+        time_factor: the run may take this many times the reference's own travel time along
+            the global path, when that exceeds `time_limit_s`.
+        goal_relax_m: within this distance of the goal a stage's potential weight falls
+            linearly, down to `goal_relax_min` at the goal. The potential's tail still pushes
+            about 0.5 m away from walls; unrelaxed, a goal near one can not be reached to
+            `goal_tolerance_m`, while J_o's steep rise close to contact is kept.
+        goal_relax_min: the potential weight's factor at the goal.
     """
 
     speed: float = 0.6
@@ -73,6 +80,9 @@ class LoopConfig:
     inflation_m: float | None = None
     path_margin_m: float = 0.15
     preview_arm: bool = True
+    time_factor: float = 3.0
+    goal_relax_m: float = 1.0
+    goal_relax_min: float = 0.25
 
 
 @dataclass
@@ -161,7 +171,8 @@ def run_closed_loop(
     success = False
     step = 0
     t = 0.0
-    while t <= loop.time_limit_s:
+    time_limit = max(loop.time_limit_s, loop.time_factor * path_length(path) / loop.speed)
+    while t <= time_limit:
         if np.linalg.norm(state[:2] - goal[:2]) <= loop.goal_tolerance_m:
             success = True
             break
@@ -170,7 +181,9 @@ def run_closed_loop(
         stage_arm = np.stack([planned.at(s) for s in stage_times])
         params = provider.step_parameters(grid, state[[0, 1, 3]], stage_arm)
         reference = reference_states(path, state[:2], loop.speed, dt, n)
-        plan = mpc.solve(state, reference, params)
+        to_goal = np.linalg.norm(reference[1:, :2] - goal[:2], axis=1)
+        relax = np.clip(to_goal / max(loop.goal_relax_m, 1e-9), loop.goal_relax_min, 1.0)
+        plan = mpc.solve(state, reference, params, relax)
         step_ms.append((time.perf_counter() - started) * 1e3)
         solve_ms.append(plan.solve_s * 1e3)
         encode_ms.append(params.encode_s * 1e3)

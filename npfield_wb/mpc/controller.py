@@ -131,8 +131,10 @@ class MPC:
         x0 = ca.MX.sym("x0", 4)
         XR = ca.MX.sym("XR", 4, n + 1)
         P = ca.MX.sym("P", provider.size, n)
+        # Per-stage factor on the potential weight (1 unless the caller relaxes it).
+        S = ca.MX.sym("S", 1, n)
         w = ca.vertcat(ca.vec(X), ca.vec(U))
-        p = ca.vertcat(x0, ca.vec(XR), ca.vec(P))
+        p = ca.vertcat(x0, ca.vec(XR), ca.vec(P), ca.vec(S))
 
         # Tracking residuals: sqrt-weighted state errors (heading wrapped) and controls.
         err = X - XR
@@ -146,14 +148,15 @@ class MPC:
         poses = ca.vertcat(X[0, 1:], X[1, 1:], X[3, 1:])
         stage_params = ca.horzcat(P[:, 1:], P[:, n - 1])
         value, gradient = provider.function().map(n)(poses, stage_params)
-        scaled = c.potential_weight * value
+        weight = c.potential_weight * S
+        scaled = weight * value
         obstacle = ca.sqrt(scaled + _EPS)
         # d obstacle / d pose, held fixed while the Jacobian is formed from the pose map alone.
         slope = ca.MX.sym("slope", 3, n)
         frozen = ca.Function(
             "obstacle_jacobian", [slope], [ca.jacobian(ca.sum1(slope * poses).T, w)]
         )
-        d_obstacle = frozen(c.potential_weight * gradient / (2 * ca.repmat(obstacle, 3, 1)))
+        d_obstacle = frozen(ca.repmat(weight / (2 * obstacle), 3, 1) * gradient)
 
         residual = ca.vertcat(tracking, obstacle.T)
         jac = ca.vertcat(ca.jacobian(tracking, w), d_obstacle)
@@ -202,7 +205,20 @@ class MPC:
         states[0] = state
         return states, controls
 
-    def _iterate(self, w: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, float, int, bool]:
+    def _bounds(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # The control applied now must keep the speed in bounds whatever the later stages do:
+        # a cut-short SQP can leave the plan's dynamics slightly inconsistent.
+        c = self.config
+        lbw, ubw = self._lbw.copy(), self._ubw.copy()
+        k = 4 * (c.horizon + 1)
+        lo = max(-c.a_max, (-c.v_max - state[2]) / c.dt)
+        hi = min(c.a_max, (c.v_max - state[2]) / c.dt)
+        lbw[k], ubw[k] = min(lo, hi), max(min(lo, hi), hi)
+        return lbw, ubw
+
+    def _iterate(
+        self, w: np.ndarray, p: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
+    ) -> tuple[np.ndarray, float, int, bool]:
         """Gauss-Newton SQP from `w` with a backtracking line search on an L1 merit."""
         c = self.config
         f, g = (np.asarray(v).ravel() for v in self._merit(w, p))
@@ -211,7 +227,7 @@ class MPC:
         for _ in range(c.max_iter):
             h, grad, g, a = self._linearise(w, p)
             g = np.asarray(g).ravel()
-            sol = self._qp(h=h, g=grad, a=a, lba=-g, uba=-g, lbx=self._lbw - w, ubx=self._ubw - w)
+            sol = self._qp(h=h, g=grad, a=a, lba=-g, uba=-g, lbx=lbw - w, ubx=ubw - w)
             if not self._qp.stats().get("success", False):
                 return w, float(f[0]), iterations, False
             dw = np.asarray(sol["x"]).ravel()
@@ -230,8 +246,16 @@ class MPC:
                 break
         return w, float(f[0]), iterations, True
 
-    def solve(self, state, reference: np.ndarray, parameters: StepParameters) -> Plan:
+    def solve(
+        self,
+        state,
+        reference: np.ndarray,
+        parameters: StepParameters,
+        potential_scale: np.ndarray | None = None,
+    ) -> Plan:
         """Plan from `state (4,)` along `reference (N + 1, 4)`.
+
+        `potential_scale (N,)` multiplies the potential weight of states 1..N (default 1).
 
         On a solver failure, a non-finite result or a blown budget the plan is the previous one
         shifted by a stage (or a stop when there is none), flagged `fallback`; never NaN.
@@ -251,10 +275,15 @@ class MPC:
         reference[:, 3] = state[3] + np.angle(np.exp(1j * (reference[:, 3] - state[3])))
         guess_x, guess_u = self._initial_guess(state)
         w0 = np.concatenate([guess_x.ravel(), guess_u.ravel()])
-        p = np.concatenate([state, reference.ravel(), stage.ravel()])
+        scale = np.ones(n) if potential_scale is None else np.asarray(potential_scale, float)
+        if scale.shape != (n,) or not np.all(np.isfinite(scale)) or np.any(scale < 0):
+            raise InputError(f"potential_scale must be {n} finite values >= 0")
+        p = np.concatenate([state, reference.ravel(), stage.ravel(), scale])
         start = time.perf_counter()
         try:
-            solution, cost, iterations, ok = self._iterate(w0, p)
+            lbw, ubw = self._bounds(state)
+            w0 = np.clip(w0, lbw, ubw)
+            solution, cost, iterations, ok = self._iterate(w0, p, lbw, ubw)
             ok = ok and bool(np.all(np.isfinite(solution)))
         except RuntimeError:
             ok, solution, cost, iterations = False, None, math.nan, 0

@@ -2,10 +2,12 @@
 
 The non-neural baseline: the footprint-max grid potential (the paper's labels) is tabulated over
 (x, y, theta) for each arm configuration the run will use, once, and the solver evaluates a cubic
-tensor-product B-spline whose coefficients are the table's values. With the values as control
-points the spline never overshoots them (each value is a convex combination of nearby table
-entries), so it adds no wells or bumps; it smooths the field over about a cell and a heading
-step. Its gradient is the derivative spline, built from differences of the coefficients.
+tensor-product B-spline whose control points are the table's values. The spline is a convex
+combination of nearby control points, so it never overshoots them (no wells or bumps); it
+smooths the field over about a cell and a heading step. (Raising each control point to the
+largest of its neighbours would keep thin peaks whole, but inflated the field so much that twice
+as many generated scenarios stalled, for the same collisions.) Its gradient is the derivative
+spline, built from differences of the control points.
 """
 
 from __future__ import annotations

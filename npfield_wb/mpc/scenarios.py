@@ -36,18 +36,34 @@ def generated_scenario(
     min_distance_m: float = 6.0,
     inflation_m: float = 0.35,
 ) -> Scenario:
-    """A seeded map (corridors for even seeds, city for odd) with a start and goal far apart.
+    """A seeded map (corridors for even seeds, city for odd) with a start and goal far apart
+    (see `scenario_on_map`)."""
+    kind = MAP_KINDS[(seed + 1) % 2]
+    grid = generate_map(seed, MapGeneratorConfig(kind=kind, size_m=(size_m, size_m)))
+    return scenario_on_map(grid, seed, clearance_m, min_distance_m, inflation_m)
+
+
+def scenario_on_map(
+    grid: OccupancyGrid,
+    seed: int,
+    clearance_m: float = 0.7,
+    min_distance_m: float = 6.0,
+    inflation_m: float = 0.35,
+    name: str | None = None,
+) -> Scenario:
+    """A start and goal on `grid`, drawn with `seed`.
 
     Start and goal lie at least `clearance_m` from obstacles and `min_distance_m` apart, with
     a Theta* path between them on the map inflated by `inflation_m`; the start heading points
-    along the path.
+    along the path, the goal heading along its last segment.
+
+    Raises:
+        NPFieldError: no such pair in 200 draws.
     """
-    kind = MAP_KINDS[(seed + 1) % 2]
-    grid = generate_map(seed, MapGeneratorConfig(kind=kind, size_m=(size_m, size_m)))
     sdf = signed_distance_field(grid)
     cells = np.argwhere(sdf >= clearance_m)
     if len(cells) < 2:
-        raise NPFieldError(f"generated map {grid.name} has no room for a start and a goal")
+        raise NPFieldError(f"map {grid.name} has no room for a start and a goal")
     rng = np.random.default_rng([seed, 7])
     for _ in range(200):
         a, b = cells[rng.integers(len(cells), size=2)]
@@ -59,5 +75,5 @@ def generated_scenario(
             continue
         heading = np.arctan2(*(path[1] - path[0])[::-1])
         final = np.arctan2(*(path[-1] - path[-2])[::-1])
-        return Scenario(grid, np.r_[start, heading], np.r_[goal, final], f"{grid.name}")
+        return Scenario(grid, np.r_[start, heading], np.r_[goal, final], name or grid.name)
     raise NPFieldError(f"no connected start and goal found on {grid.name}")

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import minimum_filter
+from scipy.ndimage import correlate, minimum_filter
 
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.footprint import Footprint
@@ -27,7 +27,8 @@ class PoseTable:
 
     Attributes:
         distance: `(A, H, W) float64` metres, minimum SDF under the footprint.
-        potential: `(A, H, W) float64` potential units, J_o of `distance`.
+        potential: `(A, H, W) float64` potential units: J_o of `distance` (or, for the
+            integral aggregation, the sum over the covered cells).
         x0, y0: world metres of the centre of cell `[0, 0]`.
         resolution: metres per cell.
         headings: `(A,)` radians, `-pi + 2 pi k / A`.
@@ -71,8 +72,9 @@ def pose_table(
         grid: the map.
         footprint: the robot's footprint (base frame).
         headings: headings over the full turn.
-        config: potential settings (only the `max` aggregation; `s` defaults to the map's
-            resolution).
+        config: potential settings (`s` defaults to the map's resolution); with the `integral`
+            aggregation the potential is the sum of J_o over the covered cells times the cell
+            area, as `GridLabeller` gives it.
         pad: cells added beyond each edge of the map (so a spline over the table stays valid
             up to the edge).
         outside_is_obstacle: whether cells beyond the map's edge count as obstacles.
@@ -81,8 +83,6 @@ def pose_table(
         The table, `(headings, H + 2 pad, W + 2 pad)`.
     """
     config = config or PotentialConfig(resolution=grid.resolution)
-    if config.aggregation != "max":
-        raise InputError("the pose table takes the maximum over the footprint only")
     if headings < 4:
         raise InputError("the pose table needs at least 4 headings")
     res = grid.resolution
@@ -92,12 +92,18 @@ def pose_table(
     sdf = np.pad(signed_distance_field(grid), border, constant_values=outside)
     angles = -np.pi + 2.0 * np.pi * np.arange(headings) / headings
     distance = np.empty((headings, grid.height + 2 * pad, grid.width + 2 * pad))
+    integral = np.empty_like(distance) if config.aggregation == "integral" else None
+    cell_potential = config.potential(sdf) if integral is not None else None
     crop = slice(reach, -reach)
     for k, theta in enumerate(angles):
         offsets = footprint_offsets(footprint, theta, res)
         mask = np.zeros((2 * reach + 1, 2 * reach + 1), dtype=bool)
         mask[offsets[:, 0] + reach, offsets[:, 1] + reach] = True
         distance[k] = minimum_filter(sdf, footprint=mask, mode="nearest")[crop, crop]
+        if integral is not None:
+            total = correlate(cell_potential, mask.astype(float), mode="nearest")
+            integral[k] = total[crop, crop] * res**2
     x0 = grid.origin[0] + (0.5 - pad) * res
     y0 = grid.origin[1] + (0.5 - pad) * res
-    return PoseTable(distance, config.potential(distance), x0, y0, res, angles)
+    potential = config.potential(distance) if integral is None else integral
+    return PoseTable(distance, potential, x0, y0, res, angles)

@@ -196,3 +196,31 @@ def plot_clearance(report: dict, path: Path, title: str = "") -> Path:
     ax.legend(loc="upper right", fontsize=7, ncol=3)
     ax.set_title(title or f"closest: {report['closest_part']} at t = {report['closest_t']:.1f} s")
     return _save(fig, path)
+
+
+def plot_planner_paths(grid, paths: dict, start, goal, path: Path, title: str = "") -> Path:
+    """The paths `(N, 2)` of several planners (by name) on one map."""
+    x0, y0, x1, y1 = grid.extent
+    fig, ax = plt.subplots(figsize=(6, 6), dpi=110)
+    ax.imshow(grid.blocked, origin="lower", extent=(x0, x1, y0, y1), cmap="Greys", vmin=0, vmax=1.3)
+    for name, points in paths.items():
+        points = np.asarray(points)
+        if len(points):
+            ax.plot(points[:, 0], points[:, 1], lw=1.4, label=name)
+    ax.plot(*np.asarray(start)[:2], "go", ms=6)
+    ax.plot(*np.asarray(goal)[:2], "r*", ms=10)
+    ax.set_aspect("equal")
+    ax.legend(loc="upper right", fontsize=7)
+    ax.set_title(title, fontsize=9)
+    return _save(fig, path)
+
+
+def plot_safety_distribution(safety: dict, path: Path) -> Path:
+    """Box plot of the safety distance (metres) each planner kept, one value per problem."""
+    fig, ax = plt.subplots(figsize=(8, 4), dpi=110)
+    names = [n for n, v in safety.items() if len(v)]
+    ax.boxplot([safety[n] for n in names], tick_labels=names, showfliers=True)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_ylabel("safety distance (m)")
+    ax.tick_params(axis="x", labelrotation=30, labelsize=8)
+    return _save(fig, path)

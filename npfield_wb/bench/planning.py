@@ -1,0 +1,437 @@
+"""Planning benchmark: Theta* + MPC (NPField, exact grid) against OMPL's sampling planners.
+
+Every planner meets the same problems (generated maps with narrow passages, and crops of real
+maps when given) and the same robot: each problem is run for the folded, outstretched and side
+arm and for one arm schedule. The sampling planners search SE(2) with the exact whole-body
+signed distance (Coal, from the labels code) as their validity check; a schedule is checked
+with every configuration it contains, since a geometric path has no time. Success, collisions
+and safety distance come from that same exact distance along each result, densely resampled.
+
+OMPL's Python package has no SBL: its bidirectional tree planner LBKPIECE1 stands in, under its
+own name. RRT followed by OMPL's `PathSimplifier` (shortcutting and smoothing) stands in for
+RRT+GRIPS.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from npfield_wb.bench.records import append_record, read_records
+from npfield_wb.errors import InputError, NPFieldError
+from npfield_wb.footprint.arm_poses import preset
+from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.maps.load import load_map
+from npfield_wb.mpc.closed_loop import ArmSchedule, LoopConfig, run_closed_loop
+from npfield_wb.mpc.controller import MPCConfig
+from npfield_wb.mpc.grid_provider import GridPotentialProvider, GridProviderConfig
+from npfield_wb.mpc.metrics import path_metrics, resample
+from npfield_wb.mpc.provider_factory import make_provider
+from npfield_wb.mpc.scenarios import Scenario, generated_scenario, scenario_on_map
+from npfield_wb.potential.config import PotentialConfig
+from npfield_wb.potential.exact_labels import ExactLabeller, ObstacleBoxes
+from npfield_wb.potential.npfield import NPField
+
+MPC_PLANNERS = ("npfield_mpc", "grid_mpc")
+SAMPLING_PLANNERS = ("rrt", "rrtstar", "informed_rrtstar", "lbkpiece1", "rrt_simplified")
+PLANNERS = MPC_PLANNERS + SAMPLING_PLANNERS
+ARM_CASES = ("folded", "outstretched", "side", "schedule")
+ABLATIONS = ("integral", "w2_1")
+_OPTIMISING = ("rrtstar", "informed_rrtstar")
+
+
+@dataclass(frozen=True)
+class PlanningBenchConfig:
+    """What the benchmark runs.
+
+    Attributes:
+        scenarios: generated problems (seeds `first_seed, ...`).
+        first_seed: seed of the first generated problem.
+        maps: real map files to crop problems from (MovingAI `.map`, map_server `.yaml`).
+        crops_per_map: problems cropped from each real map.
+        arm_cases: `folded`, `outstretched`, `side`, `schedule` (folded, then side from 4 s).
+        planners: names from `PLANNERS`.
+        sampling_time_s: time the optimising planners (RRT*, Informed RRT*) get; the others
+            stop at their first solution or at this limit.
+        time_limit_s: simulated seconds of an MPC run.
+        speed: MPC reference speed, m/s.
+        ablation: None, or a grid-MPC variant run beside the rest: `integral` (potential
+            summed over the footprint) or `w2_1` (w2 = 1). The paper's third, 10 cm against
+            2 cm, is not offered: a 2 cm table is 25 times larger (about 0.75 GB per arm pose on
+            a 14 m map) and a 2 cm NPField needs a model trained at 256 x 256.
+    """
+
+    scenarios: int = 20
+    first_seed: int = 0
+    maps: tuple[str, ...] = ()
+    crops_per_map: int = 2
+    arm_cases: tuple[str, ...] = ARM_CASES
+    planners: tuple[str, ...] = PLANNERS
+    sampling_time_s: float = 2.0
+    time_limit_s: float = 40.0
+    speed: float = 0.6
+    ablation: str | None = None
+
+    def __post_init__(self):
+        for name in self.planners:
+            if name not in PLANNERS:
+                raise InputError(f"unknown planner '{name}' (known: {', '.join(PLANNERS)})")
+        for case in self.arm_cases:
+            if case not in ARM_CASES:
+                raise InputError(f"unknown arm case '{case}' (known: {', '.join(ARM_CASES)})")
+        if self.ablation is not None and self.ablation not in ABLATIONS:
+            raise InputError(f"unknown ablation '{self.ablation}' (known: {', '.join(ABLATIONS)})")
+        if self.scenarios < 0 or self.sampling_time_s <= 0:
+            raise InputError("scenarios must be >= 0 and sampling_time_s positive")
+
+    @property
+    def all_planners(self) -> tuple[str, ...]:
+        extra = (f"grid_mpc_{self.ablation}",) if self.ablation else ()
+        return self.planners + extra
+
+
+def arm_schedule(case: str) -> ArmSchedule:
+    """The arm of an arm case."""
+    if case == "schedule":
+        return ArmSchedule(np.array([0.0, 4.0]), np.array([preset("folded"), preset("side")]))
+    return ArmSchedule.constant(preset(case))
+
+
+def benchmark_problems(config: PlanningBenchConfig) -> list[Scenario]:
+    """Generated problems, then crops of the real maps (14 m windows at 0.1 m)."""
+    problems = [generated_scenario(config.first_seed + k) for k in range(config.scenarios)]
+    for path in config.maps:
+        full = load_map(path)
+        rng = np.random.default_rng(abs(hash(Path(path).name)) % 2**32)
+        made, tries = 0, 0
+        while made < config.crops_per_map and tries < 50:
+            tries += 1
+            x0, y0, x1, y1 = full.extent
+            centre = rng.uniform([x0 + 7, y0 + 7], [max(x1 - 7, x0 + 7), max(y1 - 7, y0 + 7)])
+            crop = full.window(centre, 140, 0.10)
+            crop = OccupancyGrid(crop.blocked, 0.10, crop.origin, name=f"{Path(path).stem}")
+            try:
+                problems.append(scenario_on_map(crop, made, name=f"{Path(path).stem}#{made}"))
+            except NPFieldError:
+                continue
+            made += 1
+    return problems
+
+
+class ExactChecker:
+    """Whole-body validity of base poses for a set of arm configurations (exact, Coal)."""
+
+    def __init__(self, robot: WholeBodyRobot, grid: OccupancyGrid, configurations: np.ndarray):
+        boxes = ObstacleBoxes(grid)
+        self.labellers = [ExactLabeller(robot, boxes) for _ in configurations]
+        self.configurations = np.atleast_2d(configurations)
+        self.calls = 0
+
+    def distance(self, poses: np.ndarray) -> np.ndarray:
+        """`(N,)` the smallest signed distance over the configurations, metres."""
+        poses = np.atleast_2d(poses)
+        self.calls += len(poses)
+        return np.min(
+            [
+                lab.distance(poses, q).distance
+                for lab, q in zip(self.labellers, self.configurations, strict=True)
+            ],
+            axis=0,
+        )
+
+
+def densify(poses: np.ndarray, step_m: float = 0.05, step_rad: float = 0.05) -> np.ndarray:
+    """Poses `(N, 3)` with intermediate ones so no step exceeds `step_m` or `step_rad`."""
+    out = [poses[0]]
+    for a, b in itertools.pairwise(poses):
+        turn = float(np.angle(np.exp(1j * (b[2] - a[2]))))
+        n = max(1, int(np.ceil(max(np.linalg.norm(b[:2] - a[:2]) / step_m, abs(turn) / step_rad))))
+        t = np.arange(1, n + 1)[:, None] / n
+        xy = a[:2] + t * (b[:2] - a[:2])
+        out.extend(np.column_stack([xy, a[2] + t[:, 0] * turn]))
+    return np.array(out)
+
+
+def _ompl_planner(name: str, si):
+    from ompl import geometric as og
+
+    return {
+        "rrt": og.RRT,
+        "rrt_simplified": og.RRT,
+        "rrtstar": og.RRTstar,
+        "informed_rrtstar": og.InformedRRTstar,
+        "lbkpiece1": og.LBKPIECE1,
+    }[name](si)
+
+
+def run_sampling(
+    name: str,
+    problem: Scenario,
+    checker: ExactChecker,
+    time_s: float,
+    seed: int,
+) -> dict:
+    """One OMPL planner on one problem; poses are checked with the exact distance."""
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    ou.setLogLevel(ou.LOG_NONE)
+    ou.RNG.setSeed(seed + 1)
+    space = ob.SE2StateSpace()
+    bounds = ob.RealVectorBounds(2)
+    x0, y0, x1, y1 = problem.grid.extent
+    bounds.setLow(0, x0)
+    bounds.setHigh(0, x1)
+    bounds.setLow(1, y0)
+    bounds.setHigh(1, y1)
+    space.setBounds(bounds)
+    setup = og.SimpleSetup(space)
+    setup.setStateValidityChecker(
+        lambda s: bool(checker.distance(np.array([s.getX(), s.getY(), s.getYaw()]))[0] > 0)
+    )
+    start, goal = space.allocState(), space.allocState()
+    for state, pose in ((start, problem.start), (goal, problem.goal)):
+        state.setX(float(pose[0]))
+        state.setY(float(pose[1]))
+        state.setYaw(float(pose[2]))
+    setup.setStartAndGoalStates(start, goal, 0.1)
+    si = setup.getSpaceInformation()
+    si.setStateValidityCheckingResolution(0.05 / space.getMaximumExtent())
+    setup.setPlanner(_ompl_planner(name, si))
+    began = time.perf_counter()
+    status = setup.solve(time_s)
+    solved = bool(setup.haveExactSolutionPath())
+    if solved and name == "rrt_simplified":
+        og.PathSimplifier(si).simplifyMax(setup.getSolutionPath())
+    elapsed = time.perf_counter() - began
+    if not solved:
+        return {"reached": False, "time_s": elapsed, "status": str(status)}
+    path = setup.getSolutionPath()
+    poses = np.array(
+        [
+            [path.getState(i).getX(), path.getState(i).getY(), path.getState(i).getYaw()]
+            for i in range(path.getStateCount())
+        ]
+    )
+    return {"reached": True, "time_s": elapsed, "poses": poses}
+
+
+def run_mpc(
+    provider,
+    problem: Scenario,
+    robot: WholeBodyRobot,
+    schedule: ArmSchedule,
+    config: PlanningBenchConfig,
+    compile_solver: bool,
+) -> dict:
+    """Theta* + MPC closed loop; its time is the median MPC step (encoding + solve)."""
+    run = run_closed_loop(
+        problem.grid,
+        robot,
+        provider,
+        problem.start,
+        problem.goal,
+        schedule,
+        MPCConfig(compile=compile_solver),
+        LoopConfig(speed=config.speed, time_limit_s=config.time_limit_s),
+    )
+    poses = run.states[:, [0, 1, 3]]
+    return {
+        "reached": bool(run.success),
+        "time_s": float(np.median(run.step_ms) / 1e3) if len(run.step_ms) else None,
+        "poses": poses,
+        "arm": run.arm,
+    }
+
+
+def _ablation_provider(ablation: str, robot, grid, configurations):
+    potential = (
+        PotentialConfig(aggregation="integral")
+        if ablation == "integral"
+        else PotentialConfig(w2=1.0)
+    )
+    return GridPotentialProvider(
+        robot, grid, configurations, GridProviderConfig(potential=potential)
+    )
+
+
+def evaluate_result(result: dict, problem: Scenario, robot, schedule: ArmSchedule) -> dict:
+    """Success, collision, metrics and safety distance of a planner's result."""
+    if not result.get("reached") or "poses" not in result:
+        return {"success": False, "collision": False, "time_s": result.get("time_s")}
+    poses = np.asarray(result["poses"])
+    if "arm" in result:
+        # An executed run: each step with the arm it had.
+        arm = np.asarray(result["arm"])
+        clearance = np.empty(len(poses))
+        for q in np.unique(arm, axis=0):
+            rows = np.all(arm == q, axis=1)
+            clearance[rows] = ExactChecker(robot, problem.grid, q[None]).distance(poses[rows])
+    else:
+        clearance = ExactChecker(robot, problem.grid, schedule.configurations).distance(
+            densify(poses)
+        )
+    safety = float(clearance.min())
+    return {
+        "success": safety > 0,
+        "collision": safety <= 0,
+        "time_s": result["time_s"],
+        "safety_m": safety,
+        **path_metrics(poses[:, :2]),
+        "path": np.round(resample(poses[:, :2], 0.1), 3).tolist(),
+    }
+
+
+def run_benchmark(
+    config: PlanningBenchConfig,
+    folder: str | Path,
+    model: str | Path | None = None,
+    progress: Callable[..., None] | None = None,
+    compile_solver: bool = True,
+) -> dict:
+    """Run every (problem, arm case, planner) not yet recorded in `folder`; summarise all.
+
+    `progress(count, total)` is told the number of jobs first, then each finished one."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    done = read_records(folder)
+    robot = WholeBodyRobot()
+    problems = benchmark_problems(config)
+    npfield = NPField(model) if "npfield_mpc" in config.planners else None
+    jobs = [
+        (k, case, planner)
+        for k in range(len(problems))
+        for case in config.arm_cases
+        for planner in config.all_planners
+    ]
+    keys = [f"{problems[k].name}/{case}/{planner}" for k, case, planner in jobs]
+    if progress:
+        progress(sum(key in done for key in keys), len(keys))
+    for (k, case, planner), key in zip(jobs, keys, strict=True):
+        if key in done:
+            continue
+        problem = problems[k]
+        schedule = arm_schedule(case)
+        if planner in SAMPLING_PLANNERS:
+            checker = ExactChecker(robot, problem.grid, schedule.configurations)
+            limit = config.sampling_time_s
+            result = run_sampling(planner, problem, checker, limit, k)
+        elif planner == "npfield_mpc":
+            provider = make_provider("npfield", robot, problem.grid, None, npfield)
+            result = run_mpc(provider, problem, robot, schedule, config, compile_solver)
+        elif planner == "grid_mpc":
+            provider = make_provider("grid", robot, problem.grid, schedule.configurations)
+            result = run_mpc(provider, problem, robot, schedule, config, compile_solver)
+        else:
+            provider = _ablation_provider(
+                config.ablation, robot, problem.grid, schedule.configurations
+            )
+            result = run_mpc(provider, problem, robot, schedule, config, compile_solver)
+        record = {
+            "key": key,
+            "problem": problem.name,
+            "arm_case": case,
+            "planner": planner,
+            **evaluate_result(result, problem, robot, schedule),
+        }
+        append_record(folder, record)
+        done[key] = record
+        if progress:
+            progress(1)
+    records = [done[key] for key in keys]
+    summary = summarise(records)
+    summary["config"] = asdict(config)
+    summary["problems"] = [p.name for p in problems]
+    summary["files"] = write_report(summary, records, problems, folder)
+    return summary
+
+
+def _stat(values: list[float], fn) -> float | None:
+    values = [v for v in values if v is not None]
+    return float(fn(values)) if values else None
+
+
+def summarise(records: list[dict]) -> dict:
+    """`{"planners": {NAME: {success_rate, collisions, time_s_median, length_m_mean,
+    smoothness_mean, aol_mean, safety_m_mean, and medians}}}` over each planner's records;
+    metrics average over its solved (successful) problems."""
+    planners = {}
+    for name in dict.fromkeys(r["planner"] for r in records):
+        mine = [r for r in records if r["planner"] == name]
+        solved = [r for r in mine if r["success"]]
+        entry = {
+            "problems": len(mine),
+            "success_rate": len(solved) / len(mine),
+            "collisions": sum(bool(r["collision"]) for r in mine),
+        }
+        for metric, key in (
+            ("time_s", "time_s"),
+            ("length_m", "path_length_m"),
+            ("smoothness", "smoothness"),
+            ("aol", "aol"),
+            ("safety_m", "safety_m"),
+        ):
+            values = [r.get(key) for r in solved]
+            entry[f"{metric}_mean"] = _stat(values, np.mean)
+            entry[f"{metric}_median"] = _stat(values, np.median)
+        planners[name] = entry
+    return {"planners": planners}
+
+
+def markdown_table(summary: dict) -> str:
+    """Planner x metric, each as mean / median over solved problems."""
+    head = (
+        "| planner | success | collisions | time (s) | length (m) | smoothness | AOL | "
+        "safety (m) |\n|---|---|---|---|---|---|---|---|\n"
+    )
+    rows = []
+    for name, e in summary["planners"].items():
+
+        def pair(metric, fmt, e=e):
+            mean, median = e[f"{metric}_mean"], e[f"{metric}_median"]
+            return "-" if mean is None else f"{mean:{fmt}} / {median:{fmt}}"
+
+        rows.append(
+            f"| {name} | {e['success_rate']:.2f} | {e['collisions']} | {pair('time_s', '.3f')} | "
+            f"{pair('length_m', '.2f')} | {pair('smoothness', '.3f')} | {pair('aol', '.3f')} | "
+            f"{pair('safety_m', '.3f')} |"
+        )
+    return head + "\n".join(rows) + "\n"
+
+
+def write_report(summary: dict, records: list[dict], problems: list[Scenario], folder) -> dict:
+    """`table.md`, `summary.json`-ready dict, and plots (paths on the first problems, safety
+    distribution) in `folder`; returns the files written."""
+    from npfield_wb.viz.figures import plot_planner_paths, plot_safety_distribution
+
+    folder = Path(folder)
+    (folder / "table.md").write_text(markdown_table(summary))
+    files = {"table": str(folder / "table.md")}
+    by_name = {p.name: p for p in problems}
+    shown = list(dict.fromkeys(r["problem"] for r in records))[:3]
+    for k, name in enumerate(shown):
+        case = next(r["arm_case"] for r in records if r["problem"] == name)
+        paths = {
+            r["planner"]: r.get("path", [])
+            for r in records
+            if r["problem"] == name and r["arm_case"] == case
+        }
+        p = by_name[name]
+        files[f"paths_{k}"] = str(
+            plot_planner_paths(
+                p.grid, paths, p.start, p.goal, folder / f"paths_{k}.png", f"{name}, {case} arm"
+            )
+        )
+    safety = {}
+    for r in records:
+        if r.get("safety_m") is not None:
+            safety.setdefault(r["planner"], []).append(r["safety_m"])
+    files["safety"] = str(plot_safety_distribution(safety, folder / "safety.png"))
+    return files
