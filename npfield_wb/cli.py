@@ -544,7 +544,15 @@ def _run_demo(args) -> None:
     from npfield_wb.demo import run_demo
 
     summary = run_demo(args.out)
-    _emit(summary, args.json, f"demo pictures written to {summary['out']}")
+    run = summary["run"]
+    _emit(
+        summary,
+        args.json,
+        f"demo written to {summary['out']}: footprints, potential fields, and a run "
+        f"({'reached the goal' if run['success'] else 'did not reach the goal'}, min clearance "
+        f"{run['min_clearance_m']:.3f} m, median step {run['step_ms_median']:.1f} ms) with "
+        f"{run['png']}, {run['clearance_png']} and the 3D page {run['html']}",
+    )
 
 
 # ---------------------------------------------------------------------------------------- view

@@ -10,14 +10,24 @@ import numpy as np
 from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset, sample_arm_configurations
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.generate import MapGeneratorConfig, generate_map
+from npfield_wb.mpc.closed_loop import ArmSchedule, run_closed_loop
+from npfield_wb.mpc.controller import MPCConfig
+from npfield_wb.mpc.providers import NPFieldProvider
+from npfield_wb.mpc.scenarios import generated_scenario
 from npfield_wb.potential.exact_labels import ExactLabeller
 from npfield_wb.potential.npfield import NPField
 from npfield_wb.potential.sdf import sample_free_near_obstacles
 from npfield_wb.viz.figures import plot_footprint, plot_potential_comparison
+from npfield_wb.viz.run_outputs import write_run_outputs
+from npfield_wb.viz.run_view import export_html
+
+DEMO_SCENARIO = 3
+"""Generated scenario the demo plans on."""
 
 
 def run_demo(out: Path, seed: int = 0, model: Path | None = None) -> dict:
-    """Write footprint pictures and learned-vs-exact potential fields on a generated map.
+    """Write footprint pictures, learned-vs-exact potential fields on a generated map, and a
+    planned run (NPField MPC, the arm changing pose midway) with its pictures and 3D page.
 
     Args:
         out: folder for the pictures and `summary.json`.
@@ -66,5 +76,33 @@ def run_demo(out: Path, seed: int = 0, model: Path | None = None) -> dict:
             title=f"{name} arm, heading 0 deg, map {grid.name}",
         )
         summary["potential_fields"][name] = str(picture)
+    summary["run"] = plan_demo_run(out / "run", robot, npfield)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def plan_demo_run(out: Path, robot: WholeBodyRobot, npfield: NPField) -> dict:
+    """Plan the demo scenario with the arm folded, then outstretched from 4 s on; write the run,
+    its plot, the clearance report and the Meshcat page (`scene.html`)."""
+    scenario = generated_scenario(DEMO_SCENARIO)
+    schedule = ArmSchedule(
+        np.array([0.0, 4.0]), np.array([preset("folded"), preset("outstretched")])
+    )
+    provider = NPFieldProvider(npfield, robot)
+    mpc_config = MPCConfig(compile=True)
+    run = run_closed_loop(
+        scenario.grid, robot, provider, scenario.start, scenario.goal, schedule, mpc_config
+    )
+    meta = {
+        "map": {"generated": DEMO_SCENARIO, "name": scenario.grid.name},
+        "start": scenario.start.tolist(),
+        "goal": scenario.goal.tolist(),
+        "potential": "npfield",
+        "model": str(npfield.path),
+        "arm_schedule": {"t": schedule.times.tolist(), "q": schedule.configurations.tolist()},
+    }
+    written = write_run_outputs(
+        out, run, meta, robot, scenario.grid, f"{scenario.name}: folded, outstretched from 4 s"
+    )
+    html = export_html(out, out / "scene.html", robot)
+    return {**run.metrics(), **written, "html": str(html)}

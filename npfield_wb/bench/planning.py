@@ -299,6 +299,13 @@ def run_benchmark(
     """Run every (problem, arm case, planner) not yet recorded in `folder`; summarise all.
 
     `progress(count, total)` is told the number of jobs first, then each finished one."""
+    if any(p in SAMPLING_PLANNERS for p in config.planners):
+        try:
+            import ompl  # noqa: F401
+        except ImportError:
+            raise NPFieldError(
+                "OMPL is not installed: pip install 'npfield-wb[bench]' (or ompl>=2.0.1)"
+            ) from None
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     done = read_records(folder)

@@ -108,7 +108,10 @@ def plot_potential_comparison(
     step: float = 0.05,
     title: str = "",
 ) -> Path:
-    """Learned vs exact potential of one window side by side, with their difference."""
+    """Learned vs exact potential of one window side by side, with their difference.
+
+    Each panel is a heat map over base positions at heading `theta`, over the window's
+    obstacles, with the footprint drawn at the window's centre for scale."""
     xs, ys, learned, exact, window = potential_grids(
         npfield, labeller, grid, q, footprint_image, center, theta, step
     )
@@ -125,6 +128,9 @@ def plot_potential_comparison(
     for ax, (field, name, cmap, lo, hi) in zip(axes, panels, strict=True):
         ax.imshow(window.blocked, origin="lower", extent=extent_window, cmap="Greys", alpha=0.9)
         im = ax.imshow(field, origin="lower", extent=extent, cmap=cmap, vmin=lo, vmax=hi, alpha=0.8)
+        for ring in labeller.robot.footprint(q).placed(0.0, 0.0, theta):
+            if len(ring) >= 3:
+                ax.add_patch(PolygonPatch(ring, closed=True, fc="none", ec="cyan", lw=1.0))
         ax.set_title(name, fontsize=10)
         ax.set_xlabel("x (m, window frame)")
         fig.colorbar(im, ax=ax, shrink=0.8)
@@ -187,7 +193,8 @@ def plot_clearance(report: dict, path: Path, title: str = "") -> Path:
     fig, ax = plt.subplots(figsize=(8, 4), dpi=110)
     t = np.asarray(report["t"])
     for name, values in report["parts"].items():
-        label = name.removeprefix("ur5_").removesuffix("_link")
+        label = name if name == "base" else name.removeprefix("ur5_").removesuffix("_link")
+        label = "arm base" if label == "base" and name != "base" else label
         ax.plot(t, values, lw=2.0 if name == "base" else 1.2, label=label)
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_xlabel("t (s)")

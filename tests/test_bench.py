@@ -1,0 +1,63 @@
+"""The MPC study and the planning benchmark, in their smallest form: records, resume, report."""
+
+import json
+
+import numpy as np
+import pytest
+
+from npfield_wb import InputError
+from npfield_wb.bench.mpc_study import MPCStudyConfig, run_study
+from npfield_wb.bench.planning import PlanningBenchConfig, densify, markdown_table, run_benchmark
+from npfield_wb.bench.records import RUNS_FILE
+
+
+def test_mpc_study_records_runs_and_resumes(tmp_path):
+    config = MPCStudyConfig(
+        scenarios=1, first_seed=3, arms=("folded",), providers=("grid",), time_limit_s=20
+    )
+    summary = run_study(config, tmp_path)
+    grid = summary["providers"]["grid"]
+    assert grid["runs"] == 1 and grid["planned_folded_driven_outstretched"]["runs"] == 1
+    assert summary["grid"]["step_ms_median"] > 0 and grid["step_ms_p95"] >= grid["step_ms_median"]
+    lines = (tmp_path / RUNS_FILE).read_text().splitlines()
+    assert len(lines) == 2
+    # A second call finds both runs on disk and runs nothing again.
+    again = run_study(config, tmp_path)
+    assert (tmp_path / RUNS_FILE).read_text().splitlines() == lines
+    assert again["providers"]["grid"]["success_rate"] == grid["success_rate"]
+    with pytest.raises(InputError, match="unknown arm"):
+        MPCStudyConfig(arms=("waving",))
+
+
+def test_planning_benchmark_writes_the_table(tmp_path):
+    config = PlanningBenchConfig(
+        scenarios=1,
+        first_seed=3,
+        arm_cases=("folded",),
+        planners=("grid_mpc", "rrt_simplified"),
+        sampling_time_s=1.0,
+        time_limit_s=30,
+    )
+    summary = run_benchmark(config, tmp_path)
+    for name in ("grid_mpc", "rrt_simplified"):
+        entry = summary["planners"][name]
+        for key in ("success_rate", "collisions", "time_s_median", "length_m_mean"):
+            assert key in entry
+    table = (tmp_path / "table.md").read_text()
+    assert table == markdown_table(summary) and "| grid_mpc |" in table
+    saved = [json.loads(line) for line in (tmp_path / RUNS_FILE).read_text().splitlines()]
+    assert {r["planner"] for r in saved} == {"grid_mpc", "rrt_simplified"}
+    # A solved problem is collision-free by the exact distance along its path.
+    for r in saved:
+        if r["success"]:
+            assert r["safety_m"] > 0 and not r["collision"]
+    assert (tmp_path / "paths_0.png").exists() and (tmp_path / "safety.png").exists()
+
+
+def test_densify_bounds_every_step():
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 3.0]])
+    dense = densify(poses, 0.05, 0.05)
+    steps = np.diff(dense, axis=0)
+    assert np.all(np.linalg.norm(steps[:, :2], axis=1) <= 0.05 + 1e-12)
+    assert np.all(np.abs(steps[:, 2]) <= 0.05 + 1e-12)
+    np.testing.assert_allclose(dense[-1], poses[-1])
