@@ -645,7 +645,7 @@ def _add_bench(sub) -> None:
         type=Path,
         help="folder of real maps to crop problems from (default: ../shared/maps if present)",
     )
-    plan.add_argument("--crops-per-map", type=int, default=2)
+    plan.add_argument("--crops-per-map", type=int, default=1)
     plan.add_argument("--sampling-time", type=float, default=2.0, help="s for RRT*, Informed")
     plan.add_argument("--ablation", choices=("integral", "w2_1"), help="a grid-MPC variant")
     plan.add_argument("--quick", action="store_true", help="a few problems, for CI (< 2 min)")

@@ -39,6 +39,10 @@ def test_footprint_custom_q_and_png(tmp_path):
         (["footprint", "--q=a,b"], "comma-separated"),
         (["footprint", "--pose", "handstand"], "unknown arm pose"),
         (["footprint", "--bogus"], "unrecognized arguments"),
+        (["view", "no/such/run"], "not a run directory"),
+        (["plan", "--generated", "3", "--potential", "grid", "--model", "x.pt"], "--model goes"),
+        (["bench", "planning", "--ablation", "w3"], "invalid choice"),
+        (["bench", "mpc", "--arms", "waving"], "unknown arm pose"),
     ],
 )
 def test_user_errors_are_one_line_with_exit_2(args, needle):

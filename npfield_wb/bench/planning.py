@@ -70,7 +70,7 @@ class PlanningBenchConfig:
     scenarios: int = 20
     first_seed: int = 0
     maps: tuple[str, ...] = ()
-    crops_per_map: int = 2
+    crops_per_map: int = 1
     arm_cases: tuple[str, ...] = ARM_CASES
     planners: tuple[str, ...] = PLANNERS
     sampling_time_s: float = 2.0

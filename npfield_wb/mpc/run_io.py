@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from npfield_wb.errors import InputError
+from npfield_wb.json_files import read_json
 
 TRAJECTORY_COLUMNS = (
     "t",
@@ -69,13 +70,7 @@ def read_trajectory(folder: str | Path) -> dict[str, np.ndarray]:
 
 def read_run_meta(folder: str | Path) -> dict:
     """`run.json` of a run directory."""
-    path = Path(folder) / "run.json"
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{folder}: no run.json (not a run directory)") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.msg})") from None
+    return read_json(folder, "run.json", "run")
 
 
 def read_run_map(folder: str | Path):

@@ -22,6 +22,7 @@ from npfield_wb import __version__
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset, sample_arm_configurations
 from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.json_files import read_json
 from npfield_wb.maps.generate import MAP_KINDS, MapGeneratorConfig, generate_map
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.load import load_map
@@ -325,13 +326,7 @@ def config_hash(config: DatasetConfig) -> str:
 
 
 def read_manifest(folder: Path) -> dict:
-    path = Path(folder) / MANIFEST
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{folder}: no {MANIFEST} (not a dataset directory)") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc})") from None
+    return read_json(folder, MANIFEST, "dataset")
 
 
 def generate_dataset(

@@ -1,0 +1,19 @@
+"""Reading the JSON files of the project's directories (datasets, runs) with clear errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from npfield_wb.errors import InputError
+
+
+def read_json(folder: str | Path, name: str, kind: str) -> dict:
+    """`folder/name` parsed; a missing file says `folder` is not a `kind` directory."""
+    path = Path(folder) / name
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(f"{folder}: no {name} (not a {kind} directory)") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc.msg})") from None
