@@ -582,6 +582,10 @@ def _run_view(args) -> None:
             f"wrote {page} ({size / 1e6:.1f} MB); open it in a browser, no server needed",
         )
         return
+    import signal
+
+    # A terminate, like Ctrl-C, stops the Meshcat server too (it runs in its own session).
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     vis = start_visualizer()
     try:
         run_scene(vis, args.run_dir, robot)

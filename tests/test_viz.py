@@ -174,3 +174,33 @@ def test_exported_html_shows_the_robot_in_a_real_browser(robot, run_dir, tmp_pat
     # The chassis is drawn (thousands of yellow pixels), and the page is not a blank canvas.
     assert yellow.sum() > 2000, yellow.sum()
     assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 50
+
+
+def test_live_view_prints_the_url_and_stops_cleanly(run_dir):
+    import json
+    import sys
+    import urllib.request
+
+    def servers():
+        found = subprocess.run(["pgrep", "-f", "meshcat.servers.zmqserver"], capture_output=True)
+        return set(found.stdout.split())
+
+    before = servers()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "npfield_wb", "view", str(run_dir), "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        line = proc.stdout.readline()
+        url = json.loads(line)["url"]
+        assert url.startswith("http://127.0.0.1:")
+        # The server answers with Meshcat's page while the command runs.
+        with urllib.request.urlopen(url, timeout=10) as page:
+            assert b"meshcat" in page.read().lower()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+    # Its Meshcat server went with it.
+    assert servers() <= before

@@ -151,6 +151,12 @@ def _outcomes(records: list[dict]) -> dict:
     return {
         "runs": len(records),
         "success_rate": sum(r["success"] for r in records) / len(records) if records else None,
+        # Reached the goal and never touched an obstacle on the way.
+        "collision_free_success_rate": (
+            sum(r["success"] and not r["collision"] for r in records) / len(records)
+            if records
+            else None
+        ),
         "collisions": sum(r["collision"] for r in records),
         "solver_failures": sum(r["solver_failures"] for r in records),
         "min_clearance_m": min(r["min_clearance_m"] for r in records) if records else None,
