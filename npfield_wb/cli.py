@@ -636,6 +636,7 @@ def _add_bench(sub) -> None:
     mpc.add_argument("--time-limit", type=float, default=40.0, help="simulated s per run")
     mpc.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")
     mpc.add_argument("--no-compile", action="store_true", help="NPField solver in the VM")
+    mpc.add_argument("--max-iter", type=int, default=2, help="SQP iterations per step (2)")
     mpc.add_argument("--out", type=Path, default=Path("out/bench_mpc"), help="run folder")
     mpc.add_argument("--json", action="store_true", help="print one JSON object")
     mpc.set_defaults(run=_run_bench_mpc)
@@ -737,6 +738,7 @@ def _run_bench_mpc(args) -> None:
         mismatch=not args.no_mismatch,
         time_limit_s=args.time_limit,
         compile=not args.no_compile,
+        max_iter=args.max_iter,
     )
     # Runs already in --out are kept: an interrupted study resumes.
     with tqdm(total=len(config.jobs()), desc="runs", file=sys.stderr, disable=None) as bar:

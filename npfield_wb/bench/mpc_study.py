@@ -37,6 +37,7 @@ class MPCStudyConfig:
         time_limit_s: simulated seconds per run.
         speed: reference speed, m/s.
         compile: compile the NPField solver (cached on disk).
+        max_iter: SQP iterations per control step (1: real-time iteration).
     """
 
     scenarios: int = 20
@@ -47,6 +48,7 @@ class MPCStudyConfig:
     time_limit_s: float = 40.0
     speed: float = 0.6
     compile: bool = True
+    max_iter: int = 2
 
     def __post_init__(self):
         if self.scenarios <= 0:
@@ -86,7 +88,7 @@ def run_study(
     done = read_records(folder)
     robot = WholeBodyRobot()
     npfield = NPField(model) if "npfield" in config.providers else None
-    mpc_config = MPCConfig(compile=config.compile)
+    mpc_config = MPCConfig(compile=config.compile, max_iter=config.max_iter)
     loop = LoopConfig(speed=config.speed, time_limit_s=config.time_limit_s)
     jobs = config.jobs()
     if progress:
