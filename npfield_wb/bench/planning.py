@@ -247,7 +247,7 @@ def run_mpc(
         "reached": bool(run.success),
         "time_s": float(np.median(run.step_ms) / 1e3) if len(run.step_ms) else None,
         "poses": poses,
-        "arm": run.arm,
+        "clearance": run.clearance_m,
     }
 
 
@@ -267,13 +267,9 @@ def evaluate_result(result: dict, problem: Scenario, robot, schedule: ArmSchedul
     if not result.get("reached") or "poses" not in result:
         return {"success": False, "collision": False, "time_s": result.get("time_s")}
     poses = np.asarray(result["poses"])
-    if "arm" in result:
-        # An executed run: each step with the arm it had.
-        arm = np.asarray(result["arm"])
-        clearance = np.empty(len(poses))
-        for q in np.unique(arm, axis=0):
-            rows = np.all(arm == q, axis=1)
-            clearance[rows] = ExactChecker(robot, problem.grid, q[None]).distance(poses[rows])
+    if "clearance" in result:
+        # An executed run: the closed loop measured each step with the arm it had.
+        clearance = np.asarray(result["clearance"])
     else:
         clearance = ExactChecker(robot, problem.grid, schedule.configurations).distance(
             densify(poses)
