@@ -217,7 +217,7 @@ class MPC:
         return lbw, ubw
 
     def _iterate(
-        self, w: np.ndarray, p: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
+        self, w: np.ndarray, p: ca.DM, lbw: np.ndarray, ubw: np.ndarray
     ) -> tuple[np.ndarray, float, int, bool]:
         """Gauss-Newton SQP from `w` with a backtracking line search on an L1 merit."""
         c = self.config
@@ -283,7 +283,8 @@ class MPC:
         try:
             lbw, ubw = self._bounds(state)
             w0 = np.clip(w0, lbw, ubw)
-            solution, cost, iterations, ok = self._iterate(w0, p, lbw, ubw)
+            # Converted once: the parameters (thousands of values) go to every function call.
+            solution, cost, iterations, ok = self._iterate(w0, ca.DM(p), lbw, ubw)
             ok = ok and bool(np.all(np.isfinite(solution)))
         except RuntimeError:
             ok, solution, cost, iterations = False, None, math.nan, 0
