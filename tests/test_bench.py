@@ -61,3 +61,32 @@ def test_densify_bounds_every_step():
     assert np.all(np.linalg.norm(steps[:, :2], axis=1) <= 0.05 + 1e-12)
     assert np.all(np.abs(steps[:, 2]) <= 0.05 + 1e-12)
     np.testing.assert_allclose(dense[-1], poses[-1])
+
+
+def test_real_map_crops_are_the_same_in_every_process(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from npfield_wb.maps.generate import MapGeneratorConfig, generate_map
+    from npfield_wb.maps.load import save_numpy_map
+
+    path = save_numpy_map(
+        generate_map(5, MapGeneratorConfig(kind="city", size_m=(30.0, 30.0))), tmp_path / "m.npz"
+    )
+    code = (
+        "from npfield_wb.bench.planning import PlanningBenchConfig, benchmark_problems;"
+        f"p = benchmark_problems(PlanningBenchConfig(scenarios=0, maps=({str(path)!r},)))[0];"
+        "print(p.grid.origin, p.start.tolist())"
+    )
+    outputs = {
+        subprocess.run(
+            [sys.executable, "-c", code],
+            capture_output=True,
+            text=True,
+            env={**os.environ, "PYTHONHASHSEED": seed},
+            check=True,
+        ).stdout
+        for seed in ("1", "2")
+    }
+    assert len(outputs) == 1

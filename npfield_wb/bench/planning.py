@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import itertools
 import time
+import zlib
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -108,7 +109,8 @@ def benchmark_problems(config: PlanningBenchConfig) -> list[Scenario]:
     problems = [generated_scenario(config.first_seed + k) for k in range(config.scenarios)]
     for path in config.maps:
         full = load_map(path)
-        rng = np.random.default_rng(abs(hash(Path(path).name)) % 2**32)
+        # crc32, not hash(): str hashes change with every process, and crops must not.
+        rng = np.random.default_rng(zlib.crc32(Path(path).name.encode()))
         made, tries = 0, 0
         while made < config.crops_per_map and tries < 50:
             tries += 1
