@@ -467,8 +467,6 @@ def _read_schedule(path: Path):
 
 
 def _run_plan(args) -> None:
-    import json as json_module
-
     from npfield_wb.footprint import ARM_PRESETS, WholeBodyRobot, preset
     from npfield_wb.mpc.closed_loop import ArmSchedule, LoopConfig, run_closed_loop
     from npfield_wb.mpc.controller import MPCConfig
@@ -519,7 +517,7 @@ def _run_plan(args) -> None:
         "mpc": {k: v for k, v in vars(mpc_config).items()},
         "loop": {k: v for k, v in vars(loop).items()},
     }
-    meta = json_module.loads(json_module.dumps(meta, default=list))
+    meta = json.loads(json.dumps(meta, default=list))
     title = f"{map_ref}, {args.potential}"
     written = write_run_outputs(args.out, run, meta, robot, grid, title)
     result = {**run.metrics(), **written}

@@ -160,16 +160,14 @@ class NPFieldProvider(PotentialProvider):
 
     def step_parameters(self, grid, pose, arm) -> StepParameters:
         start = time.perf_counter()
-        wanted = self.npfield.placement.center(grid, *pose, self.npfield.image_size)
+        wanted = self.npfield.window_center(grid, pose)
         if (
             self._window is None
             or self._window[0] is not grid
             or (np.linalg.norm(wanted - self._window[1]) > self.recenter_m)
         ):
-            window = grid.window(wanted, self.npfield.image_size, self.npfield.resolution)
-            self._window = (grid, wanted, window)
-        window = self._window[2]
-        center = np.array(window.origin) + self.npfield.image_size * self.npfield.resolution / 2
+            self._window = (grid, wanted, self.npfield.window_at(grid, wanted))
+        _, center, window = self._window
         # Usually one arm configuration per horizon, two around a change: encode each once.
         keys = [np.asarray(q, dtype=float).tobytes() for q in arm]
         unique = list(dict.fromkeys(keys))

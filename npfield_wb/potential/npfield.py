@@ -158,10 +158,17 @@ class NPField:
         )
         return bias.double().numpy()
 
+    def window_center(self, grid: OccupancyGrid, pose) -> np.ndarray:
+        """`(2,)` world metres: where the window goes for a world pose `(x, y, theta)`."""
+        return self.placement.center(grid, *pose, self.image_size)
+
+    def window_at(self, grid: OccupancyGrid, center) -> OccupancyGrid:
+        """The model's window of `grid` centred on `center (2,)`."""
+        return grid.window(center, self.image_size, self.resolution)
+
     def window(self, grid: OccupancyGrid, pose) -> OccupancyGrid:
         """The local window the model sees for a world pose `(x, y, theta)`."""
-        centre = self.placement.center(grid, *pose, self.image_size)
-        return grid.window(centre, self.image_size, self.resolution)
+        return self.window_at(grid, self.window_center(grid, pose))
 
     def potential_local(self, poses_local: np.ndarray, bias: np.ndarray):
         """J (potential units) and dJ/d(x, y, theta) of window-frame poses for one scene."""
