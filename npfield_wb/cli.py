@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -514,8 +515,8 @@ def _run_plan(args) -> None:
         "goal": list(map(float, goal)),
         "potential": args.potential,
         "model": str(provider.npfield.path) if args.potential == "npfield" else None,
-        "mpc": {k: v for k, v in vars(mpc_config).items()},
-        "loop": {k: v for k, v in vars(loop).items()},
+        "mpc": dataclasses.asdict(mpc_config),
+        "loop": dataclasses.asdict(loop),
     }
     meta = json.loads(json.dumps(meta, default=list))
     title = f"{map_ref}, {args.potential}"

@@ -10,7 +10,7 @@ from npfield_wb.mpc.closed_loop import ArmSchedule, LoopConfig, run_closed_loop
 from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
 from npfield_wb.mpc.providers import ZeroPotential
-from npfield_wb.mpc.reference import reference_states
+from npfield_wb.mpc.reference import lead_arc_length, reference_states
 from npfield_wb.mpc.run_io import read_trajectory, write_run
 
 
@@ -180,3 +180,14 @@ def test_plan_command_writes_a_run(tmp_path):
         timeout=300,
     )
     assert bad.returncode == 2 and "--start must be three" in bad.stderr
+
+
+def test_the_reference_leads_a_stalled_robot_and_backs_off_a_barrier():
+    s, here = 0.0, 2.0
+    for _ in range(30):  # the robot stands still at 2 m
+        s = lead_arc_length(s, here, 0.06, 1.5, hold=False)
+    assert s == pytest.approx(3.5)  # caught up with it, then 1.5 m ahead and no further
+    s = lead_arc_length(s, here, 0.06, 1.5, hold=True)
+    assert s == pytest.approx(3.44)
+    assert lead_arc_length(2.01, here, 0.06, 1.5, hold=True) == pytest.approx(here)
+    assert lead_arc_length(1.0, here, 0.06, 0.0, hold=False) == pytest.approx(here)

@@ -10,6 +10,7 @@ from npfield_wb.maps.generate import generate_map
 from npfield_wb.mpc.closed_loop import ArmSchedule, LoopConfig, run_closed_loop
 from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
+from npfield_wb.mpc.global_path import GlobalPathConfig
 from npfield_wb.mpc.grid_provider import GridPotentialProvider, table_spline
 from npfield_wb.mpc.providers import NPFieldProvider
 from npfield_wb.mpc.reference import reference_states
@@ -140,9 +141,36 @@ def test_an_arm_change_midway_is_planned_without_collision(robot):
             (1.2, 1.5, 0.0),
             (10.5, 1.1, 0.0),
             schedule,
-            loop=LoopConfig(time_limit_s=40, path_margin_m=0.0),
+            loop=LoopConfig(time_limit_s=40, global_path=GlobalPathConfig(margin_m=0.0)),
             planned_schedule=planned,
         ).metrics()
     assert runs["aware"]["success"] and not runs["aware"]["collision"], runs["aware"]
     # Planned as if the arm stayed folded, the same run hits the wall.
     assert runs["folded"]["collision"], runs["folded"]
+
+
+def test_a_plan_into_a_wall_is_not_sent_the_robot_brakes(robot):
+    # A wall from x = 3 m; the reference runs through it and the potential weighs almost
+    # nothing, so the solver plans straight into the wall.
+    blocked = np.zeros((30, 80), dtype=bool)
+    blocked[:, 30:] = True
+    grid = OccupancyGrid(blocked, 0.1)
+    q = preset("folded")
+    provider = GridPotentialProvider(robot, grid, [q])
+    exact = ExactLabeller(robot, grid)
+    path = np.array([[1.0, 1.5], [7.5, 1.5]])
+    closest = {}
+    for name, contact in (("guarded", MPCConfig().contact_potential), ("unguarded", None)):
+        mpc = MPC(provider, MPCConfig(potential_weight=0.01, contact_potential=contact))
+        state = np.array([1.2, 1.5, 0.8, 0.0])
+        distances, braked = [], 0
+        for _ in range(25):
+            reference = reference_states(path, state[:2], 1.0, 0.1, 30)
+            plan = mpc.solve(state, reference, provider.step_parameters(grid, None, [q] * 30))
+            braked += plan.braked
+            assert np.all(np.isfinite(plan.controls)) and plan.potential.shape == (30,)
+            state = simulate(mpc.config.vehicle(), state, plan.controls[:1], 0.1)[-1]
+            distances.append(exact.distance(state[None, [0, 1, 3]], q).distance[0])
+        closest[name] = (min(distances), braked)
+    assert closest["unguarded"][0] < 0 and closest["unguarded"][1] == 0
+    assert closest["guarded"][0] > 0 and closest["guarded"][1] > 0

@@ -72,6 +72,18 @@ class MPCStudyConfig:
         return out
 
 
+_NO_PATH = {
+    "success": False,
+    "collision": False,
+    "min_clearance_m": None,
+    "solver_failures": 0,
+    "time_s": 0.0,
+    "step_ms": [],
+    "solve_ms": [],
+    "encode_ms": [],
+}
+
+
 def _key(job) -> str:
     return "/".join(map(str, job))
 
@@ -91,6 +103,9 @@ def run_study(
     mpc_config = MPCConfig(compile=config.compile, max_iter=config.max_iter)
     loop = LoopConfig(speed=config.speed, time_limit_s=config.time_limit_s)
     jobs = config.jobs()
+    # Start and goal must be collision-free for every arm pose the study drives.
+    arms = sorted({job[2] for job in jobs} | {job[3] for job in jobs})
+    footprints = [robot.footprint(preset(arm)) for arm in arms]
     if progress:
         progress(sum(_key(j) in done for j in jobs))
     scenarios = {}
@@ -100,34 +115,36 @@ def run_study(
             continue
         seed, name, arm, planned_arm = job
         if seed not in scenarios:
-            scenarios = {seed: generated_scenario(seed)}
+            scenarios = {seed: generated_scenario(seed, footprints=footprints)}
         scenario = scenarios[seed]
         driven = ArmSchedule.constant(preset(arm))
         planned = ArmSchedule.constant(preset(planned_arm))
         provider = make_provider(name, robot, scenario.grid, planned.configurations, npfield)
-        run = run_closed_loop(
-            scenario.grid,
-            robot,
-            provider,
-            scenario.start,
-            scenario.goal,
-            driven,
-            mpc_config,
-            loop,
-            planned_schedule=planned,
-        )
-        record = {
-            "key": key,
-            "seed": seed,
-            "provider": name,
-            "arm": arm,
-            "planned_arm": planned_arm,
-            "build_s": getattr(provider, "build_s", 0.0),
-            **run.metrics(),
-            "step_ms": np.round(run.step_ms, 4).tolist(),
-            "solve_ms": np.round(run.solve_ms, 4).tolist(),
-            "encode_ms": np.round(run.encode_ms, 4).tolist(),
-        }
+        record = {"key": key, "seed": seed, "provider": name, "arm": arm}
+        record |= {"planned_arm": planned_arm, "build_s": getattr(provider, "build_s", 0.0)}
+        try:
+            run = run_closed_loop(
+                scenario.grid,
+                robot,
+                provider,
+                scenario.start,
+                scenario.goal,
+                driven,
+                mpc_config,
+                loop,
+                planned_schedule=planned,
+            )
+        except InputError as error:
+            # The footprint fits no passage to the goal: the planner declines, it does not drive.
+            record |= {**_NO_PATH, "no_global_path": str(error)}
+        else:
+            record |= {
+                **run.metrics(),
+                "no_global_path": None,
+                "step_ms": np.round(run.step_ms, 4).tolist(),
+                "solve_ms": np.round(run.solve_ms, 4).tolist(),
+                "encode_ms": np.round(run.encode_ms, 4).tolist(),
+            }
         append_record(folder, record)
         done[key] = record
         if progress:
@@ -150,6 +167,7 @@ def _timings(records: list[dict]) -> dict:
 
 def _outcomes(records: list[dict]) -> dict:
     solved = [r for r in records if r["success"] and not r["collision"]]
+    clearances = [r["min_clearance_m"] for r in records if r["min_clearance_m"] is not None]
     return {
         "runs": len(records),
         "success_rate": sum(r["success"] for r in records) / len(records) if records else None,
@@ -161,7 +179,9 @@ def _outcomes(records: list[dict]) -> dict:
         ),
         "collisions": sum(r["collision"] for r in records),
         "solver_failures": sum(r["solver_failures"] for r in records),
-        "min_clearance_m": min(r["min_clearance_m"] for r in records) if records else None,
+        # Runs the global planner declined: the footprint fits no passage to the goal.
+        "no_global_path": sum(bool(r.get("no_global_path")) for r in records),
+        "min_clearance_m": min(clearances) if clearances else None,
         "time_s_mean": float(np.mean([r["time_s"] for r in solved])) if solved else None,
         "path_length_m_mean": (
             float(np.mean([r["path_length_m"] for r in solved])) if solved else None

@@ -104,9 +104,21 @@ def arm_schedule(case: str) -> ArmSchedule:
     return ArmSchedule.constant(preset(case))
 
 
-def benchmark_problems(config: PlanningBenchConfig) -> list[Scenario]:
-    """Generated problems, then crops of the real maps (14 m windows at 0.1 m)."""
-    problems = [generated_scenario(config.first_seed + k) for k in range(config.scenarios)]
+def benchmark_problems(
+    config: PlanningBenchConfig, robot: WholeBodyRobot | None = None
+) -> list[Scenario]:
+    """Generated problems, then crops of the real maps (14 m windows at 0.1 m).
+
+    With `robot`, start and goal are collision-free for every arm pose of the arm cases.
+    """
+    footprints = []
+    if robot is not None:
+        arms = np.vstack([arm_schedule(case).configurations for case in config.arm_cases])
+        footprints = [robot.footprint(q) for q in np.unique(arms, axis=0)]
+    problems = [
+        generated_scenario(config.first_seed + k, footprints=footprints)
+        for k in range(config.scenarios)
+    ]
     for path in config.maps:
         full = load_map(path)
         # crc32, not hash(): str hashes change with every process, and crops must not.
@@ -119,7 +131,8 @@ def benchmark_problems(config: PlanningBenchConfig) -> list[Scenario]:
             crop = full.window(centre, 140, 0.10)
             crop = OccupancyGrid(crop.blocked, 0.10, crop.origin, name=f"{Path(path).stem}")
             try:
-                problems.append(scenario_on_map(crop, made, name=f"{Path(path).stem}#{made}"))
+                name = f"{Path(path).stem}#{made}"
+                problems.append(scenario_on_map(crop, made, name=name, footprints=footprints))
             except NPFieldError:
                 continue
             made += 1
@@ -234,16 +247,21 @@ def run_mpc(
     compile_solver: bool,
 ) -> dict:
     """Theta* + MPC closed loop; its time is the median MPC step (encoding + solve)."""
-    run = run_closed_loop(
-        problem.grid,
-        robot,
-        provider,
-        problem.start,
-        problem.goal,
-        schedule,
-        MPCConfig(compile=compile_solver),
-        LoopConfig(speed=config.speed, time_limit_s=config.time_limit_s),
-    )
+    try:
+        run = run_closed_loop(
+            problem.grid,
+            robot,
+            provider,
+            problem.start,
+            problem.goal,
+            schedule,
+            MPCConfig(compile=compile_solver),
+            LoopConfig(speed=config.speed, time_limit_s=config.time_limit_s),
+        )
+    except InputError as error:
+        # No passage to the goal fits the footprint: the planner declines, as a sampling
+        # planner that finds nothing does.
+        return {"reached": False, "time_s": None, "status": str(error)}
     poses = run.states[:, [0, 1, 3]]
     return {
         "reached": bool(run.success),
@@ -308,7 +326,7 @@ def run_benchmark(
     folder.mkdir(parents=True, exist_ok=True)
     done = read_records(folder)
     robot = WholeBodyRobot()
-    problems = benchmark_problems(config)
+    problems = benchmark_problems(config, robot)
     npfield = NPField(model) if "npfield_mpc" in config.planners else None
     jobs = [
         (k, case, planner)

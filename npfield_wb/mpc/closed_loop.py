@@ -13,10 +13,10 @@ from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.clearance import whole_body_clearance
 from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
+from npfield_wb.mpc.global_path import GlobalPathConfig, plan_global_path
 from npfield_wb.mpc.metrics import path_length, path_metrics
 from npfield_wb.mpc.providers import PotentialProvider
-from npfield_wb.mpc.reference import reference_states
-from npfield_wb.mpc.theta_star import theta_star
+from npfield_wb.mpc.reference import lead_arc_length, project_on_path, reference_states
 
 
 @dataclass(frozen=True)
@@ -58,11 +58,7 @@ class LoopConfig:
         speed: reference speed, m/s.
         time_limit_s: simulated seconds before giving up.
         goal_tolerance_m: the goal is reached within this distance.
-        inflation_m: Theta* plans on the map inflated by this radius (None: half the base's
-            width, the robot's inscribed circle).
-        path_margin_m: Theta* first tries the map inflated by this much more, so the
-            reference keeps off corners that the footprint would sweep while turning; where
-            that closes every path, it plans with the bare inflation.
+        global_path: how the global path is planned (`mpc.global_path`).
         preview_arm: give each horizon stage the footprint of the arm pose it will have
             (False: the current one for the whole horizon, as the paper does).
         time_factor: the run may take this many times the reference's own travel time along
@@ -72,17 +68,27 @@ class LoopConfig:
             about 0.5 m away from walls; unrelaxed, a goal near one can not be reached to
             `goal_tolerance_m`, while J_o's steep rise close to contact is kept.
         goal_relax_min: the potential weight's factor at the goal.
+        lead_m: when the robot falls behind, its reference keeps moving at `speed` up to
+            this far (metres of path) ahead of the robot's own place on the path. A reference
+            that restarts at the robot every step exerts no more pull on a stalled robot than
+            on a moving one, so it stops wherever the potential ahead rises (a doorway);
+            the lead's growing tracking error carries it in. 0: always restart at the robot.
+        lead_hold_potential: while the last plan's highest stage potential exceeds this, the
+            lead shrinks instead of growing, so the pull never outgrows a barrier the plan
+            would have to cross (the default is J_o's half height `w1 pi / 2` with the paper's
+            w1 = 15: a stage at about the potential's contact distance).
     """
 
     speed: float = 0.6
     time_limit_s: float = 60.0
     goal_tolerance_m: float = 0.1
-    inflation_m: float | None = None
-    path_margin_m: float = 0.15
+    global_path: GlobalPathConfig = field(default_factory=GlobalPathConfig)
     preview_arm: bool = True
     time_factor: float = 3.0
     goal_relax_m: float = 1.0
     goal_relax_min: float = 0.25
+    lead_m: float = 1.5
+    lead_hold_potential: float = 7.5 * np.pi
 
 
 @dataclass
@@ -99,6 +105,7 @@ class Run:
     solve_ms: np.ndarray
     encode_ms: np.ndarray
     solver_failures: int
+    safety_stops: int = 0
     clearance_m: np.ndarray = field(default_factory=lambda: np.empty(0))
 
     def metrics(self) -> dict:
@@ -115,6 +122,7 @@ class Run:
             "solve_ms_median": float(np.median(self.solve_ms)) if len(self.solve_ms) else None,
             "encode_ms_median": float(np.median(self.encode_ms)) if len(self.encode_ms) else None,
             "solver_failures": int(self.solver_failures),
+            "safety_stops": int(self.safety_stops),
             "global_path_length_m": path_length(self.global_path),
         }
 
@@ -142,24 +150,17 @@ def run_closed_loop(
     the robot so that the horizon and the arm's reach lie inside it).
 
     Raises:
-        InputError: no global path between start and goal.
+        InputError: no global path between start and goal for the robot's footprints.
     """
     mpc_config = mpc_config or MPCConfig()
     loop = loop or LoopConfig()
     planned = planned_schedule or schedule
     start = np.asarray(start, dtype=float)
     goal = np.asarray(goal, dtype=float)
-    inflation = loop.inflation_m
-    if inflation is None:
-        bbox = robot.chassis_bbox
-        inflation = (bbox[3] - bbox[1]) / 2.0
-    path = None
-    if loop.path_margin_m > 0:
-        path = theta_star(grid, start[:2], goal[:2], inflation + loop.path_margin_m)
-    if path is None:
-        path = theta_star(grid, start[:2], goal[:2], inflation)
-    if path is None:
-        raise InputError("no global path between start and goal on the inflated map")
+    # Sized for the footprints the planner is told of, like the potential.
+    path = plan_global_path(
+        grid, robot, start[:2], goal[:2], planned.configurations, loop.global_path
+    ).points
     mpc = MPC(provider, mpc_config)
     provider.reset()
     dt, n = mpc_config.dt, mpc_config.horizon
@@ -168,9 +169,12 @@ def run_closed_loop(
     times, states, controls, arms = [], [], [], []
     step_ms, solve_ms, encode_ms = [], [], []
     failures = 0
+    brakes = 0
     success = False
     step = 0
     t = 0.0
+    carrot = 0.0
+    blocked = False
     time_limit = max(loop.time_limit_s, loop.time_factor * path_length(path) / loop.speed)
     while t <= time_limit:
         if np.linalg.norm(state[:2] - goal[:2]) <= loop.goal_tolerance_m:
@@ -180,7 +184,9 @@ def run_closed_loop(
         stage_times = np.round(t + dt * np.arange(n), 9) if loop.preview_arm else np.full(n, t)
         stage_arm = np.stack([planned.at(s) for s in stage_times])
         params = provider.step_parameters(grid, state[[0, 1, 3]], stage_arm)
-        reference = reference_states(path, state[:2], loop.speed, dt, n)
+        here = project_on_path(path, state[:2])
+        carrot = lead_arc_length(carrot, here, loop.speed * dt, loop.lead_m, blocked)
+        reference = reference_states(path, state[:2], loop.speed, dt, n, arc_length=carrot)
         to_goal = np.linalg.norm(reference[1:, :2] - goal[:2], axis=1)
         relax = np.clip(to_goal / max(loop.goal_relax_m, 1e-9), loop.goal_relax_min, 1.0)
         plan = mpc.solve(state, reference, params, relax)
@@ -188,6 +194,8 @@ def run_closed_loop(
         solve_ms.append(plan.solve_s * 1e3)
         encode_ms.append(params.encode_s * 1e3)
         failures += int(plan.fallback)
+        brakes += int(plan.braked)
+        blocked = bool(len(plan.potential) and plan.potential.max() > loop.lead_hold_potential)
         times.append(t)
         states.append(state.copy())
         controls.append(plan.controls[0].copy())
@@ -210,6 +218,7 @@ def run_closed_loop(
         solve_ms=np.array(solve_ms),
         encode_ms=np.array(encode_ms),
         solver_failures=failures,
+        safety_stops=brakes,
     )
     run.clearance_m = whole_body_clearance(robot, grid, run.states, run.arm).distance
     return run

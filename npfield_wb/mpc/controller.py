@@ -9,9 +9,10 @@ positive semi-definite by construction and cheap to evaluate.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
@@ -47,6 +48,14 @@ class MPCConfig:
         max_iter: Gauss-Newton SQP iterations per control step (warm-started, 1-2 suffice).
         step_tol: stop iterating once the largest step component is below this.
         budget_s: wall-clock budget of one solve; past it the step falls back.
+        contact_potential: a solved plan whose states within braking distance climb above
+            this potential (and above the robot's own) is not sent: the robot brakes
+            instead. The obstacle term is a finite cost that a strong enough pull (or a bad
+            local solution) pays; this keeps the robot from paying it with a collision.
+            Default: 85% of J_o's maximum `w1 pi` with the paper's w1 = 15 (40; with
+            s = 0.1 m the potential 0.08 m from contact). At half height (23.6) the robot
+            braked in doorways it can pass, for no fewer collisions on the generated
+            scenarios. None: send every solved plan.
         compile: generate C code for the problem's functions and compile it (once per problem,
             cached on disk under `cache_dir`); about 10x faster per step.
         cache_dir: folder for compiled code (None: `npfield_wb.resources.cache_dir()`).
@@ -67,6 +76,7 @@ class MPCConfig:
     max_iter: int = 2
     step_tol: float = 1e-3
     budget_s: float = 0.1
+    contact_potential: float | None = 0.85 * 15.0 * math.pi
     compile: bool = False
     cache_dir: str | None = None
 
@@ -100,6 +110,9 @@ class Plan:
         solve_s: seconds the solver took.
         cost: objective value.
         iterations: SQP iterations taken.
+        potential: `(N,)` the potential (unweighted) of planned states 1..N.
+        braked: the solved plan ran into contact (`MPCConfig.contact_potential`) and was
+            replaced by braking.
     """
 
     states: np.ndarray
@@ -109,6 +122,8 @@ class Plan:
     solve_s: float
     cost: float
     iterations: int = 0
+    potential: np.ndarray = field(default_factory=lambda: np.empty(0))
+    braked: bool = False
 
 
 class MPC:
@@ -171,7 +186,9 @@ class MPC:
             ["w", "p"],
             ["H", "grad", "g", "A"],
         )
-        merit = ca.Function("mpc_merit", [w, p], [cost, g], ["w", "p"], ["f", "g"])
+        merit = ca.Function(
+            "mpc_merit", [w, p], [cost, g, value], ["w", "p"], ["f", "g", "potential"]
+        )
         if c.compile and provider.compilable:
             folder = Path(c.cache_dir) if c.cache_dir else cache_dir()
             linearise = compile_function(linearise, folder)
@@ -221,7 +238,7 @@ class MPC:
     ) -> tuple[np.ndarray, float, int, bool]:
         """Gauss-Newton SQP from `w` with a backtracking line search on an L1 merit."""
         c = self.config
-        f, g = (np.asarray(v).ravel() for v in self._merit(w, p))
+        f, g, _ = (np.asarray(v).ravel() for v in self._merit(w, p))
         mu = 10.0
         iterations = 0
         for _ in range(c.max_iter):
@@ -236,7 +253,7 @@ class MPC:
             alpha = 1.0
             while True:
                 trial = w + alpha * dw
-                f_t, g_t = (np.asarray(v).ravel() for v in self._merit(trial, p))
+                f_t, g_t, _ = (np.asarray(v).ravel() for v in self._merit(trial, p))
                 if float(f_t[0]) + mu * float(np.abs(g_t).sum()) <= phi or alpha < 0.2:
                     break
                 alpha *= 0.5
@@ -280,11 +297,11 @@ class MPC:
             raise InputError(f"potential_scale must be {n} finite values >= 0")
         p = np.concatenate([state, reference.ravel(), stage.ravel(), scale])
         start = time.perf_counter()
+        p_dm = ca.DM(p)  # once: the parameters (thousands of values) go to every call
         try:
             lbw, ubw = self._bounds(state)
             w0 = np.clip(w0, lbw, ubw)
-            # Converted once: the parameters (thousands of values) go to every function call.
-            solution, cost, iterations, ok = self._iterate(w0, ca.DM(p), lbw, ubw)
+            solution, cost, iterations, ok = self._iterate(w0, p_dm, lbw, ubw)
             ok = ok and bool(np.all(np.isfinite(solution)))
         except RuntimeError:
             ok, solution, cost, iterations = False, None, math.nan, 0
@@ -295,22 +312,50 @@ class MPC:
             plan = Plan(states, controls, True, False, elapsed, cost, iterations)
         else:
             plan = self._fallback(state, elapsed)
+        # One more call of the (compiled) merit: the plan's own potential, fallback or not.
+        potential = self._plan_potential(plan, p_dm)
+        if not plan.fallback and self._runs_into_contact(state, potential):
+            controls = self._braking(state)
+            states = simulate(self.config.vehicle(), state, controls, c.dt)
+            plan = Plan(states, controls, True, False, elapsed, cost, iterations, braked=True)
+            potential = self._plan_potential(plan, p_dm)
+        plan = dataclasses.replace(plan, potential=potential)
         self._previous = plan
         return plan
 
+    def _plan_potential(self, plan: Plan, p: ca.DM) -> np.ndarray:
+        w = np.concatenate([plan.states.ravel(), plan.controls.ravel()])
+        return np.asarray(self._merit(w, p)[2]).ravel()
+
     def _fallback(self, state: np.ndarray, elapsed: float) -> Plan:
-        n = self.config.horizon
         if self._previous is not None and not self._previous.fallback:
             prev = self._previous
             controls = np.vstack([prev.controls[1:], np.zeros((1, 2))])
         else:
-            # A stop: brake as hard as allowed until standing, then hold.
-            lo, hi = self.config.control_bounds
-            dt = self.config.dt
-            v = state[2]
-            controls = np.zeros((n, 2))
-            for k in range(n):
-                controls[k, 0] = np.clip(-v / dt, lo[0], hi[0])
-                v += controls[k, 0] * dt
+            controls = self._braking(state)
         states = simulate(self.config.vehicle(), state, controls, self.config.dt)
         return Plan(states, controls, False, True, elapsed, math.nan)
+
+    def _braking(self, state: np.ndarray) -> np.ndarray:
+        """`(N, 2)` controls that brake as hard as allowed until standing, then hold."""
+        lo, hi = self.config.control_bounds
+        dt = self.config.dt
+        v = state[2]
+        controls = np.zeros((self.config.horizon, 2))
+        for k in range(self.config.horizon):
+            controls[k, 0] = np.clip(-v / dt, lo[0], hi[0])
+            v += controls[k, 0] * dt
+        return controls
+
+    def _runs_into_contact(self, state: np.ndarray, potential: np.ndarray) -> bool:
+        """Whether the plan's states within braking distance climb past `contact_potential`
+        above where the robot stands (by the last plan's forecast of this state)."""
+        c = self.config
+        if c.contact_potential is None or len(potential) == 0:
+            return False
+        prev = self._previous
+        now = float(prev.potential[0]) if prev is not None and len(prev.potential) else 0.0
+        stages = min(len(potential), int(np.ceil(abs(state[2]) / c.a_max / c.dt)) + 2)
+        ahead = float(potential[:stages].max())
+        # The margin lets a robot already in contact move along the saturated potential.
+        return ahead > max(c.contact_potential, now + 1.0)

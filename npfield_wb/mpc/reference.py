@@ -11,21 +11,38 @@ def _arc_lengths(path: np.ndarray) -> np.ndarray:
 
 def project_on_path(path: np.ndarray, point) -> float:
     """Arc length (metres) of the point of the polyline `(K, 2)` closest to `point`."""
-    s = _arc_lengths(path)
-    best, best_s = np.inf, 0.0
-    for k in range(len(path) - 1):
-        a, b = path[k], path[k + 1]
-        ab = b - a
-        denom = float(ab @ ab)
-        t = 0.0 if denom == 0 else float(np.clip((np.asarray(point) - a) @ ab / denom, 0.0, 1.0))
-        d = np.linalg.norm(a + t * ab - point)
-        if d < best:
-            best, best_s = d, s[k] + t * np.sqrt(denom)
-    return best_s
+    path = np.asarray(path, dtype=float)
+    if len(path) < 2:
+        return 0.0
+    a, ab = path[:-1], np.diff(path, axis=0)
+    denom = np.einsum("ij,ij->i", ab, ab)
+    t = np.einsum("ij,ij->i", np.asarray(point, dtype=float) - a, ab)
+    t = np.clip(np.divide(t, denom, out=np.zeros_like(t), where=denom > 0), 0.0, 1.0)
+    d = np.linalg.norm(a + t[:, None] * ab - point, axis=1)
+    k = int(np.argmin(d))  # the first of equally near segments, as a forward scan finds
+    return float(_arc_lengths(path)[k] + t[k] * np.sqrt(denom[k]))
+
+
+def lead_arc_length(
+    previous: float, here: float, step_m: float, lead_m: float, hold: bool
+) -> float:
+    """Where along the path (metres) the next reference starts.
+
+    It moves on by `step_m` from `previous` (back by `step_m` while `hold`), never behind the
+    robot's own place `here` and never more than `lead_m` ahead of it.
+    """
+    moved = previous - step_m if hold else previous + step_m
+    return float(np.clip(moved, here, here + max(lead_m, 0.0)))
 
 
 def reference_states(
-    path: np.ndarray, position, speed: float, dt: float, horizon: int, decel: float = 0.5
+    path: np.ndarray,
+    position,
+    speed: float,
+    dt: float,
+    horizon: int,
+    decel: float = 0.5,
+    arc_length: float | None = None,
 ) -> np.ndarray:
     """`(horizon + 1, 4)` states `(x, y, v, theta)` ahead of the robot along the path.
 
@@ -39,11 +56,13 @@ def reference_states(
         dt: seconds per stage.
         horizon: stages.
         decel: m/s^2.
+        arc_length: where along the path (metres) the reference starts; None: at the
+            point nearest `position`.
     """
     path = np.asarray(path, dtype=float)
     s_all = _arc_lengths(path)
     total = s_all[-1]
-    s = project_on_path(path, position)
+    s = project_on_path(path, position) if arc_length is None else float(arc_length)
     out = np.empty((horizon + 1, 4))
     for k in range(horizon + 1):
         remaining = total - s

@@ -1,0 +1,109 @@
+import numpy as np
+import pytest
+
+from npfield_wb import InputError
+from npfield_wb.footprint import preset
+from npfield_wb.maps import OccupancyGrid
+from npfield_wb.mpc.global_path import GlobalPathConfig, lateral_span, plan_global_path
+from npfield_wb.mpc.path_centring import centre_path, resample_polyline, shift_sideways
+from npfield_wb.mpc.theta_star import theta_star
+from npfield_wb.potential.sdf import signed_distance_field
+
+
+def _walled(height, width):
+    blocked = np.zeros((height, width), dtype=bool)
+    blocked[[0, -1], :] = blocked[:, [0, -1]] = True
+    return blocked
+
+
+def _sdf_at(grid, points):
+    sdf = signed_distance_field(grid)
+    rows, cols = grid.cell_of(points)
+    return sdf[rows, cols]
+
+
+def _l_corridor():
+    # An L-shaped corridor 1.6 m wide: along the bottom, then up the right.
+    blocked = np.ones((80, 80), dtype=bool)
+    blocked[4:20, 4:76] = False
+    blocked[4:76, 60:76] = False
+    return OccupancyGrid(blocked, 0.1)
+
+
+def test_centring_moves_the_shortest_path_off_the_inner_corner():
+    grid = _l_corridor()
+    start, goal = np.array([1.0, 1.2]), np.array([6.8, 7.0])
+    path = theta_star(grid, start, goal, 0.35)
+    centred = centre_path(grid, path, 0.35)
+    np.testing.assert_allclose(centred[0], start)
+    np.testing.assert_allclose(centred[-1], goal)
+    # Theta* grazes the inflated inner corner; the band keeps well off it.
+    dense = resample_polyline(path, 0.05)
+    assert _sdf_at(grid, dense).min() < 0.45
+    band = resample_polyline(centred, 0.05)
+    inner = (np.linalg.norm(band - start, axis=1) > 0.7) & (
+        np.linalg.norm(band - goal, axis=1) > 0.7
+    )
+    assert _sdf_at(grid, band[inner]).min() > 0.6  # the corridor's centre is at 0.75
+    # Points keep their spacing (no bunching at the corner).
+    steps = np.linalg.norm(np.diff(centred, axis=0), axis=1)
+    assert steps.max() <= 0.1 + 1e-9 and steps.min() > 0.05
+
+
+def test_centring_puts_a_straight_corridor_path_on_its_centre_line():
+    blocked = np.ones((30, 100), dtype=bool)
+    blocked[5:17, 2:98] = False  # free rows 5..16: centre line y = 1.1 m
+    grid = OccupancyGrid(blocked, 0.1)
+    path = np.array([[0.6, 0.95], [5.0, 0.9], [9.4, 1.25]])  # off-centre, inside the free band
+    centred = centre_path(grid, path, 0.3)
+    middle = centred[(centred[:, 0] > 2.5) & (centred[:, 0] < 7.5)]
+    np.testing.assert_allclose(middle[:, 1], 1.1, atol=0.06)
+
+
+def test_shift_sideways_moves_left_of_travel_and_keeps_the_ends():
+    path = resample_polyline(np.array([[0.0, 0.0], [4.0, 0.0]]), 0.1)
+    shifted = shift_sideways(path, 0.25, taper_m=1.0)
+    np.testing.assert_allclose(shifted[[0, -1]], path[[0, -1]])
+    middle = (path[:, 0] >= 1.0) & (path[:, 0] <= 3.0)
+    np.testing.assert_allclose(shifted[middle, 1], 0.25)
+    np.testing.assert_allclose(shifted[:, 0], path[:, 0])
+    back = shift_sideways(path[::-1], 0.25, taper_m=1.0)  # travelling -x: left is -y
+    np.testing.assert_allclose(back[middle[::-1], 1], -0.25)
+
+
+def test_lateral_span_of_the_arm_poses(robot):
+    right, left = lateral_span(robot, preset("folded")[None])
+    assert right == pytest.approx(-left, abs=1e-6)
+    assert 0.3 < left < 0.4  # the Husky is about 0.67 m wide
+    assert lateral_span(robot, preset("outstretched")[None]) == pytest.approx((right, left))
+    side_right, side_left = lateral_span(robot, preset("side")[None])
+    assert side_right == pytest.approx(right) and side_left > left + 0.3
+    both = lateral_span(robot, np.stack([preset("folded"), preset("side")]))
+    assert both == pytest.approx((side_right, side_left))
+
+
+def test_a_door_too_narrow_for_the_side_arm_is_not_planned_through(robot):
+    blocked = _walled(60, 100)
+    blocked[:, 50] = True
+    blocked[25:35, 50] = False  # a 1.0 m door: the base (0.69 m) fits, the side arm (1.2 m) not
+    grid = OccupancyGrid(blocked, 0.1)
+    start, goal = (2.0, 3.0), (8.0, 3.0)
+    folded = plan_global_path(grid, robot, start, goal, preset("folded")[None])
+    assert folded.inflation_m == pytest.approx(lateral_span(robot, preset("folded")[None])[1])
+    door = folded.points[np.argmin(np.abs(folded.points[:, 0] - 5.05))]
+    assert door[1] == pytest.approx(3.0, abs=0.06)  # through the door's middle
+    with pytest.raises(InputError, match="footprint"):
+        plan_global_path(grid, robot, start, goal, preset("side")[None])
+    # A wider door lets the side arm through, its span centred: the base passes right of it.
+    blocked = blocked.copy()
+    blocked[20:40, 50] = False
+    wide = OccupancyGrid(blocked, 0.1)
+    side = plan_global_path(wide, robot, start, goal, preset("side")[None])
+    right, left = lateral_span(robot, preset("side")[None])
+    assert side.lateral_offset_m == pytest.approx((left + right) / 2)
+    door = side.points[np.argmin(np.abs(side.points[:, 0] - 5.05))]
+    assert door[1] == pytest.approx(3.0 - side.lateral_offset_m, abs=0.08)
+    plain = plan_global_path(
+        wide, robot, start, goal, preset("side")[None], GlobalPathConfig(centring=None)
+    )
+    assert plain.points.shape[0] < 6  # Theta*'s turning points only
