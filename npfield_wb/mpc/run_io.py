@@ -87,7 +87,7 @@ def read_run_map(folder: str | Path):
 
 
 def read_global_path(folder: str | Path) -> np.ndarray:
-    """`(K, 2)` metres, the run's Theta* path."""
+    """`(K, 2)` metres, the run's global path (Theta*, centred)."""
     path = Path(folder) / "global_path.csv"
     if not path.exists():
         return np.empty((0, 2))

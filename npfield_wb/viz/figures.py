@@ -175,7 +175,12 @@ def plot_run(
                     PolygonPatch(ring, closed=True, fc="tab:orange", ec="none", alpha=0.25)
                 )
     ax.plot(
-        global_path[:, 0], global_path[:, 1], "--", color="tab:blue", lw=1.2, label="Theta* path"
+        global_path[:, 0],
+        global_path[:, 1],
+        "--",
+        color="tab:blue",
+        lw=1.2,
+        label="global path (Theta*, centred)",
     )
     ax.plot(trajectory["x"], trajectory["y"], color="tab:red", lw=1.5, label="trajectory")
     ax.plot(*global_path[0], "go", ms=6, label="start")
