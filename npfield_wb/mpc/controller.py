@@ -235,10 +235,14 @@ class MPC:
 
     def _iterate(
         self, w: np.ndarray, p: ca.DM, lbw: np.ndarray, ubw: np.ndarray
-    ) -> tuple[np.ndarray, float, int, bool]:
-        """Gauss-Newton SQP from `w` with a backtracking line search on an L1 merit."""
+    ) -> tuple[np.ndarray, float, int, bool, np.ndarray]:
+        """Gauss-Newton SQP from `w` with a backtracking line search on an L1 merit.
+
+        Returns the iterate, its cost, the iterations, success, and the iterate's stage
+        potentials (the merit function's third output, already evaluated at it).
+        """
         c = self.config
-        f, g, _ = (np.asarray(v).ravel() for v in self._merit(w, p))
+        f, g, potential = (np.asarray(v).ravel() for v in self._merit(w, p))
         mu = 10.0
         iterations = 0
         for _ in range(c.max_iter):
@@ -246,22 +250,22 @@ class MPC:
             g = np.asarray(g).ravel()
             sol = self._qp(h=h, g=grad, a=a, lba=-g, uba=-g, lbx=lbw - w, ubx=ubw - w)
             if not self._qp.stats().get("success", False):
-                return w, float(f[0]), iterations, False
+                return w, float(f[0]), iterations, False, potential
             dw = np.asarray(sol["x"]).ravel()
             mu = max(mu, 2.0 * float(np.max(np.abs(np.asarray(sol["lam_a"])))))
             phi = float(f[0]) + mu * float(np.abs(g).sum())
             alpha = 1.0
             while True:
                 trial = w + alpha * dw
-                f_t, g_t, _ = (np.asarray(v).ravel() for v in self._merit(trial, p))
+                f_t, g_t, pot_t = (np.asarray(v).ravel() for v in self._merit(trial, p))
                 if float(f_t[0]) + mu * float(np.abs(g_t).sum()) <= phi or alpha < 0.2:
                     break
                 alpha *= 0.5
-            w, f = trial, f_t
+            w, f, potential = trial, f_t, pot_t
             iterations += 1
             if alpha * float(np.max(np.abs(dw))) < c.step_tol:
                 break
-        return w, float(f[0]), iterations, True
+        return w, float(f[0]), iterations, True, potential
 
     def solve(
         self,
@@ -301,31 +305,33 @@ class MPC:
         try:
             lbw, ubw = self._bounds(state)
             w0 = np.clip(w0, lbw, ubw)
-            solution, cost, iterations, ok = self._iterate(w0, p_dm, lbw, ubw)
+            solution, cost, iterations, ok, potential = self._iterate(w0, p_dm, lbw, ubw)
             ok = ok and bool(np.all(np.isfinite(solution)))
         except RuntimeError:
-            ok, solution, cost, iterations = False, None, math.nan, 0
+            ok, solution, cost, iterations, potential = False, None, math.nan, 0, None
         elapsed = time.perf_counter() - start
         if ok and elapsed <= c.budget_s:
             states = solution[: 4 * (n + 1)].reshape(n + 1, 4)
             controls = solution[4 * (n + 1) :].reshape(n, 2)
-            plan = Plan(states, controls, True, False, elapsed, cost, iterations)
+            plan = Plan(states, controls, True, False, elapsed, cost, iterations, potential)
+            if self._runs_into_contact(state, potential):
+                braking = self._simulated(state, self._braking(state))
+                plan = dataclasses.replace(plan, **braking, braked=True)
         else:
             plan = self._fallback(state, elapsed)
-        # One more call of the (compiled) merit: the plan's own potential, fallback or not.
-        potential = self._plan_potential(plan, p_dm)
-        if not plan.fallback and self._runs_into_contact(state, potential):
-            controls = self._braking(state)
-            states = simulate(self.config.vehicle(), state, controls, c.dt)
-            plan = Plan(states, controls, True, False, elapsed, cost, iterations, braked=True)
-            potential = self._plan_potential(plan, p_dm)
-        plan = dataclasses.replace(plan, potential=potential)
+        if plan.braked or plan.fallback:
+            plan = dataclasses.replace(plan, potential=self._plan_potential(plan, p_dm))
         self._previous = plan
         return plan
 
     def _plan_potential(self, plan: Plan, p: ca.DM) -> np.ndarray:
+        """`(N,)` stage potentials of a plan the solver did not produce (one merit call)."""
         w = np.concatenate([plan.states.ravel(), plan.controls.ravel()])
         return np.asarray(self._merit(w, p)[2]).ravel()
+
+    def _simulated(self, state: np.ndarray, controls: np.ndarray) -> dict:
+        c = self.config
+        return {"states": simulate(c.vehicle(), state, controls, c.dt), "controls": controls}
 
     def _fallback(self, state: np.ndarray, elapsed: float) -> Plan:
         if self._previous is not None and not self._previous.fallback:
@@ -333,8 +339,13 @@ class MPC:
             controls = np.vstack([prev.controls[1:], np.zeros((1, 2))])
         else:
             controls = self._braking(state)
-        states = simulate(self.config.vehicle(), state, controls, self.config.dt)
-        return Plan(states, controls, False, True, elapsed, math.nan)
+        return Plan(
+            **self._simulated(state, controls),
+            success=False,
+            fallback=True,
+            solve_s=elapsed,
+            cost=math.nan,
+        )
 
     def _braking(self, state: np.ndarray) -> np.ndarray:
         """`(N, 2)` controls that brake as hard as allowed until standing, then hold."""
