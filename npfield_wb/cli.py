@@ -442,6 +442,11 @@ def _add_plan(sub) -> None:
         action="store_true",
         help="run the solver's functions in CasADi's virtual machine (no C compiler needed)",
     )
+    p.add_argument(
+        "--no-safety-filter",
+        action="store_true",
+        help="send plans unchecked (no exact whole-body check of the next states)",
+    )
     p.add_argument("--speed", type=float, default=0.6, help="reference speed, m/s")
     p.add_argument("--time-limit", type=float, default=60.0, help="simulated seconds")
     p.add_argument("--out", type=Path, default=Path("out/plan"), help="run directory")
@@ -508,6 +513,8 @@ def _run_plan(args) -> None:
     provider = make_provider(args.potential, robot, grid, schedule.configurations, args.model)
     mpc_config = MPCConfig(model=args.vehicle, compile=not args.no_compile)
     loop = LoopConfig(speed=args.speed, time_limit_s=args.time_limit)
+    if args.no_safety_filter:
+        loop = dataclasses.replace(loop, safety_filter=None)
     run = run_closed_loop(grid, robot, provider, start, goal, schedule, mpc_config, loop)
     meta = {
         "map": map_ref,
@@ -651,7 +658,12 @@ def _add_bench(sub) -> None:
     )
     plan.add_argument("--crops-per-map", type=int, default=1)
     plan.add_argument("--sampling-time", type=float, default=2.0, help="s for RRT*, Informed")
-    plan.add_argument("--ablation", choices=("integral", "w2_1"), help="a grid-MPC variant")
+    plan.add_argument(
+        "--ablation",
+        choices=("integral", "w2_1", "unfiltered"),
+        help="variants beside the rest: integral or w2_1 (grid MPC, no safety filter), "
+        "unfiltered (both MPC stacks without the safety filter)",
+    )
     plan.add_argument("--quick", action="store_true", help="a few problems, for CI (< 2 min)")
     plan.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")
     plan.add_argument("--no-compile", action="store_true", help="NPField solver in the VM")

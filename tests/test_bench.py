@@ -90,3 +90,14 @@ def test_real_map_crops_are_the_same_in_every_process(tmp_path):
         for seed in ("1", "2")
     }
     assert len(outputs) == 1
+
+
+def test_ablations_name_their_rows():
+    base = ("npfield_mpc", "grid_mpc", "rrt")
+    assert PlanningBenchConfig(planners=base).all_planners == base
+    unfiltered = PlanningBenchConfig(planners=base, ablation="unfiltered").all_planners
+    assert unfiltered == base + ("npfield_mpc_unfiltered", "grid_mpc_unfiltered")
+    integral = PlanningBenchConfig(planners=base, ablation="integral").all_planners
+    assert integral == base + ("grid_mpc_integral",)
+    with pytest.raises(InputError, match="unknown ablation"):
+        PlanningBenchConfig(ablation="resolution")

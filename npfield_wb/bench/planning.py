@@ -43,7 +43,7 @@ MPC_PLANNERS = ("npfield_mpc", "grid_mpc")
 SAMPLING_PLANNERS = ("rrt", "rrtstar", "informed_rrtstar", "lbkpiece1", "rrt_simplified")
 PLANNERS = MPC_PLANNERS + SAMPLING_PLANNERS
 ARM_CASES = ("folded", "outstretched", "side", "schedule")
-ABLATIONS = ("integral", "w2_1")
+ABLATIONS = ("integral", "w2_1", "unfiltered")
 _OPTIMISING = ("rrtstar", "informed_rrtstar")
 
 
@@ -62,8 +62,10 @@ class PlanningBenchConfig:
             stop at their first solution or at this limit.
         time_limit_s: simulated seconds of an MPC run.
         speed: MPC reference speed, m/s.
-        ablation: None, or a grid-MPC variant run beside the rest: `integral` (potential
-            summed over the footprint) or `w2_1` (w2 = 1). The paper's third, 10 cm against
+        ablation: None, or variants run beside the rest: `integral` (grid MPC, potential
+            summed over the footprint) or `w2_1` (grid MPC, w2 = 1), both without the safety
+            filter so that the potential alone keeps the robot clear; `unfiltered` (both MPC
+            stacks without the safety filter). The paper's third, 10 cm against
             2 cm, is not offered: a 2 cm table is 25 times larger (about 0.75 GB per arm pose on
             a 14 m map) and a 2 cm NPField needs a model trained at 256 x 256.
     """
@@ -93,8 +95,12 @@ class PlanningBenchConfig:
 
     @property
     def all_planners(self) -> tuple[str, ...]:
-        extra = (f"grid_mpc_{self.ablation}",) if self.ablation else ()
-        return self.planners + extra
+        if self.ablation is None:
+            return self.planners
+        if self.ablation == "unfiltered":
+            mpc = [p for p in self.planners if p in MPC_PLANNERS]
+            return self.planners + tuple(f"{p}_unfiltered" for p in mpc)
+        return self.planners + (f"grid_mpc_{self.ablation}",)
 
 
 def arm_schedule(case: str) -> ArmSchedule:
@@ -245,6 +251,7 @@ def run_mpc(
     schedule: ArmSchedule,
     config: PlanningBenchConfig,
     compile_solver: bool,
+    safety_filter: bool = True,
 ) -> dict:
     """Theta* + MPC closed loop; its time is the median MPC step (encoding + solve)."""
     try:
@@ -256,7 +263,11 @@ def run_mpc(
             problem.goal,
             schedule,
             MPCConfig(compile=compile_solver),
-            LoopConfig(speed=config.speed, time_limit_s=config.time_limit_s),
+            LoopConfig(
+                speed=config.speed,
+                time_limit_s=config.time_limit_s,
+                **({} if safety_filter else {"safety_filter": None}),
+            ),
         )
     except InputError as error:
         # No passage to the goal fits the footprint: the planner declines, as a sampling
@@ -346,17 +357,19 @@ def run_benchmark(
             checker = ExactChecker(robot, problem.grid, schedule.configurations)
             limit = config.sampling_time_s
             result = run_sampling(planner, problem, checker, limit, k)
-        elif planner == "npfield_mpc":
+        elif planner.startswith("npfield_mpc"):
             provider = make_provider("npfield", robot, problem.grid, None, npfield)
-            result = run_mpc(provider, problem, robot, schedule, config, compile_solver)
-        elif planner == "grid_mpc":
+            filtered = planner == "npfield_mpc"
+            result = run_mpc(provider, problem, robot, schedule, config, compile_solver, filtered)
+        elif planner in ("grid_mpc", "grid_mpc_unfiltered"):
             provider = make_provider("grid", robot, problem.grid, schedule.configurations)
-            result = run_mpc(provider, problem, robot, schedule, config, compile_solver)
+            filtered = planner == "grid_mpc"
+            result = run_mpc(provider, problem, robot, schedule, config, compile_solver, filtered)
         else:
             provider = _ablation_provider(
                 config.ablation, robot, problem.grid, schedule.configurations
             )
-            result = run_mpc(provider, problem, robot, schedule, config, compile_solver)
+            result = run_mpc(provider, problem, robot, schedule, config, compile_solver, False)
         record = {
             "key": key,
             "problem": problem.name,

@@ -17,6 +17,7 @@ from npfield_wb.mpc.global_path import GlobalPathConfig, plan_global_path
 from npfield_wb.mpc.metrics import path_length, path_metrics
 from npfield_wb.mpc.providers import PotentialProvider
 from npfield_wb.mpc.reference import lead_arc_length, project_on_path, reference_states
+from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,9 @@ class LoopConfig:
             lead shrinks instead of growing, so the pull never outgrows a barrier the plan
             would have to cross (the default is J_o's half height `w1 pi / 2` with the paper's
             w1 = 15: a stage at about the potential's contact distance).
+        safety_filter: the plan's states within braking distance are checked with the exact
+            whole-body distance, with the planned arm, before the plan is sent (see
+            `SafetyFilter`). None: the potential alone keeps the robot clear.
     """
 
     speed: float = 0.6
@@ -89,6 +93,7 @@ class LoopConfig:
     goal_relax_min: float = 0.25
     lead_m: float = 1.5
     lead_hold_potential: float = 7.5 * np.pi
+    safety_filter: SafetyFilterConfig | None = field(default_factory=SafetyFilterConfig)
 
 
 @dataclass
@@ -162,6 +167,7 @@ def run_closed_loop(
         grid, robot, start[:2], goal[:2], planned.configurations, loop.global_path
     ).points
     mpc = MPC(provider, mpc_config)
+    safety = None if loop.safety_filter is None else SafetyFilter(robot, grid, loop.safety_filter)
     provider.reset()
     dt, n = mpc_config.dt, mpc_config.horizon
     state = np.array([start[0], start[1], 0.0, start[2]])
@@ -189,7 +195,12 @@ def run_closed_loop(
         reference = reference_states(path, state[:2], loop.speed, dt, n, arc_length=carrot)
         to_goal = np.linalg.norm(reference[1:, :2] - goal[:2], axis=1)
         relax = np.clip(to_goal / max(loop.goal_relax_m, 1e-9), loop.goal_relax_min, 1.0)
-        plan = mpc.solve(state, reference, params, relax)
+        check = None
+        if safety is not None:
+            # State k has stage k's arm (the last state the last stage's), as in the solver.
+            state_arm = stage_arm[np.minimum(np.arange(n + 1), n - 1)]
+            check = lambda s, arm=state_arm: safety.blocks(s, arm[: len(s)])  # noqa: E731
+        plan = mpc.solve(state, reference, params, relax, check)
         step_ms.append((time.perf_counter() - started) * 1e3)
         solve_ms.append(plan.solve_s * 1e3)
         encode_ms.append(params.encode_s * 1e3)

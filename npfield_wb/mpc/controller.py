@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,7 +39,11 @@ class MPCConfig:
         model: `diff_drive` (controls a, omega) or `bicycle` (a, delta).
         wheelbase: metres, for the bicycle.
         state_weights: `(x, y, v, theta)` weights of the squared tracking error.
-        control_weights: weights of the squared controls.
+        control_weights: weights of the squared controls `(a, omega)` (or `(a, delta)`). The
+            turn rate's weight sets how much the robot weaves in the potential's ripples:
+            raised from 0.1 to 1, the generated scenarios' paths (folded arm, 10 each) went
+            from median smoothness 98 to 27 (NPField) and 18 to 8 (grid); reached 5 -> 4 and
+            6 -> 7 of 10.
         terminal_factor: the last stage's state weights are this many times larger.
         potential_weight: weight of J_o (potential units) in the cost.
         v_max: |v| bound, m/s (Husky: 1.0).
@@ -66,7 +71,7 @@ class MPCConfig:
     model: str = "diff_drive"
     wheelbase: float = 0.512
     state_weights: tuple[float, float, float, float] = (4.0, 4.0, 0.5, 0.5)
-    control_weights: tuple[float, float] = (0.1, 0.1)
+    control_weights: tuple[float, float] = (0.1, 1.0)
     terminal_factor: float = 4.0
     potential_weight: float = 1.0
     v_max: float = 1.0
@@ -111,8 +116,8 @@ class Plan:
         cost: objective value.
         iterations: SQP iterations taken.
         potential: `(N,)` the potential (unweighted) of planned states 1..N.
-        braked: the solved plan ran into contact (`MPCConfig.contact_potential`) and was
-            replaced by braking.
+        braked: the plan ran into contact (`MPCConfig.contact_potential`, or the caller's
+            safety check) and was replaced by braking.
     """
 
     states: np.ndarray
@@ -273,10 +278,15 @@ class MPC:
         reference: np.ndarray,
         parameters: StepParameters,
         potential_scale: np.ndarray | None = None,
+        safety_check: Callable[[np.ndarray], bool] | None = None,
     ) -> Plan:
         """Plan from `state (4,)` along `reference (N + 1, 4)`.
 
         `potential_scale (N,)` multiplies the potential weight of states 1..N (default 1).
+        `safety_check(states (K + 1, 4))` is given the plan's states up to braking
+        distance (the first is `state`) and says whether they come too close to an obstacle
+        (a `SafetyFilter`); such a plan is replaced by braking, like one that runs into
+        `contact_potential`.
 
         On a solver failure, a non-finite result or a blown budget the plan is the previous one
         shifted by a stage (or a stop when there is none), flagged `fallback`; never NaN.
@@ -314,11 +324,16 @@ class MPC:
             states = solution[: 4 * (n + 1)].reshape(n + 1, 4)
             controls = solution[4 * (n + 1) :].reshape(n, 2)
             plan = Plan(states, controls, True, False, elapsed, cost, iterations, potential)
-            if self._runs_into_contact(state, potential):
-                braking = self._simulated(state, self._braking(state))
-                plan = dataclasses.replace(plan, **braking, braked=True)
+            unsafe = self._runs_into_contact(state, potential)
         else:
             plan = self._fallback(state, elapsed)
+            unsafe = False
+        if not unsafe and safety_check is not None:
+            # A fallback (the last plan, shifted) now reaches a stage further than was checked.
+            unsafe = safety_check(plan.states[: self._braking_stages(state) + 1])
+        if unsafe:
+            braking = self._simulated(state, self._braking(state))
+            plan = dataclasses.replace(plan, **braking, braked=True)
         if plan.braked or plan.fallback:
             plan = dataclasses.replace(plan, potential=self._plan_potential(plan, p_dm))
         self._previous = plan
@@ -358,6 +373,11 @@ class MPC:
             v += controls[k, 0] * dt
         return controls
 
+    def _braking_stages(self, state: np.ndarray) -> int:
+        """Stages ahead the robot can no longer avoid: those it needs to stop, and two more."""
+        c = self.config
+        return min(c.horizon, int(np.ceil(abs(state[2]) / c.a_max / c.dt)) + 2)
+
     def _runs_into_contact(self, state: np.ndarray, potential: np.ndarray) -> bool:
         """Whether the plan's states within braking distance climb past `contact_potential`
         above where the robot stands (by the last plan's forecast of this state)."""
@@ -366,7 +386,6 @@ class MPC:
             return False
         prev = self._previous
         now = float(prev.potential[0]) if prev is not None and len(prev.potential) else 0.0
-        stages = min(len(potential), int(np.ceil(abs(state[2]) / c.a_max / c.dt)) + 2)
-        ahead = float(potential[:stages].max())
+        ahead = float(potential[: self._braking_stages(state)].max())
         # The margin lets a robot already in contact move along the saturated potential.
         return ahead > max(c.contact_potential, now + 1.0)

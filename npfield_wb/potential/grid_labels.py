@@ -64,8 +64,15 @@ class GridLabeller:
             `(distance (N,), potential (N,))`: the minimum SDF over the covered cells (metres)
             and the aggregated J_o (the maximum, or for `integral` the sum times cell area).
         """
-        poses = np.atleast_2d(np.asarray(poses, dtype=float))
         points = footprint_samples(footprint, self.grid.resolution)
+        return self.label_points(points, poses, chunk)
+
+    def label_points(
+        self, points: np.ndarray, poses: np.ndarray, chunk: int = 4096
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`label` for footprint sample points `(M, 2)` metres, base frame, computed before
+        (`footprint_samples`), as a caller that checks one footprint often keeps them."""
+        poses = np.atleast_2d(np.asarray(poses, dtype=float))
         distance = np.empty(len(poses))
         potential = np.empty(len(poses))
         height, width = self.grid.shape

@@ -1,0 +1,89 @@
+"""A safety filter: the plan's next states checked with the exact whole-body distance.
+
+The obstacle potential is a cost: the solver may pay it, and a learned potential may miss a
+contact altogether (a thin arm link over a small block). Before a plan is sent, the states the
+robot could no longer avoid (those within its braking distance) are placed with the arm they
+will have and measured against the map by Coal, the same exact signed distance that judges a
+run; a plan that comes too close is replaced by braking. It costs about 0.1 ms a state, so it
+adds well under a millisecond to a control step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from npfield_wb.errors import InputError
+from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.potential.exact_labels import ExactLabeller, ObstacleBoxes
+
+
+@dataclass(frozen=True)
+class SafetyFilterConfig:
+    """Settings of the safety filter.
+
+    Attributes:
+        clearance_m: a plan whose states within braking distance come closer to an obstacle
+            than this (exact whole-body signed distance, metres) is not sent.
+        tolerance_m: a robot already closer than `clearance_m` (a tight doorway, an arm
+            that swung near a wall) may still move while it gets no closer than this below
+            its own distance, so it can leave.
+    """
+
+    clearance_m: float = 0.05
+    tolerance_m: float = 0.005
+
+    def __post_init__(self):
+        for name in ("clearance_m", "tolerance_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise InputError(f"safety filter setting {name} must be >= 0, got {value}")
+
+
+class SafetyFilter:
+    """Exact whole-body clearance of planned states on one map.
+
+    Args:
+        robot: the robot.
+        grid: the map.
+        config: filter settings.
+    """
+
+    def __init__(
+        self, robot: WholeBodyRobot, grid: OccupancyGrid, config: SafetyFilterConfig | None = None
+    ):
+        self.robot = robot
+        self.grid = grid
+        self.config = config or SafetyFilterConfig()
+        self._boxes = ObstacleBoxes(grid)
+        # One labeller per arm configuration: each keeps its posed pieces prepared.
+        self._labellers: dict[bytes, ExactLabeller] = {}
+
+    def clearance(self, states: np.ndarray, arm: np.ndarray) -> np.ndarray:
+        """`(K,)` metres: exact signed distance of `states (K, 4)` (x, y, v, theta) with the
+        arm of each `(K, 6)`."""
+        states = np.atleast_2d(np.asarray(states, dtype=float))
+        arm = np.atleast_2d(np.asarray(arm, dtype=float))
+        if len(arm) != len(states):
+            raise InputError(
+                f"{len(states)} states need {len(states)} arm configurations, not {len(arm)}"
+            )
+        out = np.empty(len(states))
+        poses = states[:, [0, 1, 3]]
+        for q in np.unique(arm, axis=0):
+            rows = np.flatnonzero(np.all(arm == q, axis=1))
+            key = q.tobytes()
+            if key not in self._labellers:
+                self._labellers[key] = ExactLabeller(self.robot, self._boxes)
+            out[rows] = self._labellers[key].distance(poses[rows], q).distance
+        return out
+
+    def blocks(self, states: np.ndarray, arm: np.ndarray) -> bool:
+        """Whether the plan's `states (K, 4)` (the first is where the robot stands), with the
+        arm of each `(K, 6)`, come closer than allowed."""
+        d = self.clearance(states, arm)
+        c = self.config
+        return bool(d[1:].min() < min(c.clearance_m, d[0] - c.tolerance_m))

@@ -1,0 +1,91 @@
+"""The safety filter: exact clearance of planned states, and a blind MPC kept off a wall."""
+
+import numpy as np
+import pytest
+
+from npfield_wb import InputError
+from npfield_wb.footprint import preset
+from npfield_wb.maps import OccupancyGrid
+from npfield_wb.mpc.controller import MPC, MPCConfig
+from npfield_wb.mpc.dynamics import simulate
+from npfield_wb.mpc.providers import ZeroPotential
+from npfield_wb.mpc.reference import reference_states
+from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig
+from npfield_wb.potential.exact_labels import ExactLabeller
+
+
+@pytest.fixture(scope="module")
+def wall():
+    """A 3 m x 8 m map, blocked from x = 3 m."""
+    blocked = np.zeros((30, 80), dtype=bool)
+    blocked[:, 30:] = True
+    return OccupancyGrid(blocked, 0.1)
+
+
+def test_clearance_is_the_exact_distance_with_each_states_arm(robot, wall):
+    safety = SafetyFilter(robot, wall)
+    folded, out = preset("folded"), preset("outstretched")
+    states = np.array([[1.0, 1.5, 0.0, 0.0], [1.5, 1.5, 0.3, 0.2], [2.0, 1.4, 0.0, -0.3]])
+    arm = np.stack([folded, out, folded])
+    d = safety.clearance(states, arm)
+    exact = ExactLabeller(robot, wall)
+    for k in range(3):
+        want = exact.distance(states[k, [0, 1, 3]][None], arm[k]).distance[0]
+        assert d[k] == pytest.approx(want, abs=1e-9)
+    # The outstretched arm reaches about 0.5 m further forward than the folded one.
+    assert d[1] < exact.distance(states[1, [0, 1, 3]][None], folded).distance[0] - 0.3
+
+
+def test_blocks_plans_that_come_close_not_those_that_leave(robot, wall):
+    safety = SafetyFilter(robot, wall, SafetyFilterConfig(clearance_m=0.05))
+    q = preset("folded")
+    front = ExactLabeller(robot, wall).distance(np.array([[2.0, 1.5, 0.0]]), q).distance[0]
+    # Where the folded robot's front is 0.03 m from the wall.
+    x_touch = 2.0 + front - 0.03
+    arm = np.stack([q] * 3)
+    far = np.array([[1.0, 1.5, 0.5, 0.0], [1.05, 1.5, 0.5, 0.0], [1.1, 1.5, 0.5, 0.0]])
+    assert not safety.blocks(far, arm)
+    towards = far.copy()
+    towards[:, 0] = [x_touch - 0.1, x_touch - 0.05, x_touch]
+    assert safety.blocks(towards, arm)
+    # Already closer than the clearance (0.03 m): backing away is allowed, going on is not.
+    leaving = towards[::-1].copy()
+    leaving[:, 0] = [x_touch, x_touch - 0.02, x_touch - 0.04]
+    assert not safety.blocks(leaving, arm)
+    onwards = leaving.copy()
+    onwards[:, 0] = [x_touch, x_touch + 0.01, x_touch + 0.02]
+    assert safety.blocks(onwards, arm)
+
+
+def test_a_blind_mpc_with_the_filter_stops_short_of_the_wall(robot, wall):
+    # No obstacle potential at all: only the filter knows the wall is there.
+    q = preset("outstretched")
+    exact = ExactLabeller(robot, wall)
+    path = np.array([[1.0, 1.5], [7.5, 1.5]])
+    closest = {}
+    for name, safety in (("filtered", SafetyFilter(robot, wall)), ("blind", None)):
+        mpc = MPC(ZeroPotential(), MPCConfig())
+        state = np.array([0.6, 1.5, 0.0, 0.0])
+        distances, braked = [], 0
+        for _ in range(40):
+            reference = reference_states(path, state[:2], 1.0, 0.1, 30)
+            params = ZeroPotential().step_parameters(wall, None, [q] * 30)
+            check = None
+            if safety is not None:
+                check = lambda s, f=safety: f.blocks(s, np.stack([q] * len(s)))  # noqa: E731
+            plan = mpc.solve(state, reference, params, safety_check=check)
+            braked += plan.braked
+            state = simulate(mpc.config.vehicle(), state, plan.controls[:1], 0.1)[-1]
+            distances.append(exact.distance(state[None, [0, 1, 3]], q).distance[0])
+        closest[name] = (min(distances), braked, state[0])
+    assert closest["blind"][0] < 0 and closest["blind"][1] == 0
+    assert 0 < closest["filtered"][0] and closest["filtered"][1] > 0
+    # It stopped at the wall, not somewhere far before it.
+    assert closest["filtered"][0] < 0.3
+
+
+def test_bad_input_is_named(robot, wall):
+    with pytest.raises(InputError, match="clearance_m"):
+        SafetyFilterConfig(clearance_m=-0.1)
+    with pytest.raises(InputError, match="arm configurations"):
+        SafetyFilter(robot, wall).clearance(np.zeros((3, 4)), np.zeros((2, 6)))
