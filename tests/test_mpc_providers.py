@@ -96,10 +96,11 @@ def test_npfield_provider_matches_the_model_and_tells_arms_apart(robot):
     local = pose - np.r_[stage[0, :2], 0.0]
     value, gradient = npfield.potential_local(local[None], stage[2, 2:][None])
     j, dj = (np.asarray(v).ravel() for v in provider.function()(pose, stage[2]))
-    clamp = 0.5 * (value[0] + np.sqrt(value[0] ** 2 + 0.25))
+    shifted = value[0] - 2.0  # the provider's default dead zone
+    clamp = 0.5 * (shifted + np.sqrt(shifted**2 + 0.25))
     assert j[0] == pytest.approx(clamp, rel=1e-9)
     np.testing.assert_allclose(
-        dj, gradient[0] * 0.5 * (1 + value[0] / np.sqrt(value[0] ** 2 + 0.25)), rtol=1e-6
+        dj, gradient[0] * 0.5 * (1 + shifted / np.sqrt(shifted**2 + 0.25)), rtol=1e-6
     )
 
 

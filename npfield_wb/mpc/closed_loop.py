@@ -76,8 +76,12 @@ class LoopConfig:
             the lead's growing tracking error carries it in. 0: always restart at the robot.
         lead_hold_potential: while the last plan's highest stage potential exceeds this, the
             lead shrinks instead of growing, so the pull never outgrows a barrier the plan
-            would have to cross (the default is J_o's half height `w1 pi / 2` with the paper's
-            w1 = 15: a stage at about the potential's contact distance).
+            would have to cross. None (default): the lead always grows; the safety filter,
+            not the potential, keeps the robot off what it would run into. NPField
+            overestimates narrow passages (a 1.1 m doorway the folded robot clears by 0.2 m a
+            side: exact 1-3, model about 30), and the held lead left robots in front of them
+            (outstretched, generated scenarios 0-9: 5 reached without the hold, 3 with it at
+            J_o's half height, none collided).
         safety_filter: the plan's states within braking distance are checked with the exact
             whole-body distance, with the planned arm, before the plan is sent (see
             `SafetyFilter`). None: the potential alone keeps the robot clear.
@@ -92,7 +96,7 @@ class LoopConfig:
     goal_relax_m: float = 1.0
     goal_relax_min: float = 0.25
     lead_m: float = 1.5
-    lead_hold_potential: float = 7.5 * np.pi
+    lead_hold_potential: float | None = None
     safety_filter: SafetyFilterConfig | None = field(default_factory=SafetyFilterConfig)
 
 
@@ -206,7 +210,11 @@ def run_closed_loop(
         encode_ms.append(params.encode_s * 1e3)
         failures += int(plan.fallback)
         brakes += int(plan.braked)
-        blocked = bool(len(plan.potential) and plan.potential.max() > loop.lead_hold_potential)
+        blocked = bool(
+            loop.lead_hold_potential is not None
+            and len(plan.potential)
+            and plan.potential.max() > loop.lead_hold_potential
+        )
         times.append(t)
         states.append(state.copy())
         controls.append(plan.controls[0].copy())

@@ -45,7 +45,11 @@ class MPCConfig:
             from median smoothness 98 to 27 (NPField) and 18 to 8 (grid); reached 5 -> 4 and
             6 -> 7 of 10.
         terminal_factor: the last stage's state weights are this many times larger.
-        potential_weight: weight of J_o (potential units) in the cost.
+        potential_weight: weight of J_o (potential units) in the cost. 0.25: the potential
+            then steers (J_o climbs by two orders of magnitude over its last 0.2 m) without
+            holding the robot out of passages that it passes with centimetres to spare; the
+            safety filter catches what the weighted potential lets through. With the NPField
+            provider, generated scenarios 0-9, folded: 6 reached at 0.25, 4 at 1, none collided.
         v_max: |v| bound, m/s (Husky: 1.0).
         omega_max: |omega| bound, rad/s (Husky: 2.0).
         a_max: |a| bound, m/s^2 (Husky: 3.0).
@@ -73,7 +77,7 @@ class MPCConfig:
     state_weights: tuple[float, float, float, float] = (4.0, 4.0, 0.5, 0.5)
     control_weights: tuple[float, float] = (0.1, 1.0)
     terminal_factor: float = 4.0
-    potential_weight: float = 1.0
+    potential_weight: float = 0.25
     v_max: float = 1.0
     omega_max: float = 2.0
     a_max: float = 3.0

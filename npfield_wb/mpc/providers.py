@@ -109,9 +109,11 @@ class FootprintImages:
 class NPFieldProvider(PotentialProvider):
     """The trained NPField: encoders once per step and footprint, the head inside the solver.
 
-    The network's linear output can dip below zero in free space, where J_o is about 0; such dips
-    are wells that trap the optimiser, so the solver sees a smooth `max(J, 0)`,
-    `(J + sqrt(J^2 + floor^2)) / 2`.
+    The network's linear output ripples by a few units in free space, where J_o is about 0: dips
+    are wells that trap the optimiser, and bumps hold a robot short of its goal. The solver sees
+    a smooth `max(J - dead_zone, 0)`, `(j + sqrt(j^2 + floor^2)) / 2` with `j = J - dead_zone`;
+    J_o itself is 2 at 0.18 m from contact (paper's weights, 0.1 m cells), so the dead zone
+    removes only the far tail.
 
     The window stays where it is until the place it would go for the current pose has moved
     more than `recenter_m` away: a window that shifts every step re-encodes the same obstacles
@@ -122,6 +124,10 @@ class NPFieldProvider(PotentialProvider):
         npfield: the trained model.
         robot: the robot whose footprints the encoder sees.
         floor: smoothing width of the clamp, potential units.
+        dead_zone: potential units taken off the model's output before the clamp. With 2
+            (default), 4 of 7 side-arm runs of generated scenarios 0-6 reached the goal
+            against 2 with 0; without it robots stopped in free space, one 0.116 m short of
+            a goal it had to reach to 0.1 m.
         recenter_m: how far the wanted window centre may drift before the window follows.
     """
 
@@ -132,6 +138,7 @@ class NPFieldProvider(PotentialProvider):
         npfield: NPField,
         robot: WholeBodyRobot,
         floor: float = 0.5,
+        dead_zone: float = 2.0,
         recenter_m: float = 0.5,
     ):
         self.npfield = npfield
@@ -142,7 +149,7 @@ class NPFieldProvider(PotentialProvider):
         pose = ca.SX.sym("pose", 3)
         p = ca.SX.sym("p", 2 + raw.size1_in(1))
         local = ca.vertcat(pose[0] - p[0], pose[1] - p[1], pose[2])
-        j = raw(local, p[2:])
+        j = raw(local, p[2:]) - dead_zone
         clamped = 0.5 * (j + ca.sqrt(j**2 + floor**2))
         self._function = ca.Function(
             "npfield_potential", [pose, p], [clamped, ca.gradient(clamped, pose)]
