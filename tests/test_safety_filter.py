@@ -6,6 +6,7 @@ import pytest
 from npfield_wb import InputError
 from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
+from npfield_wb.maps.generate import generate_map
 from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
 from npfield_wb.mpc.providers import ZeroPotential
@@ -89,3 +90,21 @@ def test_bad_input_is_named(robot, wall):
         SafetyFilterConfig(clearance_m=-0.1)
     with pytest.raises(InputError, match="arm configurations"):
         SafetyFilter(robot, wall).clearance(np.zeros((3, 4)), np.zeros((2, 6)))
+
+
+def test_the_grid_bound_never_exceeds_the_exact_clearance(robot):
+    # Poses near the obstacles of a generated map, three arm poses: the filter skips Coal
+    # wherever this bound already clears the plan.
+    grid = generate_map(5).window((7.0, 7.0), 100, 0.1)
+    safety = SafetyFilter(robot, grid)
+    rng = np.random.default_rng(4)
+    for name in ("folded", "outstretched", "side"):
+        q = preset(name)
+        states = np.column_stack(
+            [rng.uniform(3, 7, 300), rng.uniform(3, 7, 300), np.zeros(300), rng.uniform(-3, 3, 300)]
+        )
+        arm = np.stack([q] * 300)
+        exact = safety.clearance(states, arm)
+        near = (exact > -0.05) & (exact < 0.5)
+        assert near.sum() > 30
+        assert np.all(safety.lower_bound(states, arm)[near] <= exact[near])

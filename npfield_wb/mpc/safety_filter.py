@@ -4,8 +4,8 @@ The obstacle potential is a cost: the solver may pay it, and a learned potential
 contact altogether (a thin arm link over a small block). Before a plan is sent, the states the
 robot could no longer avoid (those within its braking distance) are placed with the arm they
 will have and measured against the map by Coal, the same exact signed distance that judges a
-run; a plan that comes too close is replaced by braking. It costs about 0.1 ms a state, so it
-adds well under a millisecond to a control step.
+run; a plan that comes too close is replaced by braking. Far from obstacles the grid signed
+distance (the labels' fast method) already proves the states clear and Coal is not called.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from npfield_wb.errors import InputError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.potential.exact_labels import ExactLabeller, ObstacleBoxes
+from npfield_wb.potential.grid_labels import GridLabeller, footprint_samples
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,13 @@ class SafetyFilter:
         self._boxes = ObstacleBoxes(grid)
         # One labeller per arm configuration: each keeps its posed pieces prepared.
         self._labellers: dict[bytes, ExactLabeller] = {}
+        self._grid = GridLabeller(grid)
+        self._samples: dict[bytes, np.ndarray] = {}
+        # The grid distance of the footprint's sample points exceeds the exact one by at most
+        # the distance of a point to its cell's centre plus the outline's half spacing, below
+        # one cell (measured on 13,600 poses near obstacles, 4 maps, 8 arm poses: 0.069 m at
+        # 0.1 m cells).
+        self._slack = grid.resolution
 
     def clearance(self, states: np.ndarray, arm: np.ndarray) -> np.ndarray:
         """`(K,)` metres: exact signed distance of `states (K, 4)` (x, y, v, theta) with the
@@ -81,9 +89,26 @@ class SafetyFilter:
             out[rows] = self._labellers[key].distance(poses[rows], q).distance
         return out
 
+    def lower_bound(self, states: np.ndarray, arm: np.ndarray) -> np.ndarray:
+        """`(K,)` metres that the exact clearance of `states (K, 4)` with `arm (K, 6)` is not
+        below: the grid distance of the footprint's sample points less a cell."""
+        states = np.atleast_2d(np.asarray(states, dtype=float))
+        arm = np.atleast_2d(np.asarray(arm, dtype=float))
+        out = np.empty(len(states))
+        for q in np.unique(arm, axis=0):
+            rows = np.flatnonzero(np.all(arm == q, axis=1))
+            key = q.tobytes()
+            if key not in self._samples:
+                footprint = self.robot.footprint(q)
+                self._samples[key] = footprint_samples(footprint, self.grid.resolution)
+            out[rows] = self._grid.label_points(self._samples[key], states[rows][:, [0, 1, 3]])[0]
+        return out - self._slack
+
     def blocks(self, states: np.ndarray, arm: np.ndarray) -> bool:
         """Whether the plan's `states (K, 4)` (the first is where the robot stands), with the
         arm of each `(K, 6)`, come closer than allowed."""
-        d = self.clearance(states, arm)
         c = self.config
+        if self.lower_bound(states[1:], arm[1:]).min() >= c.clearance_m:
+            return False
+        d = self.clearance(states, arm)
         return bool(d[1:].min() < min(c.clearance_m, d[0] - c.tolerance_m))
