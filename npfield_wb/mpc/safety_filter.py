@@ -66,8 +66,8 @@ class SafetyFilter:
         self._samples: dict[bytes, np.ndarray] = {}
         # The grid distance of the footprint's sample points exceeds the exact one by at most
         # the distance of a point to its cell's centre plus the outline's half spacing, below
-        # one cell (measured on 13,600 poses near obstacles, 4 maps, 8 arm poses: 0.069 m at
-        # 0.1 m cells).
+        # one cell (measured: at most 0.069 m at 0.1 m cells, over the poses from 5 cm inside
+        # to 0.6 m off an obstacle among 12,800 random ones, 4 generated maps, 8 arm poses).
         self._slack = grid.resolution
 
     def clearance(self, states: np.ndarray, arm: np.ndarray) -> np.ndarray:
