@@ -66,8 +66,9 @@ class PlanningBenchConfig:
             summed over the footprint) or `w2_1` (grid MPC, w2 = 1), both without the safety
             filter so that the potential alone keeps the robot clear; `unfiltered` (both MPC
             stacks without the safety filter). The paper's third, 10 cm against
-            2 cm, is not offered: a 2 cm table is 25 times larger (about 0.75 GB per arm pose on
-            a 14 m map) and a 2 cm NPField needs a model trained at 256 x 256.
+            2 cm, is not offered yet: a 2 cm table is 25 times larger (CasADi's B-spline over
+            48 x 706 x 706 values, a 14 m map: 23 s to build and 3.7 GB per arm pose) and a
+            2 cm NPField needs a model trained at 256 x 256.
     """
 
     scenarios: int = 20
