@@ -11,13 +11,20 @@ from npfield_wb.potential.exact_labels import ExactLabeller, ExactResult, Obstac
 BASE_PART = "base"
 
 
+def arm_groups(arm: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`(q (6,), rows)` for each distinct configuration of `arm (T, 6)`: the rows that have it.
+
+    Geometry is posed once per arm configuration, so per-step work is done a group at a time.
+    """
+    arm = np.atleast_2d(np.asarray(arm, dtype=float))
+    return [(q, np.flatnonzero(np.all(arm == q, axis=1))) for q in np.unique(arm, axis=0)]
+
+
 def _per_arm(labeller: ExactLabeller, states: np.ndarray, arm: np.ndarray) -> ExactResult:
-    # One labeller call per distinct arm configuration (it prepares the posed pieces once).
     n = len(states)
     out = ExactResult(np.empty(n), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
     poses = np.asarray(states)[:, [0, 1, 3]]
-    for q in np.unique(arm, axis=0):
-        rows = np.flatnonzero(np.all(arm == q, axis=1))
+    for q, rows in arm_groups(arm):
         part = labeller.distance(poses[rows], q)
         for name in ("distance", "gradient", "robot_point", "obstacle_point"):
             getattr(out, name)[rows] = getattr(part, name)

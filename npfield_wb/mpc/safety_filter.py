@@ -18,6 +18,7 @@ import numpy as np
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.mpc.clearance import arm_groups
 from npfield_wb.potential.exact_labels import ExactLabeller, ObstacleBoxes
 from npfield_wb.potential.grid_labels import GridLabeller, footprint_samples
 
@@ -81,8 +82,7 @@ class SafetyFilter:
             )
         out = np.empty(len(states))
         poses = states[:, [0, 1, 3]]
-        for q in np.unique(arm, axis=0):
-            rows = np.flatnonzero(np.all(arm == q, axis=1))
+        for q, rows in arm_groups(arm):
             key = q.tobytes()
             if key not in self._labellers:
                 self._labellers[key] = ExactLabeller(self.robot, self._boxes)
@@ -93,10 +93,8 @@ class SafetyFilter:
         """`(K,)` metres that the exact clearance of `states (K, 4)` with `arm (K, 6)` is not
         below: the grid distance of the footprint's sample points less a cell."""
         states = np.atleast_2d(np.asarray(states, dtype=float))
-        arm = np.atleast_2d(np.asarray(arm, dtype=float))
         out = np.empty(len(states))
-        for q in np.unique(arm, axis=0):
-            rows = np.flatnonzero(np.all(arm == q, axis=1))
+        for q, rows in arm_groups(arm):
             key = q.tobytes()
             if key not in self._samples:
                 footprint = self.robot.footprint(q)
