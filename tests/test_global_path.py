@@ -5,7 +5,8 @@ from npfield_wb import InputError
 from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.mpc.global_path import GlobalPathConfig, lateral_span, plan_global_path
-from npfield_wb.mpc.path_centring import centre_path, resample_polyline, shift_sideways
+from npfield_wb.mpc.metrics import resample
+from npfield_wb.mpc.path_centring import centre_path, shift_sideways
 from npfield_wb.mpc.theta_star import theta_star
 from npfield_wb.potential.sdf import signed_distance_field
 
@@ -38,9 +39,9 @@ def test_centring_moves_the_shortest_path_off_the_inner_corner():
     np.testing.assert_allclose(centred[0], start)
     np.testing.assert_allclose(centred[-1], goal)
     # Theta* grazes the inflated inner corner; the band keeps well off it.
-    dense = resample_polyline(path, 0.05)
+    dense = resample(path, 0.05)
     assert _sdf_at(grid, dense).min() < 0.45
-    band = resample_polyline(centred, 0.05)
+    band = resample(centred, 0.05)
     inner = (np.linalg.norm(band - start, axis=1) > 0.7) & (
         np.linalg.norm(band - goal, axis=1) > 0.7
     )
@@ -61,7 +62,7 @@ def test_centring_puts_a_straight_corridor_path_on_its_centre_line():
 
 
 def test_shift_sideways_moves_left_of_travel_and_keeps_the_ends():
-    path = resample_polyline(np.array([[0.0, 0.0], [4.0, 0.0]]), 0.1)
+    path = resample(np.array([[0.0, 0.0], [4.0, 0.0]]), 0.1)
     shifted = shift_sideways(path, 0.25, taper_m=1.0)
     np.testing.assert_allclose(shifted[[0, -1]], path[[0, -1]])
     middle = (path[:, 0] >= 1.0) & (path[:, 0] <= 3.0)

@@ -34,6 +34,7 @@ from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.grid_provider import GridPotentialProvider, GridProviderConfig
 from npfield_wb.mpc.metrics import path_metrics, resample
 from npfield_wb.mpc.provider_factory import make_provider
+from npfield_wb.mpc.safety_filter import SafetyFilterConfig
 from npfield_wb.mpc.scenarios import Scenario, generated_scenario, scenario_on_map
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.exact_labels import ExactLabeller, ObstacleBoxes
@@ -267,7 +268,7 @@ def run_mpc(
             LoopConfig(
                 speed=config.speed,
                 time_limit_s=config.time_limit_s,
-                **({} if safety_filter else {"safety_filter": None}),
+                safety_filter=SafetyFilterConfig() if safety_filter else None,
             ),
         )
     except InputError as error:
@@ -358,19 +359,19 @@ def run_benchmark(
             checker = ExactChecker(robot, problem.grid, schedule.configurations)
             limit = config.sampling_time_s
             result = run_sampling(planner, problem, checker, limit, k)
-        elif planner.startswith("npfield_mpc"):
-            provider = make_provider("npfield", robot, problem.grid, None, npfield)
-            filtered = planner == "npfield_mpc"
-            result = run_mpc(provider, problem, robot, schedule, config, compile_solver, filtered)
-        elif planner in ("grid_mpc", "grid_mpc_unfiltered"):
-            provider = make_provider("grid", robot, problem.grid, schedule.configurations)
-            filtered = planner == "grid_mpc"
-            result = run_mpc(provider, problem, robot, schedule, config, compile_solver, filtered)
         else:
-            provider = _ablation_provider(
-                config.ablation, robot, problem.grid, schedule.configurations
-            )
-            result = run_mpc(provider, problem, robot, schedule, config, compile_solver, False)
+            # MPC rows: the main two, their unfiltered twins, or a grid-potential ablation.
+            base = planner.removesuffix("_unfiltered")
+            if base == "npfield_mpc":
+                provider = make_provider("npfield", robot, problem.grid, None, npfield)
+            elif base == "grid_mpc":
+                provider = make_provider("grid", robot, problem.grid, schedule.configurations)
+            else:
+                provider = _ablation_provider(
+                    config.ablation, robot, problem.grid, schedule.configurations
+                )
+            filtered = planner in MPC_PLANNERS
+            result = run_mpc(provider, problem, robot, schedule, config, compile_solver, filtered)
         record = {
             "key": key,
             "problem": problem.name,

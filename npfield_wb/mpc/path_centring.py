@@ -17,6 +17,7 @@ import numpy as np
 from scipy.ndimage import map_coordinates
 
 from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.mpc.metrics import resample
 from npfield_wb.mpc.theta_star import inflate, line_of_sight
 from npfield_wb.potential.sdf import signed_distance_field
 
@@ -41,17 +42,6 @@ class PathCentringConfig:
     push: float = 0.3
     max_step_m: float = 0.03
     smoothing: float = 0.3
-
-
-def resample_polyline(path: np.ndarray, spacing_m: float) -> np.ndarray:
-    """Points every `spacing_m` (or a little less) along `(K, 2)` metres, ends kept; `(M, 2)`."""
-    path = np.asarray(path, dtype=float)
-    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
-    if arc[-1] == 0:
-        return path[:1].copy()
-    count = max(int(np.ceil(arc[-1] / spacing_m)), 1)
-    s = np.linspace(0.0, arc[-1], count + 1)
-    return np.column_stack([np.interp(s, arc, path[:, 0]), np.interp(s, arc, path[:, 1])])
 
 
 def _sample(field: np.ndarray, grid: OccupancyGrid, xy: np.ndarray) -> np.ndarray:
@@ -80,7 +70,7 @@ def centre_path(
     resampled original is returned instead, so the result is never worse than the input.
     """
     config = config or PathCentringConfig()
-    band = resample_polyline(path, config.spacing_m)
+    band = resample(path, config.spacing_m)
     if len(band) < 3:
         return band
     sdf = signed_distance_field(grid)
@@ -102,9 +92,9 @@ def centre_path(
         moved = inner + lack[:, None] * direction + config.smoothing * (midpoint - inner)
         ok = _sample(sdf, grid, moved) >= np.minimum(floor, distance)
         band[1:-1] = np.where(ok[:, None], moved, inner)
-    band = resample_polyline(band, config.spacing_m)
+    band = resample(band, config.spacing_m)
     if not _free(inflate(grid, inflation_m), grid, band):
-        return resample_polyline(path, config.spacing_m)
+        return resample(path, config.spacing_m)
     return band
 
 
