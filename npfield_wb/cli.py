@@ -660,9 +660,10 @@ def _add_bench(sub) -> None:
     plan.add_argument("--sampling-time", type=float, default=2.0, help="s for RRT*, Informed")
     plan.add_argument(
         "--ablation",
-        choices=("integral", "w2_1", "unfiltered"),
-        help="variants beside the rest: integral or w2_1 (grid MPC, no safety filter), "
-        "unfiltered (both MPC stacks without the safety filter)",
+        choices=("integral", "w2_1", "resolution", "unfiltered"),
+        help="variants beside the rest: integral, w2_1 or resolution (grid MPC on 2 cm "
+        "tables, beside the 10 cm one), all without the safety filter; unfiltered (both MPC "
+        "stacks without the safety filter)",
     )
     plan.add_argument("--quick", action="store_true", help="a few problems, for CI (< 2 min)")
     plan.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")

@@ -99,5 +99,8 @@ def test_ablations_name_their_rows():
     assert unfiltered == base + ("npfield_mpc_unfiltered", "grid_mpc_unfiltered")
     integral = PlanningBenchConfig(planners=base, ablation="integral").all_planners
     assert integral == base + ("grid_mpc_integral",)
+    # The 2 cm row is compared with the 10 cm grid MPC run as it is, without the filter.
+    resolution = PlanningBenchConfig(planners=base, ablation="resolution").all_planners
+    assert resolution == base + ("grid_mpc_unfiltered", "grid_mpc_2cm")
     with pytest.raises(InputError, match="unknown ablation"):
-        PlanningBenchConfig(ablation="resolution")
+        PlanningBenchConfig(ablation="w3")

@@ -201,6 +201,23 @@ def test_window_upsampling_takes_the_nearest_cell():
     np.testing.assert_array_equal(window.blocked, expected)
 
 
+def test_refined_grid_keeps_every_obstacle_and_unknown_cell():
+    rng = np.random.default_rng(3)
+    occupied = rng.random((7, 9)) < 0.3
+    unknown = rng.random((7, 9)) < 0.2
+    grid = OccupancyGrid(occupied, 0.1, (1.0, -2.0), unknown, name="m")
+    fine = grid.refined(5)
+    assert fine.shape == (35, 45) and fine.resolution == pytest.approx(0.02)
+    assert fine.origin == grid.origin and fine.name == "m"
+    points = rng.uniform([1.0, -2.0], [1.9, -1.3], (500, 2))
+    np.testing.assert_array_equal(fine.is_blocked_at(points), grid.is_blocked_at(points))
+    assert fine.counts()["unknown"] == 25 * grid.counts()["unknown"]
+    assert grid.refined(1).blocked.tolist() == grid.blocked.tolist()
+    for factor in (0, 2.5, -1):
+        with pytest.raises(InputError, match="refinement factor"):
+            grid.refined(factor)
+
+
 def test_merge_rectangles_covers_exactly_once():
     rng = np.random.default_rng(1)
     for _ in range(20):

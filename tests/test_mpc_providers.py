@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from scipy.ndimage import minimum_filter
 
 from npfield_wb import InputError
 from npfield_wb.footprint import preset
@@ -11,14 +12,14 @@ from npfield_wb.mpc.closed_loop import ArmSchedule, LoopConfig, run_closed_loop
 from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
 from npfield_wb.mpc.global_path import GlobalPathConfig
-from npfield_wb.mpc.grid_provider import GridPotentialProvider, table_spline
+from npfield_wb.mpc.grid_provider import GridPotentialProvider, GridProviderConfig, table_spline
 from npfield_wb.mpc.providers import NPFieldProvider
 from npfield_wb.mpc.reference import reference_states
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.exact_labels import ExactLabeller
 from npfield_wb.potential.grid_labels import GridLabeller
 from npfield_wb.potential.npfield import NPField
-from npfield_wb.potential.pose_table import pose_table
+from npfield_wb.potential.pose_table import footprint_minimum, pose_table
 
 
 @pytest.fixture(scope="module")
@@ -49,6 +50,49 @@ def test_pose_table_equals_the_grid_labels_at_cell_centres(robot, small_map, agg
     np.testing.assert_allclose(table.potential[k, i, j], potential, atol=1e-9)
     # Some of those poses collide and some are free: the comparison is not vacuous.
     assert (distance < 0).any() and (distance > 0.3).any()
+
+
+def test_footprint_minimum_equals_scipy_minimum_filter():
+    rng = np.random.default_rng(4)
+    field = rng.normal(size=(40, 50))
+    reach = 6
+    masks = [rng.random((13, 13)) < p for p in (0.05, 0.4, 0.9)]
+    masks.append(np.zeros((13, 13), dtype=bool))
+    masks[-1][6, 6] = True  # the base's own cell only
+    offsets = [np.argwhere(m) - reach for m in masks]
+    table = footprint_minimum(field, offsets, reach)
+    for k, mask in enumerate(masks):
+        expected = minimum_filter(field, footprint=mask, mode="nearest")[reach:-reach, reach:-reach]
+        np.testing.assert_array_equal(table[k], expected)
+    with pytest.raises(InputError, match="beyond 6 cells"):
+        footprint_minimum(field, [np.array([[0, 7]])], reach)
+
+
+def test_grid_provider_on_2cm_tables_is_closer_to_the_exact_distance(robot, small_map):
+    # The same map and potential (s = 0.1 m), tabulated at 2 cm instead of 10 cm: read back
+    # as a distance, the spline's potential lies nearer Coal's exact whole-body distance.
+    q = preset("outstretched")
+    rng = np.random.default_rng(5)
+    x0, y0, x1, y1 = small_map.extent
+    poses = np.column_stack(
+        [rng.uniform(x0 + 1.5, x1 - 1.5, 3000), rng.uniform(y0 + 1.5, y1 - 1.5, 3000)]
+    )
+    poses = np.column_stack([poses, rng.uniform(-3.0, 3.0, 3000)])
+    exact = ExactLabeller(robot, small_map).distance(poses, q).distance
+    chosen = (exact > 0.0) & (exact < 0.3)
+    near = poses[chosen]
+    assert len(near) > 100
+    errors = []
+    for resolution in (None, 0.02):
+        provider = GridPotentialProvider(
+            robot, small_map, [q], GridProviderConfig(resolution=resolution)
+        )
+        j = provider.function().map(len(near))(near.T, np.ones((1, len(near))))[0]
+        distance = PotentialConfig(s=0.1).distance_of(np.asarray(j).ravel())
+        errors.append(np.abs(distance - exact[chosen]))
+    assert np.median(errors[1]) < 0.02 and np.median(errors[1]) < np.median(errors[0]) / 2
+    with pytest.raises(InputError, match=r"divide the map's 0\.1 m cells"):
+        GridPotentialProvider(robot, small_map, [q], GridProviderConfig(resolution=0.03))
 
 
 def test_table_spline_gradient_periodicity_and_no_overshoot(robot, small_map):

@@ -221,6 +221,30 @@ def test_grid_labels_agree_with_exact_ones(robot, city):
         assert np.all(d_grid[d_exact < -diagonal] < 0)
 
 
+def test_grid_labels_on_a_refined_map_close_in_on_the_exact_distance(robot):
+    # A 2 cm grid of the same obstacles samples distances and the footprint five times finer:
+    # its error near obstacles shrinks with the cell, which is what the resolution ablation
+    # buys. Poses stay clear of the map's edge, which the grid counts as an obstacle.
+    coarse = generate_map(11).window((7.0, 7.0), 100, 0.1)
+    fine = coarse.refined(5)
+    exact = ExactLabeller(robot, coarse)
+    rng = np.random.default_rng(0)
+    potential = PotentialConfig(s=0.1)
+    for name in ("folded", "outstretched", "side"):
+        q, footprint = preset(name), robot.footprint(preset(name))
+        poses = np.column_stack([rng.uniform(3.5, 6.5, (600, 2)), rng.uniform(-3, 3, 600)])
+        d_exact = exact.distance(poses, q).distance
+        near = (d_exact > -0.1) & (d_exact < 0.5)
+        assert near.sum() > 50
+        errors = {}
+        for grid in (coarse, fine):
+            d, _ = GridLabeller(grid, potential).label(footprint, poses)
+            errors[grid.resolution] = np.abs(d - d_exact)[near]
+        for resolution, error in errors.items():
+            assert error.max() <= 2 * resolution
+        assert np.median(errors[0.02]) < np.median(errors[0.1]) / 3
+
+
 def test_grid_label_of_a_known_wall(robot):
     grid = wall_map()  # wall from x = 3.0, 0.05 m cells
     labeller = GridLabeller(grid)

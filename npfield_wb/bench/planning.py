@@ -44,7 +44,16 @@ MPC_PLANNERS = ("npfield_mpc", "grid_mpc")
 SAMPLING_PLANNERS = ("rrt", "rrtstar", "informed_rrtstar", "lbkpiece1", "rrt_simplified")
 PLANNERS = MPC_PLANNERS + SAMPLING_PLANNERS
 ARM_CASES = ("folded", "outstretched", "side", "schedule")
-ABLATIONS = ("integral", "w2_1", "unfiltered")
+# Grid-potential variants, each run without the safety filter: the row and its provider.
+GRID_ABLATIONS = {
+    "integral": (
+        "grid_mpc_integral",
+        GridProviderConfig(potential=PotentialConfig(aggregation="integral")),
+    ),
+    "w2_1": ("grid_mpc_w2_1", GridProviderConfig(potential=PotentialConfig(w2=1.0))),
+    "resolution": ("grid_mpc_2cm", GridProviderConfig(resolution=0.02)),
+}
+ABLATIONS = (*GRID_ABLATIONS, "unfiltered")
 _OPTIMISING = ("rrtstar", "informed_rrtstar")
 
 
@@ -64,12 +73,11 @@ class PlanningBenchConfig:
         time_limit_s: simulated seconds of an MPC run.
         speed: MPC reference speed, m/s.
         ablation: None, or variants run beside the rest: `integral` (grid MPC, potential
-            summed over the footprint) or `w2_1` (grid MPC, w2 = 1), both without the safety
-            filter so that the potential alone keeps the robot clear; `unfiltered` (both MPC
-            stacks without the safety filter). The paper's third, 10 cm against
-            2 cm, is not offered yet: a 2 cm table is 25 times larger (CasADi's B-spline over
-            48 x 706 x 706 values, a 14 m map: 23 s to build and 3.7 GB per arm pose) and a
-            2 cm NPField needs a model trained at 256 x 256.
+            summed over the footprint), `w2_1` (grid MPC, w2 = 1) or `resolution` (grid MPC
+            on 2 cm tables, beside the 10 cm one, `grid_mpc_unfiltered`), all without the
+            safety filter so that the potential alone keeps the robot clear; `unfiltered`
+            (both MPC stacks without the safety filter). A 2 cm NPField would need its own
+            model, trained on 256 x 256 windows, so the resolution ablation is the grid MPC's.
     """
 
     scenarios: int = 20
@@ -102,7 +110,11 @@ class PlanningBenchConfig:
         if self.ablation == "unfiltered":
             mpc = [p for p in self.planners if p in MPC_PLANNERS]
             return self.planners + tuple(f"{p}_unfiltered" for p in mpc)
-        return self.planners + (f"grid_mpc_{self.ablation}",)
+        row = GRID_ABLATIONS[self.ablation][0]
+        if self.ablation == "resolution":
+            # Its reference is the 10 cm grid MPC without the filter, not the filtered one.
+            return self.planners + ("grid_mpc_unfiltered", row)
+        return self.planners + (row,)
 
 
 def arm_schedule(case: str) -> ArmSchedule:
@@ -284,17 +296,6 @@ def run_mpc(
     }
 
 
-def _ablation_provider(ablation: str, robot, grid, configurations):
-    potential = (
-        PotentialConfig(aggregation="integral")
-        if ablation == "integral"
-        else PotentialConfig(w2=1.0)
-    )
-    return GridPotentialProvider(
-        robot, grid, configurations, GridProviderConfig(potential=potential)
-    )
-
-
 def evaluate_result(result: dict, problem: Scenario, robot, schedule: ArmSchedule) -> dict:
     """Success, collision, metrics and safety distance of a planner's result."""
     if not result.get("reached") or "poses" not in result:
@@ -367,8 +368,9 @@ def run_benchmark(
             elif base == "grid_mpc":
                 provider = make_provider("grid", robot, problem.grid, schedule.configurations)
             else:
-                provider = _ablation_provider(
-                    config.ablation, robot, problem.grid, schedule.configurations
+                variant = dict(GRID_ABLATIONS.values())[planner]
+                provider = GridPotentialProvider(
+                    robot, problem.grid, schedule.configurations, variant
                 )
             filtered = planner in MPC_PLANNERS
             result = run_mpc(provider, problem, robot, schedule, config, compile_solver, filtered)

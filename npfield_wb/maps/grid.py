@@ -122,6 +122,27 @@ class OccupancyGrid:
         result[inside] = self.blocked[row[inside], col[inside]]
         return result
 
+    def refined(self, factor: int) -> OccupancyGrid:
+        """The same map on cells `factor` times smaller: each cell split into `factor^2`.
+
+        Obstacles keep their shape exactly; what a finer grid changes is how finely distances
+        and footprints are sampled on it.
+        """
+        if not (isinstance(factor, int | np.integer) and factor >= 1):
+            raise InputError(f"refinement factor must be a positive integer, got {factor!r}")
+
+        def split(cells):
+            return None if cells is None else np.repeat(np.repeat(cells, factor, 0), factor, 1)
+
+        return OccupancyGrid(
+            split(self.occupied),
+            self.resolution / factor,
+            self.origin,
+            split(self.unknown),
+            self.unknown_is_obstacle,
+            name=self.name,
+        )
+
     def window(
         self,
         center: tuple[float, float],

@@ -36,10 +36,34 @@ class GridProviderConfig:
         headings: table headings over the full turn (48: 7.5 degrees, which moves an
             outstretched arm's tip by about 0.16 m).
         potential: potential settings (None: the paper's, `s` = the map's resolution).
+        resolution: metres per table cell (None: the map's). A finer one must divide the
+            map's cells evenly (0.02 on a 0.10 m map); the map is refined to it and the
+            footprint sampled on it, while `s` stays the map's resolution unless `potential`
+            sets it, so the potential is the same function of distance, only tabulated finer.
+            A 2 cm table of a 14 m map holds 24 M values: about 12 s and 1.3 GB per arm pose.
     """
 
     headings: int = 48
     potential: PotentialConfig | None = None
+    resolution: float | None = None
+
+    def table_grid(self, grid: OccupancyGrid) -> OccupancyGrid:
+        """The grid the tables are built on: `grid`, refined to `resolution`."""
+        if self.resolution is None:
+            return grid
+        factor = grid.resolution / self.resolution
+        if not (self.resolution > 0 and abs(factor - round(factor)) < 1e-6 and factor >= 1):
+            raise InputError(
+                f"table resolution {self.resolution} m must divide the map's "
+                f"{grid.resolution} m cells evenly"
+            )
+        return grid.refined(round(factor))
+
+    def potential_on(self, grid: OccupancyGrid) -> PotentialConfig:
+        """Potential settings, `s` the map's resolution unless set."""
+        if self.potential is not None:
+            return self.potential
+        return PotentialConfig(s=grid.resolution)
 
 
 def _uniform_knots(first: float, step: float, count: int) -> list[float]:
@@ -63,7 +87,9 @@ def table_spline(table: PoseTable) -> ca.Function:
 
     def spline(c, knots, degree):
         # Coefficients run x fastest, then y, then heading (column-major over (x, y, theta)).
-        return ca.bspline(point, ca.DM(np.ascontiguousarray(c).ravel()), knots, degree, 1, {})
+        # Function.bspline takes them as a plain vector: half the time and memory of a DM.
+        coefficients = np.ascontiguousarray(c).ravel()
+        return ca.Function.bspline("spline", knots, coefficients, degree, 1, {})(point)
 
     value = spline(coeffs, [kx, ky, kt], [3, 3, 3])
     # The derivative of a uniform cubic spline: differences over the step, degree 2, inner knots.
@@ -78,7 +104,7 @@ def table_spline(table: PoseTable) -> ca.Function:
 class GridPotentialProvider(PotentialProvider):
     """Exact grid potential for a known set of arm configurations on one map.
 
-    The tables are built at construction (about 0.2 s per configuration on a 14 m map); the
+    The tables are built at construction (about 0.2 s per configuration on a 14 m map at 0.1 m); the
     per-stage parameter is a one-hot choice of configuration, so an arm schedule known ahead is
     previewed over the horizon as with NPField.
 
@@ -106,13 +132,15 @@ class GridPotentialProvider(PotentialProvider):
         qs = np.unique(np.atleast_2d(np.asarray(configurations, dtype=float)), axis=0)
         self.grid = grid
         self.configurations = qs
-        self.tables = [
-            pose_table(
-                grid, robot.footprint(q), self.config.headings, self.config.potential, pad=_PAD
+        fine = self.config.table_grid(grid)
+        potential = self.config.potential_on(grid)
+        # One table at a time: at 2 cm each holds tens of millions of values.
+        splines = [
+            table_spline(
+                pose_table(fine, robot.footprint(q), self.config.headings, potential, pad=_PAD)
             )
             for q in qs
         ]
-        splines = [table_spline(t) for t in self.tables]
         pose = ca.MX.sym("pose", 3)
         choice = ca.MX.sym("choice", len(qs))
         value, grad = 0, 0

@@ -4,6 +4,11 @@ For one heading the footprint covers a fixed set of cell offsets from the base's
 minimum SDF under the footprint at every base cell is a minimum filter of the SDF with that set
 as its footprint (the configuration-space obstacle of the robot, softened by J_o). At cell
 centres this equals :meth:`GridLabeller.label` exactly, for all cells in one pass per heading.
+
+The filter runs row by row: each row of a footprint is a few runs of consecutive cells, and the
+minimum over a run is a 1-D running minimum, computed once per run width for every heading. Its
+cost grows with the rows a footprint spans rather than with its area, which is what makes 2 cm
+tables (a footprint of thousands of cells) affordable.
 """
 
 from __future__ import annotations
@@ -11,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import correlate, minimum_filter
+from scipy.ndimage import correlate, minimum_filter1d
 
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.footprint import Footprint
@@ -58,6 +63,44 @@ def footprint_offsets(footprint: Footprint, theta: float, resolution: float) -> 
     return np.unique(offsets, axis=0)
 
 
+def footprint_minimum(field: np.ndarray, offsets: list[np.ndarray], reach: int) -> np.ndarray:
+    """Minimum of `field` under each offset set, at every cell at least `reach` from the edge.
+
+    Equals `scipy.ndimage.minimum_filter` with each set as its footprint, cropped by `reach`.
+
+    Args:
+        field: `(H, W) float64`.
+        offsets: `A` arrays `(M_k, 2) int` of (row, col) offsets, each within `reach`.
+        reach: the largest offset magnitude; the output omits this many cells at each edge.
+
+    Returns:
+        `(A, H - 2 reach, W - 2 reach) float64`, entry `[k, i, j]` the minimum of
+        `field[i + reach + dr, j + reach + dc]` over the set k's offsets.
+    """
+    h, w = field.shape[0] - 2 * reach, field.shape[1] - 2 * reach
+    if h <= 0 or w <= 0:
+        raise InputError(f"a {field.shape} field has no cell {reach} cells from its edge")
+    runs: dict[int, list[tuple[int, int, int]]] = {}  # width -> (set, row offset, first col)
+    for k, cells in enumerate(offsets):
+        cells = np.unique(np.asarray(cells, dtype=np.int64), axis=0)  # sorted by row, col
+        if len(cells) == 0 or np.abs(cells).max() > reach:
+            raise InputError(f"offset set {k} is empty or reaches beyond {reach} cells")
+        starts = np.ones(len(cells), dtype=bool)
+        starts[1:] = (cells[1:, 0] != cells[:-1, 0]) | (cells[1:, 1] != cells[:-1, 1] + 1)
+        first = np.flatnonzero(starts)
+        widths = np.diff(np.append(first, len(cells)))
+        for a, width in zip(first, widths, strict=True):
+            runs.setdefault(int(width), []).append((k, int(cells[a, 0]), int(cells[a, 1])))
+    out = np.full((len(offsets), h, w), np.inf)
+    for width, items in runs.items():
+        # Centred window: the minimum over columns [j, j + width) sits at j + width // 2.
+        running = minimum_filter1d(field, width, axis=1, mode="nearest")
+        for k, dr, c0 in items:
+            r, c = reach + dr, reach + c0 + width // 2
+            np.minimum(out[k], running[r : r + h, c : c + w], out=out[k])
+    return out
+
+
 def pose_table(
     grid: OccupancyGrid,
     footprint: Footprint,
@@ -91,19 +134,19 @@ def pose_table(
     outside = -0.5 * res if outside_is_obstacle else np.inf
     sdf = np.pad(signed_distance_field(grid), border, constant_values=outside)
     angles = -np.pi + 2.0 * np.pi * np.arange(headings) / headings
-    distance = np.empty((headings, grid.height + 2 * pad, grid.width + 2 * pad))
-    integral = np.empty_like(distance) if config.aggregation == "integral" else None
-    cell_potential = config.potential(sdf) if integral is not None else None
-    crop = slice(reach, -reach)
-    for k, theta in enumerate(angles):
-        offsets = footprint_offsets(footprint, theta, res)
-        mask = np.zeros((2 * reach + 1, 2 * reach + 1), dtype=bool)
-        mask[offsets[:, 0] + reach, offsets[:, 1] + reach] = True
-        distance[k] = minimum_filter(sdf, footprint=mask, mode="nearest")[crop, crop]
-        if integral is not None:
-            total = correlate(cell_potential, mask.astype(float), mode="nearest")
-            integral[k] = total[crop, crop] * res**2
+    offsets = [footprint_offsets(footprint, theta, res) for theta in angles]
+    distance = footprint_minimum(sdf, offsets, reach)
+    if config.aggregation == "max":
+        potential = config.potential(distance)
+    else:
+        crop = slice(reach, -reach)
+        cell_potential = config.potential(sdf)
+        potential = np.empty_like(distance)
+        for k, cells in enumerate(offsets):
+            mask = np.zeros((2 * reach + 1, 2 * reach + 1))
+            mask[cells[:, 0] + reach, cells[:, 1] + reach] = 1.0
+            total = correlate(cell_potential, mask, mode="nearest")
+            potential[k] = total[crop, crop] * res**2
     x0 = grid.origin[0] + (0.5 - pad) * res
     y0 = grid.origin[1] + (0.5 - pad) * res
-    potential = config.potential(distance) if integral is None else integral
     return PoseTable(distance, potential, x0, y0, res, angles)
