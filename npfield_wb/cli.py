@@ -624,6 +624,12 @@ def _add_bench(sub) -> None:
     lab.add_argument("--out", type=Path, help="also write the JSON to this file")
     lab.add_argument("--json", action="store_true", help="print one JSON object")
     lab.set_defaults(run=_run_bench_labels)
+    tab = bench.add_parser("tables", help="grid MPC pose table + spline build, 10 cm and 2 cm")
+    tab.add_argument("--resolutions", default="0.1,0.02", help="comma-separated, metres")
+    tab.add_argument("--size", type=float, default=14.0, help="map side, metres (14)")
+    tab.add_argument("--out", type=Path, help="also write the JSON to this file")
+    tab.add_argument("--json", action="store_true", help="print one JSON object")
+    tab.set_defaults(run=_run_bench_tables)
     mod = bench.add_parser("model", help="encoder and exported NPFunction timings")
     mod.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")
     mod.add_argument("--repeats", type=int, default=200)
@@ -718,6 +724,29 @@ def _run_bench_labels(args) -> None:
         f"grid {result['grid_labels_per_s']:.0f}/s, exact {result['exact_labels_per_s']:.0f}/s, "
         f"agreement {result['agreement_separated']:.4f}, "
         f"dataset {result['dataset_samples_per_s']:.0f} samples/s",
+    )
+
+
+def _run_bench_tables(args) -> None:
+    from tqdm import tqdm
+
+    from npfield_wb.bench.table_timing import ARMS, bench_tables
+    from npfield_wb.footprint import WholeBodyRobot
+
+    resolutions = tuple(float(v) for v in _floats(args.resolutions, "--resolutions"))
+    with tqdm(
+        total=len(resolutions) * len(ARMS), desc="tables", file=sys.stderr, disable=None
+    ) as bar:
+        result = bench_tables(WholeBodyRobot(), resolutions, args.size, progress=bar.update)
+    _write_result(result, args.out)
+    _emit(
+        result,
+        args.json,
+        "; ".join(
+            f"{res} m: {r['cells'] / 1e6:.1f} M values, table {r['table_s']:.2f} s, "
+            f"spline {r['spline_s']:.2f} s per arm"
+            for res, r in result["by_resolution"].items()
+        ),
     )
 
 

@@ -9,6 +9,7 @@ from npfield_wb import InputError
 from npfield_wb.bench.mpc_study import MPCStudyConfig, run_study
 from npfield_wb.bench.planning import PlanningBenchConfig, densify, markdown_table, run_benchmark
 from npfield_wb.bench.records import RUNS_FILE
+from npfield_wb.bench.table_timing import bench_tables
 
 
 def test_mpc_study_records_runs_and_resumes(tmp_path):
@@ -52,6 +53,17 @@ def test_planning_benchmark_writes_the_table(tmp_path):
         if r["success"]:
             assert r["safety_m"] > 0 and not r["collision"]
     assert (tmp_path / "paths_0.png").exists() and (tmp_path / "safety.png").exists()
+
+
+def test_table_bench_counts_the_values_of_each_resolution(robot):
+    result = bench_tables(robot, (0.1, 0.05), size_m=4.0, headings=8)
+    cells = {r["resolution_m"]: r["cells"] for r in result["rows"]}
+    # A 4 m map with 3 cells of padding at each edge: 46^2 cells at 0.1 m, 86^2 at 0.05 m.
+    assert cells == {0.1: 8 * 46 * 46, 0.05: 8 * 86 * 86}
+    assert [r["arm"] for r in result["rows"]] == ["folded", "outstretched", "side"] * 2
+    assert result["by_resolution"]["0.05"]["cells"] == 8 * 86 * 86
+    with pytest.raises(InputError, match="no coarser than"):
+        bench_tables(robot, (0.1, 0.2), size_m=4.0, headings=8)
 
 
 def test_densify_bounds_every_step():

@@ -43,6 +43,7 @@ def test_footprint_custom_q_and_png(tmp_path):
         (["plan", "--generated", "3", "--potential", "grid", "--model", "x.pt"], "--model goes"),
         (["bench", "planning", "--ablation", "w3"], "invalid choice"),
         (["bench", "mpc", "--arms", "waving"], "unknown arm pose"),
+        (["bench", "tables", "--resolutions", "0.03", "--size", "4"], "divide them evenly"),
     ],
 )
 def test_user_errors_are_one_line_with_exit_2(args, needle):

@@ -64,8 +64,30 @@ def test_footprint_minimum_equals_scipy_minimum_filter():
     for k, mask in enumerate(masks):
         expected = minimum_filter(field, footprint=mask, mode="nearest")[reach:-reach, reach:-reach]
         np.testing.assert_array_equal(table[k], expected)
-    with pytest.raises(InputError, match="beyond 6 cells"):
-        footprint_minimum(field, [np.array([[0, 7]])], reach)
+    for cells, needle in (
+        (np.array([[0, 7]]), "beyond 6 cells"),
+        (np.zeros((0, 2), dtype=int), "is empty"),
+        (np.array([0, 1, 2]), r"\(M, 2\) integers"),
+        (np.array([[0.5, 1.0]]), r"\(M, 2\) integers"),
+    ):
+        with pytest.raises(InputError, match=needle):
+            footprint_minimum(field, [cells], reach)
+    with pytest.raises(InputError, match="no cell 30 cells from its edge"):
+        footprint_minimum(field, offsets, 30)
+
+
+def test_default_grid_provider_is_the_spline_of_the_map_resolution_table(robot, small_map):
+    # The resolution option leaves the default as it was: the table on the map itself, s = 0.1.
+    q = preset("side")
+    provider = GridPotentialProvider(robot, small_map, [q])
+    spline = table_spline(pose_table(small_map, robot.footprint(q), 48, None, pad=3))
+    rng = np.random.default_rng(6)
+    x0, y0, x1, y1 = small_map.extent
+    for pose in rng.uniform([x0 + 1, y0 + 1, -3.0], [x1 - 1, y1 - 1, 3.0], (20, 3)):
+        value, gradient = provider.function()(pose, [1.0])
+        expected_value, expected_gradient = spline(pose)
+        assert float(value) == pytest.approx(float(expected_value), abs=1e-12)
+        np.testing.assert_allclose(np.asarray(gradient), np.asarray(expected_gradient), atol=1e-12)
 
 
 def test_grid_provider_on_2cm_tables_is_closer_to_the_exact_distance(robot, small_map):
@@ -91,8 +113,10 @@ def test_grid_provider_on_2cm_tables_is_closer_to_the_exact_distance(robot, smal
         distance = PotentialConfig(s=0.1).distance_of(np.asarray(j).ravel())
         errors.append(np.abs(distance - exact[chosen]))
     assert np.median(errors[1]) < 0.02 and np.median(errors[1]) < np.median(errors[0]) / 2
-    with pytest.raises(InputError, match=r"divide the map's 0\.1 m cells"):
+    with pytest.raises(InputError, match=r"map's 0\.1 m cells and divide them evenly"):
         GridPotentialProvider(robot, small_map, [q], GridProviderConfig(resolution=0.03))
+    with pytest.raises(InputError, match="must be positive"):
+        GridProviderConfig(resolution=float("nan"))
 
 
 def test_table_spline_gradient_periodicity_and_no_overshoot(robot, small_map):

@@ -230,19 +230,20 @@ def test_grid_labels_on_a_refined_map_close_in_on_the_exact_distance(robot):
     exact = ExactLabeller(robot, coarse)
     rng = np.random.default_rng(0)
     potential = PotentialConfig(s=0.1)
+    x0, y0, x1, y1 = coarse.extent
     for name in ("folded", "outstretched", "side"):
         q, footprint = preset(name), robot.footprint(preset(name))
-        poses = np.column_stack([rng.uniform(3.5, 6.5, (600, 2)), rng.uniform(-3, 3, 600)])
+        xy = rng.uniform([x0 + 1.5, y0 + 1.5], [x1 - 1.5, y1 - 1.5], (1500, 2))
+        poses = np.column_stack([xy, rng.uniform(-3, 3, 1500)])
         d_exact = exact.distance(poses, q).distance
         near = (d_exact > -0.1) & (d_exact < 0.5)
-        assert near.sum() > 50
-        errors = {}
+        assert near.sum() > 100
+        errors = []
         for grid in (coarse, fine):
             d, _ = GridLabeller(grid, potential).label(footprint, poses)
-            errors[grid.resolution] = np.abs(d - d_exact)[near]
-        for resolution, error in errors.items():
-            assert error.max() <= 2 * resolution
-        assert np.median(errors[0.02]) < np.median(errors[0.1]) / 3
+            errors.append(np.abs(d - d_exact)[near])
+            assert errors[-1].max() <= 2 * grid.resolution
+        assert np.median(errors[1]) < np.median(errors[0]) / 3
 
 
 def test_grid_label_of_a_known_wall(robot):

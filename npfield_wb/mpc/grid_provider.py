@@ -13,19 +13,20 @@ spline, built from differences of the control points.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
 
 from npfield_wb.errors import InputError
+from npfield_wb.footprint.footprint import Footprint
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.pose_table import PoseTable, pose_table
 
-_PAD = 3  # cells beyond the map's edge, so the spline is valid up to it
+TABLE_PAD = 3  # cells beyond the map's edge, so the spline is valid up to it
 
 
 @dataclass(frozen=True)
@@ -37,33 +38,51 @@ class GridProviderConfig:
             outstretched arm's tip by about 0.16 m).
         potential: potential settings (None: the paper's, `s` = the map's resolution).
         resolution: metres per table cell (None: the map's). A finer one must divide the
-            map's cells evenly (0.02 on a 0.10 m map); the map is refined to it and the
-            footprint sampled on it, while `s` stays the map's resolution unless `potential`
-            sets it, so the potential is the same function of distance, only tabulated finer.
-            A 2 cm table of a 14 m map holds 24 M values: about 12 s and 1.3 GB per arm pose.
+            map's cells evenly (0.02 on a 0.10 m map); the map is refined to it (the same
+            obstacles on smaller cells) and the signed distance and footprint are sampled on
+            it, while `s` stays the map's resolution unless `potential.s` sets it: the
+            potential is the same function of distance, only tabulated finer. A 2 cm table of
+            a 14 m map holds 25 times the values of a 10 cm one (`npfield-wb bench tables`).
     """
 
     headings: int = 48
     potential: PotentialConfig | None = None
     resolution: float | None = None
 
+    def __post_init__(self):
+        if self.headings < 4:
+            raise InputError(f"the grid provider needs at least 4 headings, got {self.headings}")
+        if self.resolution is not None and not (
+            np.isfinite(self.resolution) and self.resolution > 0
+        ):
+            raise InputError(f"table resolution must be positive, got {self.resolution}")
+
     def table_grid(self, grid: OccupancyGrid) -> OccupancyGrid:
         """The grid the tables are built on: `grid`, refined to `resolution`."""
         if self.resolution is None:
             return grid
         factor = grid.resolution / self.resolution
-        if not (self.resolution > 0 and abs(factor - round(factor)) < 1e-6 and factor >= 1):
+        whole = round(factor)
+        if whole < 1 or abs(factor - whole) > 1e-6:
             raise InputError(
-                f"table resolution {self.resolution} m must divide the map's "
-                f"{grid.resolution} m cells evenly"
+                f"table resolution {self.resolution} m must be no coarser than the map's "
+                f"{grid.resolution} m cells and divide them evenly"
             )
-        return grid.refined(round(factor))
+        return grid.refined(whole)
 
     def potential_on(self, grid: OccupancyGrid) -> PotentialConfig:
-        """Potential settings, `s` the map's resolution unless set."""
-        if self.potential is not None:
-            return self.potential
-        return PotentialConfig(s=grid.resolution)
+        """The potential settings, `s` the map's resolution unless `potential` sets it."""
+        if self.potential is None:
+            return PotentialConfig(s=grid.resolution)
+        if self.potential.s is None:
+            return replace(self.potential, s=grid.resolution)
+        return self.potential
+
+    def table(self, grid: OccupancyGrid, footprint: Footprint) -> PoseTable:
+        """The pose table of a footprint on `grid`, at this resolution, padded for the spline."""
+        return pose_table(
+            self.table_grid(grid), footprint, self.headings, self.potential_on(grid), TABLE_PAD
+        )
 
 
 def _uniform_knots(first: float, step: float, count: int) -> list[float]:
@@ -85,18 +104,18 @@ def table_spline(table: PoseTable) -> ca.Function:
     pose = ca.MX.sym("pose", 3)
     point = ca.vertcat(pose[0], pose[1], ca.atan2(ca.sin(pose[2]), ca.cos(pose[2])))
 
-    def spline(c, knots, degree):
+    def spline(name, c, knots, degree):
         # Coefficients run x fastest, then y, then heading (column-major over (x, y, theta)).
         # Function.bspline takes them as a plain vector: half the time and memory of a DM.
         coefficients = np.ascontiguousarray(c).ravel()
-        return ca.Function.bspline("spline", knots, coefficients, degree, 1, {})(point)
+        return ca.Function.bspline(name, knots, coefficients, degree, 1, {})(point)
 
-    value = spline(coeffs, [kx, ky, kt], [3, 3, 3])
+    value = spline("J", coeffs, [kx, ky, kt], [3, 3, 3])
     # The derivative of a uniform cubic spline: differences over the step, degree 2, inner knots.
     grad = ca.vertcat(
-        spline(np.diff(coeffs, axis=2) / res, [kx[1:-1], ky, kt], [2, 3, 3]),
-        spline(np.diff(coeffs, axis=1) / res, [kx, ky[1:-1], kt], [3, 2, 3]),
-        spline(np.diff(coeffs, axis=0) / step, [kx, ky, kt[1:-1]], [3, 3, 2]),
+        spline("dJ_dx", np.diff(coeffs, axis=2) / res, [kx[1:-1], ky, kt], [2, 3, 3]),
+        spline("dJ_dy", np.diff(coeffs, axis=1) / res, [kx, ky[1:-1], kt], [3, 2, 3]),
+        spline("dJ_dtheta", np.diff(coeffs, axis=0) / step, [kx, ky, kt[1:-1]], [3, 3, 2]),
     )
     return ca.Function("pose_table_spline", [pose], [value, grad], ["pose"], ["J", "dJ"])
 
@@ -132,15 +151,9 @@ class GridPotentialProvider(PotentialProvider):
         qs = np.unique(np.atleast_2d(np.asarray(configurations, dtype=float)), axis=0)
         self.grid = grid
         self.configurations = qs
-        fine = self.config.table_grid(grid)
-        potential = self.config.potential_on(grid)
+        self.config.table_grid(grid)  # a resolution that does not fit fails before any work
         # One table at a time: at 2 cm each holds tens of millions of values.
-        splines = [
-            table_spline(
-                pose_table(fine, robot.footprint(q), self.config.headings, potential, pad=_PAD)
-            )
-            for q in qs
-        ]
+        splines = [table_spline(self.config.table(grid, robot.footprint(q))) for q in qs]
         pose = ca.MX.sym("pose", 3)
         choice = ca.MX.sym("choice", len(qs))
         value, grad = 0, 0

@@ -82,9 +82,14 @@ def footprint_minimum(field: np.ndarray, offsets: list[np.ndarray], reach: int) 
         raise InputError(f"a {field.shape} field has no cell {reach} cells from its edge")
     runs: dict[int, list[tuple[int, int, int]]] = {}  # width -> (set, row offset, first col)
     for k, cells in enumerate(offsets):
-        cells = np.unique(np.asarray(cells, dtype=np.int64), axis=0)  # sorted by row, col
-        if len(cells) == 0 or np.abs(cells).max() > reach:
-            raise InputError(f"offset set {k} is empty or reaches beyond {reach} cells")
+        cells = np.asarray(cells)
+        if cells.ndim != 2 or cells.shape[1] != 2 or not np.issubdtype(cells.dtype, np.integer):
+            raise InputError(f"offset set {k} must be (M, 2) integers, got {cells.shape}")
+        if len(cells) == 0:
+            raise InputError(f"offset set {k} is empty")
+        if np.abs(cells).max() > reach:
+            raise InputError(f"offset set {k} reaches beyond {reach} cells")
+        cells = np.unique(cells, axis=0)  # sorted by row, then column
         starts = np.ones(len(cells), dtype=bool)
         starts[1:] = (cells[1:, 0] != cells[:-1, 0]) | (cells[1:, 1] != cells[:-1, 1] + 1)
         first = np.flatnonzero(starts)
