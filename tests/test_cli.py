@@ -229,3 +229,27 @@ def test_model_for_another_resolution_is_refused_by_the_cli(tmp_path):
     ok = run("query", "--map", str(mapfile), "--poses", str(poses), "--model", str(path), "--json")
     assert ok.returncode == 0, ok.stderr
     assert json.loads(ok.stdout)["config"]["resolution"] == 0.02
+
+
+def test_quick_planning_benchmark_produces_the_table(tmp_path):
+    # What CI runs of the planning benchmark: a few problems, every planner, the report.
+    result = subprocess.run(
+        [sys.executable, "-m", "npfield_wb", "bench", "planning", "--quick", "--no-compile"]
+        + ["--json", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr
+    planners = json.loads(result.stdout)["planners"]
+    expected = {"npfield_mpc", "grid_mpc", "rrt", "rrtstar", "informed_rrtstar", "lbkpiece1"}
+    assert expected | {"rrt_simplified"} == set(planners)
+    keys = {"success_rate", "collisions", "time_s_median", "length_m_mean", "smoothness_mean"}
+    for name, entry in planners.items():
+        assert keys | {"aol_mean", "safety_m_mean"} <= entry.keys()
+        assert entry["problems"] == 4, name  # 2 problems x (folded, schedule)
+    # Our stack, with its safety filter, touches nothing, counted with the exact distance.
+    assert planners["npfield_mpc"]["collisions"] == 0
+    table = (tmp_path / "table.md").read_text()
+    assert all(f"| {name} |" in table for name in planners)
+    assert (tmp_path / "summary.json").exists() and (tmp_path / "safety.png").exists()
