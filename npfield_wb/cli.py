@@ -425,7 +425,11 @@ def _add_plan(sub) -> None:
     where.add_argument("--generated", type=int, help="seed of a generated scenario")
     p.add_argument("--resolution", type=float, help="m per cell for .map/.npy (default 0.1)")
     p.add_argument("--start", help="x,y,theta (world frame); default: the scenario's")
-    p.add_argument("--goal", help="x,y,theta; default: the scenario's")
+    p.add_argument(
+        "--goal",
+        help="x,y,theta; default: the scenario's (a run ends within 0.1 m of x,y; theta is "
+        "not tracked: the reference's heading follows the path)",
+    )
     arm = p.add_mutually_exclusive_group()
     arm.add_argument("--arm", default="folded", help="folded | outstretched | side (folded)")
     arm.add_argument("--arm-schedule", type=Path, help="CSV t,q1,...,q6 (t in seconds from 0)")
@@ -448,7 +452,12 @@ def _add_plan(sub) -> None:
         help="send plans unchecked (no exact whole-body check of the next states)",
     )
     p.add_argument("--speed", type=float, default=0.6, help="reference speed, m/s")
-    p.add_argument("--time-limit", type=float, default=60.0, help="simulated seconds")
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=60.0,
+        help="simulated seconds (raised to 3x the reference's travel time where that is longer)",
+    )
     p.add_argument("--out", type=Path, default=Path("out/plan"), help="run directory")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=_run_plan)
@@ -458,17 +467,25 @@ def _read_schedule(path: Path):
     from npfield_wb.mpc.closed_loop import ArmSchedule
 
     try:
-        rows = [line.split(",") for line in path.read_text().splitlines() if line.strip()]
+        text = path.read_text()
     except FileNotFoundError:
         raise NPFieldError(f"{path}: no such arm schedule") from None
+    except IsADirectoryError:
+        raise NPFieldError(f"{path}: is a folder, not an arm schedule CSV") from None
+    except UnicodeDecodeError:
+        raise NPFieldError(f"{path}: not a text file (an arm schedule is a CSV)") from None
+    rows = [line.split(",") for line in text.splitlines() if line.strip()]
     if not rows or [c.strip() for c in rows[0]] != ["t", "q1", "q2", "q3", "q4", "q5", "q6"]:
         raise NPFieldError(f"{path}: the header must be 't,q1,q2,q3,q4,q5,q6'")
+    if len(rows) == 1:
+        raise NPFieldError(f"{path}: no configuration after the header")
+    for k, row in enumerate(rows[1:], start=1):
+        if len(row) != 7:
+            raise NPFieldError(f"{path}: row {k} after the header has {len(row)} values, not 7")
     try:
         data = np.array([[float(v) for v in row] for row in rows[1:]])
     except ValueError:
         raise NPFieldError(f"{path}: a value is not a number") from None
-    if data.ndim != 2 or data.shape[1] != 7:
-        raise NPFieldError(f"{path}: every row needs 7 values")
     return ArmSchedule(data[:, 0], data[:, 1:])
 
 
@@ -506,12 +523,16 @@ def _run_plan(args) -> None:
         if args.arm not in ARM_PRESETS:
             raise NPFieldError(f"unknown arm pose '{args.arm}' (known: {', '.join(ARM_PRESETS)})")
         schedule = ArmSchedule.constant(preset(args.arm))
-    if args.speed <= 0 or args.time_limit <= 0:
-        raise NPFieldError("--speed and --time-limit must be positive")
+    if not all(np.isfinite(v) and v > 0 for v in (args.speed, args.time_limit)):
+        raise NPFieldError("--speed and --time-limit must be positive numbers")
+    mpc_config = MPCConfig(model=args.vehicle, compile=not args.no_compile)
+    if args.speed > mpc_config.v_max:
+        raise NPFieldError(
+            f"--speed {args.speed} m/s exceeds the vehicle's top speed, {mpc_config.v_max} m/s"
+        )
     if args.model is not None and args.potential != "npfield":
         raise NPFieldError("--model goes with --potential npfield")
     provider = make_provider(args.potential, robot, grid, schedule.configurations, args.model)
-    mpc_config = MPCConfig(model=args.vehicle, compile=not args.no_compile)
     loop = LoopConfig(speed=args.speed, time_limit_s=args.time_limit)
     if args.no_safety_filter:
         loop = dataclasses.replace(loop, safety_filter=None)
@@ -526,16 +547,21 @@ def _run_plan(args) -> None:
         "loop": dataclasses.asdict(loop),
     }
     meta = json.loads(json.dumps(meta, default=list))
-    title = f"{map_ref}, {args.potential}"
+    title = f"{grid.name or 'map'}, {args.potential} potential, {args.arm_schedule or args.arm} arm"
     written = write_run_outputs(args.out, run, meta, robot, grid, title)
     result = {**run.metrics(), **written}
-    _emit(
-        result,
-        args.json,
-        f"{'reached the goal' if result['success'] else 'did not reach the goal'} in "
-        f"{result['time_s']:.1f} s, min clearance {result['min_clearance_m']:.3f} m, "
-        f"median step {result['step_ms_median']:.1f} ms; run written to {args.out}",
-    )
+    clearance = result["min_clearance_m"]
+    clearance = "n/a" if clearance is None else f"{clearance:.3f} m"
+    if result["step_ms_median"] is None:
+        # Start within the goal tolerance: the run ends before its first step.
+        human = f"already at the goal, min clearance {clearance}"
+    else:
+        human = (
+            f"{'reached the goal' if result['success'] else 'did not reach the goal'} in "
+            f"{result['time_s']:.1f} s, min clearance {clearance}, "
+            f"median step {result['step_ms_median']:.1f} ms"
+        )
+    _emit(result, args.json, f"{human}; run written to {args.out}")
 
 
 # ---------------------------------------------------------------------------------------- demo

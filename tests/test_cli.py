@@ -44,6 +44,14 @@ def test_footprint_custom_q_and_png(tmp_path):
         (["bench", "planning", "--ablation", "w3"], "invalid choice"),
         (["bench", "mpc", "--arms", "waving"], "unknown arm pose"),
         (["bench", "tables", "--resolutions", "0.03", "--size", "4"], "divide them evenly"),
+        (["bench", "tables", "--resolutions", "0.00001"], "M values, more than 100 M"),
+        (["plan", "--generated", "-1"], "seed must be a non-negative integer"),
+        (["plan", "--generated", "3", "--speed", "nan"], "must be positive numbers"),
+        (["plan", "--generated", "3", "--speed", "3"], "exceeds the vehicle's top speed"),
+        (["footprint", "--max-height", "-1"], "max_height must be a positive"),
+        (["footprint", "--resolution", "nan"], "positive resolution"),
+        (["footprint", "--pose", "random", "--seed", "-1"], "non-negative integer"),
+        (["footprint", "--png", "footprint.txt"], "a picture needs a file name ending in"),
     ],
 )
 def test_user_errors_are_one_line_with_exit_2(args, needle):
@@ -229,6 +237,42 @@ def test_model_for_another_resolution_is_refused_by_the_cli(tmp_path):
     ok = run("query", "--map", str(mapfile), "--poses", str(poses), "--model", str(path), "--json")
     assert ok.returncode == 0, ok.stderr
     assert json.loads(ok.stdout)["config"]["resolution"] == 0.02
+
+
+@pytest.mark.parametrize(
+    "rows,needle",
+    [
+        ("0,0,1.5,0,0,0,0", "puts base_link into ur5_upper_arm_link"),  # arm through the base
+        ("0,0,0,0,0,0,0\nnan,0,0,0,0,0,0", "times must be finite"),
+        ("0,0,0,0,0,0,0\n2,0,0,0", "row 2 after the header has 4 values, not 7"),
+    ],
+)
+def test_bad_arm_schedules_are_named(tmp_path, rows, needle):
+    schedule = tmp_path / "arm.csv"
+    schedule.write_text("t,q1,q2,q3,q4,q5,q6\n" + rows + "\n")
+    result = run(
+        "plan", "--generated", "3", "--arm-schedule", str(schedule), "--out", str(tmp_path)
+    )
+    assert result.returncode == 2 and needle in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_binary_arm_schedule_is_not_a_traceback(tmp_path):
+    schedule = tmp_path / "arm.csv"
+    schedule.write_bytes(bytes(range(256)))
+    result = run("plan", "--generated", "3", "--arm-schedule", str(schedule))
+    assert result.returncode == 2 and "not a text file" in result.stderr, result.stderr
+
+
+def test_plan_from_the_goal_reports_it_is_already_there(tmp_path):
+    from npfield_wb.mpc.scenarios import generated_scenario
+
+    start = ",".join(str(v) for v in generated_scenario(3).start)
+    result = run(
+        "plan", "--generated", "3", "--goal", start, "--potential", "none", "--out", str(tmp_path)
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("already at the goal")
 
 
 def test_quick_planning_benchmark_produces_the_table(tmp_path):

@@ -164,6 +164,15 @@ def test_numpy_maps_round_trip(tmp_path):
     np.save(tmp_path / "c.npy", np.zeros(3))
     with pytest.raises(InputError, match="2D"):
         load_map(tmp_path / "c.npy")
+    np.save(tmp_path / "nan.npy", np.full((3, 3), np.nan))
+    with pytest.raises(InputError, match="NaN or infinite cells"):
+        load_map(tmp_path / "nan.npy")
+    np.save(tmp_path / "text.npy", np.array([["a", "b"], ["c", "d"]]))
+    with pytest.raises(InputError, match="must hold numbers"):
+        load_map(tmp_path / "text.npy")
+    np.savez(tmp_path / "d.npz", occupied=array, resolution="abc")
+    with pytest.raises(InputError, match="'resolution' and 'origin' must be numbers"):
+        load_map(tmp_path / "d.npz")
 
 
 def test_unknown_format_and_missing_file(tmp_path):

@@ -1,5 +1,6 @@
 """The network: export equivalence, overfitting a tiny dataset, checkpoints, metrics."""
 
+import copy
 import math
 
 import numpy as np
@@ -175,6 +176,34 @@ def test_mismatched_checkpoints_are_refused(tmp_path):
         NPField(broken)
     with pytest.raises(InputError, match="no such checkpoint"):
         NPField(tmp_path / "missing.pt")
+
+
+def test_hand_edited_checkpoints_are_refused_by_name(tmp_path):
+    good = torch.load(
+        save_checkpoint(tmp_path / "m.pt", NPFieldModel(TINY), PotentialConfig()),
+        weights_only=False,
+    )
+
+    def poisoned(payload):
+        for tensor in payload["state_dict"].values():
+            if tensor.is_floating_point():
+                tensor.fill_(float("nan"))
+
+    edits = [
+        (lambda p: p.update(state_dict=None), "'state_dict' is missing or not a mapping"),
+        (lambda p: p.pop("model_config"), "'model_config' is missing"),
+        (lambda p: p.update(potential_config="garbage"), "'potential_config' is missing"),
+        (lambda p: p["model_config"].update(image_size=-5), "image_size must be an integer"),
+        (lambda p: p["model_config"].update(resolution=float("nan")), "resolution must be"),
+        (poisoned, "holds NaN or infinite values"),
+    ]
+    for k, (edit, needle) in enumerate(edits):
+        payload = copy.deepcopy(good)
+        edit(payload)
+        path = tmp_path / f"edited{k}.pt"
+        torch.save(payload, path)
+        with pytest.raises(InputError, match=needle):
+            load_model(path)
 
 
 def test_training_refuses_a_dataset_of_another_resolution(tiny_dataset, tmp_path):

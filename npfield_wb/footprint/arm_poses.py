@@ -53,6 +53,8 @@ def sample_arm_configurations(
     Raises:
         RuntimeError: when fewer than `count` valid draws were found within the budget.
     """
+    if not isinstance(seed, np.random.Generator) and not (int(seed) == seed and seed >= 0):
+        raise InputError(f"seed must be a non-negative integer, got {seed}")
     rng = np.random.default_rng(seed)
     found = []
     for _ in range(max_tries * max(count, 1)):

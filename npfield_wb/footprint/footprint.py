@@ -8,6 +8,7 @@ from functools import cached_property, lru_cache
 import numpy as np
 import shapely
 
+from npfield_wb.errors import InputError
 from npfield_wb.footprint.convex import is_axis_aligned_rectangle
 
 
@@ -23,6 +24,10 @@ def rasterize_convex(pieces, resolution: float, size: int) -> np.ndarray:
         `(size, size) bool`; row 0 is the bottom row (smallest y), column 0 the leftmost, and
         cell `(i, j)` has its centre at `((j - size / 2 + 0.5) * res, (i - size / 2 + 0.5) * res)`.
     """
+    if not (np.isfinite(resolution) and resolution > 0) or int(size) != size or size <= 0:
+        raise InputError(
+            f"an image needs a positive resolution and cell count, got {resolution} m, {size}"
+        )
     image = np.zeros((size, size), dtype=bool)
     half = size / 2.0
     for ring in pieces:

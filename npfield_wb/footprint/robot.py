@@ -181,6 +181,23 @@ class WholeBodyRobot:
             min(v[:, 2].min() for v, arm in zip(posed, self._arm_mask, strict=True) if arm)
         )
 
+    def require_valid(self, q) -> np.ndarray:
+        """`q` as `(6,) float64` if `is_valid`; else an `InputError` that says what is wrong."""
+        q = self.validate_q(q)
+        hits = self.self_collisions(q)
+        if hits:
+            first, second = hits[0]
+            raise InputError(
+                f"arm configuration {np.round(q, 4).tolist()} puts {first} into {second}"
+            )
+        lowest = self.ground_clearance(q)
+        if lowest < self.ground_margin:
+            raise InputError(
+                f"arm configuration {np.round(q, 4).tolist()} reaches {lowest:.3f} m above the "
+                f"ground, below the {self.ground_margin} m margin"
+            )
+        return q
+
     def is_valid(self, q) -> bool:
         """True when `q` is within limits, free of self-collision and above the ground margin."""
         try:
@@ -211,6 +228,8 @@ class WholeBodyRobot:
             The footprint in the base frame (`base_footprint`: x forward, y left).
         """
         q = self.validate_q(q)
+        if max_height is not None and not (np.isfinite(max_height) and max_height > 0):
+            raise InputError(f"max_height must be a positive number of metres, got {max_height}")
         posed = self.posed_vertices(q)
         arm = [(v, p) for v, p in zip(posed, self.pieces, strict=True) if p.is_arm]
         base = self._base_outline

@@ -134,6 +134,8 @@ def generate_map(seed: int, config: MapGeneratorConfig | None = None) -> Occupan
         config: generator settings (default: a 20 x 20 m city at 0.10 m).
     """
     config = config or MapGeneratorConfig()
+    if not (int(seed) == seed and seed >= 0):
+        raise InputError(f"map seed must be a non-negative integer, got {seed}")
     rng = np.random.default_rng(seed)
     res = config.resolution
     shape = (_cells(config.size_m[1], res), _cells(config.size_m[0], res))

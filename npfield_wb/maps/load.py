@@ -28,19 +28,33 @@ def load_numpy_map(path: str | Path, resolution: float | None = None) -> Occupan
     if isinstance(loaded, np.ndarray):
         if loaded.ndim != 2:
             raise InputError(f"{path}: expected a 2D array, got shape {loaded.shape}")
-        return OccupancyGrid(loaded != 0, resolution or DEFAULT_RESOLUTION, name=path.name)
+        occupied = _numeric_cells(loaded, path, "the array")
+        return OccupancyGrid(occupied != 0, resolution or DEFAULT_RESOLUTION, name=path.name)
     with loaded:
         if "occupied" not in loaded:
             raise InputError(f"{path}: missing array 'occupied'")
         occupied = loaded["occupied"]
         if occupied.ndim != 2:
             raise InputError(f"{path}: 'occupied' must be 2D, got shape {occupied.shape}")
-        res = resolution or (float(loaded["resolution"]) if "resolution" in loaded else None)
-        origin = tuple(loaded["origin"]) if "origin" in loaded else (0.0, 0.0)
+        occupied = _numeric_cells(occupied, path, "'occupied'")
+        try:
+            res = resolution or (float(loaded["resolution"]) if "resolution" in loaded else None)
+            origin = tuple(float(v) for v in loaded["origin"]) if "origin" in loaded else (0, 0)
+        except (TypeError, ValueError):
+            raise InputError(f"{path}: 'resolution' and 'origin' must be numbers") from None
         unknown = loaded["unknown"] if "unknown" in loaded else None
         return OccupancyGrid(
             occupied != 0, res or DEFAULT_RESOLUTION, origin, unknown=unknown, name=path.name
         )
+
+
+def _numeric_cells(cells: np.ndarray, path: Path, what: str) -> np.ndarray:
+    # Non-zero means occupied: that needs numbers (or booleans), and NaN is neither.
+    if not (np.issubdtype(cells.dtype, np.number) or cells.dtype == bool):
+        raise InputError(f"{path}: {what} must hold numbers, not {cells.dtype}")
+    if np.issubdtype(cells.dtype, np.floating) and not np.isfinite(cells).all():
+        raise InputError(f"{path}: {what} holds NaN or infinite cells")
+    return cells
 
 
 def save_numpy_map(grid: OccupancyGrid, path: str | Path) -> Path:

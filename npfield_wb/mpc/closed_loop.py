@@ -41,6 +41,8 @@ class ArmSchedule:
         qs = np.atleast_2d(np.asarray(self.configurations, dtype=float))
         if len(times) != len(qs) or len(times) == 0:
             raise InputError("an arm schedule needs one time per configuration")
+        if not np.all(np.isfinite(times)):
+            raise InputError("arm schedule times must be finite numbers of seconds")
         if times[0] != 0.0 or np.any(np.diff(times) <= 0):
             raise InputError("arm schedule times must start at 0 and increase")
         object.__setattr__(self, "times", times)
@@ -149,6 +151,9 @@ def run_closed_loop(
 ) -> Run:
     """Drive from `start (x, y, theta)` to `goal` following Theta* with the MPC.
 
+    The goal's position is what is reached (within `loop.goal_tolerance_m`); its heading is
+    not tracked, the reference's heading following the path.
+
     The robot's arm follows `schedule`; the planner is told `planned_schedule` (default: the
     same), so a run planned with one footprint and driven with another shows what the
     footprint is worth.
@@ -159,8 +164,11 @@ def run_closed_loop(
     the robot so that the horizon and the arm's reach lie inside it).
 
     Raises:
-        InputError: no global path between start and goal for the robot's footprints.
+        InputError: an arm configuration in self-collision or under the ground margin, or no
+            global path between start and goal for the robot's footprints.
     """
+    for q in np.vstack([schedule.configurations, (planned_schedule or schedule).configurations]):
+        robot.require_valid(q)
     mpc_config = mpc_config or MPCConfig()
     loop = loop or LoopConfig()
     planned = planned_schedule or schedule

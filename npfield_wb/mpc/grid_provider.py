@@ -24,7 +24,7 @@ from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
 from npfield_wb.potential.config import PotentialConfig
-from npfield_wb.potential.pose_table import PoseTable, pose_table
+from npfield_wb.potential.pose_table import PoseTable, check_table_size, pose_table
 
 TABLE_PAD = 3  # cells beyond the map's edge, so the spline is valid up to it
 
@@ -68,6 +68,9 @@ class GridProviderConfig:
                 f"table resolution {self.resolution} m must be no coarser than the map's "
                 f"{grid.resolution} m cells and divide them evenly"
             )
+        # Refining a large map far enough would exhaust memory before the table is refused.
+        fine_shape = (grid.height * whole, grid.width * whole)
+        check_table_size(fine_shape, self.resolution, self.headings, TABLE_PAD)
         return grid.refined(whole)
 
     def potential_on(self, grid: OccupancyGrid) -> PotentialConfig:

@@ -46,6 +46,9 @@ def read_checkpoint(path: str | Path) -> dict:
         raise InputError(f"{path}: not a readable checkpoint ({type(exc).__name__})") from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise InputError(f"{path}: not an npfield-wb checkpoint of format {CHECKPOINT_FORMAT}")
+    for key in ("model_config", "potential_config", "state_dict"):
+        if not isinstance(payload.get(key), dict):
+            raise InputError(f"{path}: the checkpoint's '{key}' is missing or not a mapping")
     return payload
 
 
@@ -57,7 +60,7 @@ def check_compatible(
     model_config: ModelConfig | None = None,
 ) -> None:
     """Refuse a checkpoint made for another resolution, image size or architecture."""
-    config = ModelConfig.from_dict(payload["model_config"])
+    config = _model_config(payload, path)
     if resolution is not None and abs(config.resolution - resolution) > 1e-12:
         raise InputError(
             f"{path}: checkpoint is for {config.resolution} m cells, not {resolution} m"
@@ -78,12 +81,26 @@ def load_model(
     """Load a checkpoint for inference: `(model in eval mode, potential config, payload)`."""
     payload = read_checkpoint(path)
     check_compatible(payload, path, resolution, image_size)
-    model = NPFieldModel(ModelConfig.from_dict(payload["model_config"]))
+    try:
+        model = NPFieldModel(_model_config(payload, path))
+        potential = PotentialConfig.from_dict(payload["potential_config"])
+    except (TypeError, ValueError, RuntimeError) as exc:
+        raise InputError(f"{path}: the checkpoint's settings are not valid ({exc})") from None
     try:
         model.load_state_dict(payload["state_dict"])
-    except RuntimeError as exc:
+    except (RuntimeError, TypeError) as exc:
         raise InputError(
             f"{path}: weights do not fit the architecture ({str(exc)[:120]})"
         ) from None
+    for name, tensor in model.state_dict().items():
+        if tensor.is_floating_point() and not torch.isfinite(tensor).all():
+            raise InputError(f"{path}: weight '{name}' holds NaN or infinite values")
     model.eval()
-    return model, PotentialConfig.from_dict(payload["potential_config"]), payload
+    return model, potential, payload
+
+
+def _model_config(payload: dict, path) -> ModelConfig:
+    try:
+        return ModelConfig.from_dict(payload["model_config"])
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{path}: the checkpoint's model settings are not valid ({exc})") from None

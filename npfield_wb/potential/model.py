@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from dataclasses import dataclass
 
 import torch
@@ -59,6 +60,18 @@ class ModelConfig:
     hidden: tuple[int, ...] = (32,)
     pose_init_scale: float = 8.0
     coord_channels: bool = True
+
+    def __post_init__(self):
+        if not (isinstance(self.image_size, int) and self.image_size >= 8):
+            raise InputError(
+                f"model image_size must be an integer of at least 8, got {self.image_size!r}"
+            )
+        if not (
+            isinstance(self.resolution, int | float)
+            and math.isfinite(self.resolution)
+            and self.resolution > 0
+        ):
+            raise InputError(f"model resolution must be a positive number, got {self.resolution!r}")
 
     @property
     def half_extent(self) -> float:

@@ -106,6 +106,23 @@ def footprint_minimum(field: np.ndarray, offsets: list[np.ndarray], reach: int) 
     return out
 
 
+def check_table_size(
+    shape: tuple[int, int],
+    resolution: float,
+    headings: int,
+    pad: int = 0,
+    max_values: int = 100_000_000,
+) -> None:
+    """Refuse a pose table of `shape` `(H, W)` cells larger than `max_values` values."""
+    values = headings * (shape[0] + 2 * pad) * (shape[1] + 2 * pad)
+    if values > max_values:
+        raise InputError(
+            f"a pose table of {shape[1]} x {shape[0]} cells at {resolution:g} m and {headings} "
+            f"headings holds {values / 1e6:.0f} M values, more than {max_values / 1e6:.0f} M: "
+            "use coarser cells or a smaller map"
+        )
+
+
 def pose_table(
     grid: OccupancyGrid,
     footprint: Footprint,
@@ -113,6 +130,7 @@ def pose_table(
     config: PotentialConfig | None = None,
     pad: int = 0,
     outside_is_obstacle: bool = True,
+    max_values: int = 100_000_000,
 ) -> PoseTable:
     """Tabulate the grid labels of a footprint over the whole map and `headings` headings.
 
@@ -126,6 +144,8 @@ def pose_table(
         pad: cells added beyond each edge of the map (so a spline over the table stays valid
             up to the edge).
         outside_is_obstacle: whether cells beyond the map's edge count as obstacles.
+        max_values: the largest table built (100 M values: 0.8 GB per array, and a spline
+            over it several times that); a larger one is refused before any work.
 
     Returns:
         The table, `(headings, H + 2 pad, W + 2 pad)`.
@@ -133,6 +153,7 @@ def pose_table(
     config = config or PotentialConfig(resolution=grid.resolution)
     if headings < 4:
         raise InputError("the pose table needs at least 4 headings")
+    check_table_size(grid.shape, grid.resolution, headings, pad, max_values)
     res = grid.resolution
     reach = int(np.ceil(footprint.radius_m / res)) + 2
     border = pad + reach

@@ -11,11 +11,18 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Polygon as PolygonPatch
 
+from npfield_wb.errors import InputError
 from npfield_wb.footprint.footprint import Footprint
 
 
 def _save(fig, path) -> Path:
     path = Path(path)
+    formats = fig.canvas.get_supported_filetypes()
+    if path.is_dir() or path.suffix.lstrip(".").lower() not in formats:
+        plt.close(fig)
+        raise InputError(
+            f"{path}: a picture needs a file name ending in one of .{', .'.join(sorted(formats))}"
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(path)
