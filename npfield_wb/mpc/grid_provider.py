@@ -126,9 +126,9 @@ def table_spline(table: PoseTable) -> ca.Function:
 class GridPotentialProvider(PotentialProvider):
     """Exact grid potential for a known set of arm configurations on one map.
 
-    The tables are built at construction (about 0.2 s per configuration on a 14 m map at 0.1 m); the
-    per-stage parameter is a one-hot choice of configuration, so an arm schedule known ahead is
-    previewed over the horizon as with NPField.
+    The tables are built at construction (about 0.3 s per configuration on a 14 m map at
+    0.1 m, 13 s at 2 cm); the per-stage parameter is a one-hot choice of configuration, so an
+    arm schedule known ahead is previewed over the horizon as with NPField.
 
     Args:
         robot: the robot.
@@ -154,7 +154,6 @@ class GridPotentialProvider(PotentialProvider):
         qs = np.unique(np.atleast_2d(np.asarray(configurations, dtype=float)), axis=0)
         self.grid = grid
         self.configurations = qs
-        self.config.table_grid(grid)  # a resolution that does not fit fails before any work
         # One table at a time: at 2 cm each holds tens of millions of values.
         splines = [table_spline(self.config.table(grid, robot.footprint(q))) for q in qs]
         pose = ca.MX.sym("pose", 3)
