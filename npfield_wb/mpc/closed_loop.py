@@ -167,11 +167,11 @@ def run_closed_loop(
         InputError: an arm configuration in self-collision or under the ground margin, or no
             global path between start and goal for the robot's footprints.
     """
-    for q in np.vstack([schedule.configurations, (planned_schedule or schedule).configurations]):
+    planned = planned_schedule or schedule
+    for q in np.unique(np.vstack([schedule.configurations, planned.configurations]), axis=0):
         robot.require_valid(q)
     mpc_config = mpc_config or MPCConfig()
     loop = loop or LoopConfig()
-    planned = planned_schedule or schedule
     start = np.asarray(start, dtype=float)
     goal = np.asarray(goal, dtype=float)
     # Sized for the footprints the planner is told of, like the potential.
