@@ -10,13 +10,14 @@ import numpy as np
 from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset, sample_arm_configurations
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.generate import MapGeneratorConfig, generate_map
-from npfield_wb.mpc.closed_loop import ArmSchedule, run_closed_loop
+from npfield_wb.maps.sdf import sample_free_near_obstacles
 from npfield_wb.mpc.controller import MPCConfig
-from npfield_wb.mpc.providers import NPFieldProvider
-from npfield_wb.mpc.scenarios import generated_scenario
-from npfield_wb.potential.exact_labels import ExactLabeller
+from npfield_wb.mpc.npfield_provider import NPFieldProvider
 from npfield_wb.potential.npfield import NPField
-from npfield_wb.potential.sdf import sample_free_near_obstacles
+from npfield_wb.potential.whole_body_distance import WholeBodyDistance
+from npfield_wb.sim.arm_schedule import ArmSchedule
+from npfield_wb.sim.closed_loop import run_closed_loop
+from npfield_wb.sim.scenarios import generated_scenario
 from npfield_wb.viz.figures import plot_footprint, plot_potential_comparison
 from npfield_wb.viz.run_outputs import write_run_outputs
 from npfield_wb.viz.run_view import export_html
@@ -58,7 +59,7 @@ def run_demo(out: Path, seed: int = 0, model: Path | None = None) -> dict:
 
     npfield = NPField(model)
     grid = generate_map(seed, MapGeneratorConfig(kind="corridors"))
-    labeller = ExactLabeller(robot, grid)
+    labeller = WholeBodyDistance(robot, grid)
     # A window centred on a free cell close to walls, where the potential has structure.
     rng = np.random.default_rng(seed)
     centre = sample_free_near_obstacles(grid, 1, rng, within_m=0.8, beyond_m=0.4)[0]

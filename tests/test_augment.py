@@ -5,9 +5,9 @@ import torch
 
 from npfield_wb.footprint import preset
 from npfield_wb.footprint.footprint import BaseOutline, Footprint
+from npfield_wb.learning.augment import TRANSFORMS, D4Augmenter
 from npfield_wb.maps import OccupancyGrid
-from npfield_wb.potential.augment import TRANSFORMS, D4Augmenter
-from npfield_wb.potential.grid_labels import GridLabeller
+from npfield_wb.potential.grid_distance import GridDistance
 
 
 class Fixed:
@@ -46,7 +46,7 @@ def test_every_d4_element_preserves_the_clearance(robot):
 
     def clearance(window, fp, p):
         grid = OccupancyGrid(window, 0.1, (-2.5, -2.5))
-        return GridLabeller(grid, outside_is_obstacle=False).label(fp, p)[0]
+        return GridDistance(grid, outside_is_obstacle=False).label(fp, p)[0]
 
     reference = clearance(blocked, footprint, batch[2][0].numpy().astype(float))
     augmenter = D4Augmenter(50)

@@ -212,7 +212,8 @@ def test_eval_and_bench_model_report_their_keys(tmp_path):
 def test_model_for_another_resolution_is_refused_by_the_cli(tmp_path):
     from npfield_wb.potential import PotentialConfig
     from npfield_wb.potential.checkpoint import save_checkpoint
-    from npfield_wb.potential.model import ModelConfig, NPFieldModel
+    from npfield_wb.potential.model import NPFieldModel
+    from npfield_wb.potential.model_config import ModelConfig
 
     config = ModelConfig(
         resolution=0.02,
@@ -243,8 +244,8 @@ def test_model_for_another_resolution_is_refused_by_the_cli(tmp_path):
     "rows,needle",
     [
         ("0,0,1.5,0,0,0,0", "puts base_link into ur5_upper_arm_link"),  # arm through the base
-        ("0,0,0,0,0,0,0\nnan,0,0,0,0,0,0", "times must be finite"),
-        ("0,0,0,0,0,0,0\n2,0,0,0", "row 2 after the header has 4 values, not 7"),
+        ("0,0,0,0,0,0,0\nnan,0,0,0,0,0,0", "row 2 has a non-finite t"),
+        ("0,0,0,0,0,0,0\n2,0,0,0", "row 2 has 4 values, not 7"),
     ],
 )
 def test_bad_arm_schedules_are_named(tmp_path, rows, needle):
@@ -265,7 +266,7 @@ def test_binary_arm_schedule_is_not_a_traceback(tmp_path):
 
 
 def test_plan_from_the_goal_reports_it_is_already_there(tmp_path):
-    from npfield_wb.mpc.scenarios import generated_scenario
+    from npfield_wb.sim.scenarios import generated_scenario
 
     start = ",".join(str(v) for v in generated_scenario(3).start)
     result = run(

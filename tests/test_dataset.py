@@ -11,15 +11,11 @@ import numpy as np
 import pytest
 
 from npfield_wb.footprint import preset
+from npfield_wb.learning.dataset import DatasetConfig, shard_name
+from npfield_wb.learning.generation import generate_dataset, inspect_dataset
+from npfield_wb.learning.shard_io import read_npz
 from npfield_wb.maps import MapGeneratorConfig, generate_map
-from npfield_wb.potential.dataset import (
-    DatasetConfig,
-    generate_dataset,
-    inspect_dataset,
-    shard_name,
-)
-from npfield_wb.potential.exact_labels import ExactLabeller
-from npfield_wb.potential.shard_io import read_npz
+from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 
 SMALL = dict(
     shards=5,
@@ -172,7 +168,7 @@ def test_samples_hold_what_they_claim(robot, reference):
     window = arrays["window_index"] == 0
     centre = arrays["window_centers"][0]
     np.testing.assert_array_equal(arrays["windows"][0], grid.window(centre, 50).blocked)
-    labeller = ExactLabeller(robot, grid)
+    labeller = WholeBodyDistance(robot, grid)
     for k in np.flatnonzero(window)[:10]:
         pose = arrays["pose"][k] + [*centre, 0.0]
         q = arrays["arm_q"][arrays["arm_index"][k]]

@@ -4,11 +4,11 @@ import pytest
 from npfield_wb import InputError
 from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
-from npfield_wb.mpc.global_path import GlobalPathConfig, lateral_span, plan_global_path
-from npfield_wb.mpc.metrics import resample
-from npfield_wb.mpc.path_centring import centre_path, shift_sideways
-from npfield_wb.mpc.theta_star import theta_star
-from npfield_wb.potential.sdf import signed_distance_field
+from npfield_wb.maps.sdf import signed_distance_field
+from npfield_wb.planning.global_path import GlobalPathConfig, lateral_span, plan_global_path
+from npfield_wb.planning.path_centring import centre_path, shift_sideways
+from npfield_wb.planning.path_metrics import resample
+from npfield_wb.planning.theta_star import theta_star
 
 
 def _walled(height, width):

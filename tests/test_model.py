@@ -8,14 +8,18 @@ import pytest
 import torch
 
 from npfield_wb import InputError
+from npfield_wb.learning.dataset import DatasetConfig
+from npfield_wb.learning.evaluation import metrics
+from npfield_wb.learning.generation import generate_dataset
+from npfield_wb.learning.train_config import TrainConfig
+from npfield_wb.learning.training import _batch, load_grouped, losses, train
 from npfield_wb.potential import PotentialConfig
 from npfield_wb.potential.checkpoint import load_model, save_checkpoint
-from npfield_wb.potential.dataset import DatasetConfig, generate_dataset
-from npfield_wb.potential.evaluation import metrics
 from npfield_wb.potential.export import evaluate, npfunction_casadi, npfunction_gradient_casadi
-from npfield_wb.potential.model import ModelConfig, NPFieldModel
-from npfield_wb.potential.npfield import NPField, head_value_and_gradient, head_weights
-from npfield_wb.potential.training import TrainConfig, _batch, load_grouped, losses, train
+from npfield_wb.potential.head import head_value_and_gradient, head_weights
+from npfield_wb.potential.model import NPFieldModel
+from npfield_wb.potential.model_config import ModelConfig
+from npfield_wb.potential.npfield import NPField
 
 TINY = ModelConfig(
     map_channels=(4, 8, 8),

@@ -9,8 +9,8 @@ import pytest
 from npfield_wb import InputError
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.mpc.dynamics import Bicycle, DiffDrive, rk4_function, simulate
-from npfield_wb.mpc.metrics import angle_over_length, path_length, smoothness
-from npfield_wb.mpc.theta_star import inflate, line_of_sight, plan_cells, theta_star
+from npfield_wb.planning.path_metrics import angle_over_length, path_length, smoothness
+from npfield_wb.planning.theta_star import inflate, line_of_sight, plan_cells, theta_star
 
 
 def arc(x0, y0, th0, v, omega, t):

@@ -8,18 +8,19 @@ from npfield_wb import InputError
 from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.maps.generate import generate_map
-from npfield_wb.mpc.closed_loop import ArmSchedule, LoopConfig, run_closed_loop
 from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
-from npfield_wb.mpc.global_path import GlobalPathConfig
 from npfield_wb.mpc.grid_provider import GridPotentialProvider, GridProviderConfig, table_spline
-from npfield_wb.mpc.providers import NPFieldProvider
+from npfield_wb.mpc.npfield_provider import NPFieldProvider
 from npfield_wb.mpc.reference import reference_states
+from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.potential.config import PotentialConfig
-from npfield_wb.potential.exact_labels import ExactLabeller
-from npfield_wb.potential.grid_labels import GridLabeller
+from npfield_wb.potential.grid_distance import GridDistance
 from npfield_wb.potential.npfield import NPField
 from npfield_wb.potential.pose_table import footprint_minimum, pose_table
+from npfield_wb.potential.whole_body_distance import WholeBodyDistance
+from npfield_wb.sim.arm_schedule import ArmSchedule
+from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +46,7 @@ def test_pose_table_equals_the_grid_labels_at_cell_centres(robot, small_map, agg
     poses = np.column_stack(
         [table.x0 + j * table.resolution, table.y0 + i * table.resolution, table.headings[k]]
     )
-    distance, potential = GridLabeller(small_map, config).label(footprint, poses)
+    distance, potential = GridDistance(small_map, config).label(footprint, poses)
     np.testing.assert_allclose(table.distance[k, i, j], distance, atol=1e-12)
     np.testing.assert_allclose(table.potential[k, i, j], potential, atol=1e-9)
     # Some of those poses collide and some are free: the comparison is not vacuous.
@@ -100,7 +101,7 @@ def test_grid_provider_on_2cm_tables_is_closer_to_the_exact_distance(robot, smal
         [rng.uniform(x0 + 1.5, x1 - 1.5, 3000), rng.uniform(y0 + 1.5, y1 - 1.5, 3000)]
     )
     poses = np.column_stack([poses, rng.uniform(-3.0, 3.0, 3000)])
-    exact = ExactLabeller(robot, small_map).distance(poses, q).distance
+    exact = WholeBodyDistance(robot, small_map).distance(poses, q).distance
     chosen = (exact > 0.0) & (exact < 0.3)
     near = poses[chosen]
     assert len(near) > 100
@@ -180,7 +181,7 @@ def test_a_start_inside_an_obstacle_still_leaves_it(robot):
     q = preset("folded")
     provider = GridPotentialProvider(robot, grid, [q])
     mpc = MPC(provider, MPCConfig())
-    exact = ExactLabeller(robot, grid)
+    exact = WholeBodyDistance(robot, grid)
     state = np.array([2.5, 1.0, 0.0, 0.0])
     path = np.array([[2.5, 0.6], [7.5, 0.6]])
     assert exact.distance(state[None, [0, 1, 3]], q).distance[0] < -0.05
@@ -226,7 +227,7 @@ def test_a_plan_into_a_wall_is_not_sent_the_robot_brakes(robot):
     grid = OccupancyGrid(blocked, 0.1)
     q = preset("folded")
     provider = GridPotentialProvider(robot, grid, [q])
-    exact = ExactLabeller(robot, grid)
+    exact = WholeBodyDistance(robot, grid)
     path = np.array([[1.0, 1.5], [7.5, 1.5]])
     closest = {}
     for name, contact in (("guarded", MPCConfig().contact_potential), ("unguarded", None)):

@@ -5,10 +5,10 @@ import pytest
 import shapely
 
 from npfield_wb.footprint import RobotDescription, WholeBodyRobot, preset
-from npfield_wb.maps import OccupancyGrid, generate_map
-from npfield_wb.potential import PotentialConfig, repulsive_potential, signed_distance_field
-from npfield_wb.potential.exact_labels import ExactLabeller
-from npfield_wb.potential.grid_labels import GridLabeller
+from npfield_wb.maps import OccupancyGrid, generate_map, signed_distance_field
+from npfield_wb.potential import PotentialConfig, repulsive_potential
+from npfield_wb.potential.grid_distance import GridDistance
+from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 
 
 def brute_force_sdf(blocked, res):
@@ -82,7 +82,7 @@ def wall_map(wall_x0=3.0, width_m=0.4):
 
 @pytest.mark.parametrize("gap", [0.5, 0.2, 0.03])
 def test_box_robot_next_to_a_wall(box_robot, gap):
-    labeller = ExactLabeller(box_robot, wall_map())
+    labeller = WholeBodyDistance(box_robot, wall_map())
     # Front face at x + 0.5; the wall starts at 3.0.
     result = labeller.distance([[3.0 - 0.5 - gap, 3.0, 0.0], [3.0 - 0.3 - gap, 3.0, np.pi / 2]], [])
     np.testing.assert_allclose(result.distance, [gap, gap], atol=1e-6)
@@ -91,7 +91,7 @@ def test_box_robot_next_to_a_wall(box_robot, gap):
 
 @pytest.mark.parametrize("depth", [0.05, 0.12])
 def test_box_robot_overlapping_a_wall(box_robot, depth):
-    labeller = ExactLabeller(box_robot, wall_map())
+    labeller = WholeBodyDistance(box_robot, wall_map())
     result = labeller.distance([[3.0 - 0.5 + depth, 3.0, 0.0]], [])
     assert result.distance[0] == pytest.approx(-depth, abs=1e-6)
     np.testing.assert_allclose(result.gradient[0][:2], [-1.0, 0.0], atol=1e-6)
@@ -100,14 +100,14 @@ def test_box_robot_overlapping_a_wall(box_robot, depth):
 def test_box_robot_deep_inside_a_block(box_robot):
     # Centred in a 2 m thick block: the way out is 1.0 + 0.5 along x, or 1.0 + 0.3 along y... the
     # block spans the whole map height, so only x counts: -(1.0 + 0.5).
-    labeller = ExactLabeller(box_robot, wall_map(2.0, 2.0))
+    labeller = WholeBodyDistance(box_robot, wall_map(2.0, 2.0))
     assert labeller.distance([[3.0, 3.0, 0.0]], []).distance[0] == pytest.approx(-1.5, abs=1e-6)
 
 
 def test_far_obstacle_is_found_by_widening_the_search(box_robot):
     blocked = np.zeros((400, 400), dtype=bool)
     blocked[390:, 390:] = True  # one block in the far corner of a 20 m map
-    labeller = ExactLabeller(box_robot, OccupancyGrid(blocked, 0.05))
+    labeller = WholeBodyDistance(box_robot, OccupancyGrid(blocked, 0.05))
     d = labeller.distance([[1.0, 1.0, 0.0]], []).distance[0]
     expected = np.hypot(19.5 - 1.5, 19.5 - 1.3)
     assert d == pytest.approx(expected, abs=1e-6)
@@ -139,7 +139,7 @@ def obstacle_shape(grid):
 @pytest.mark.parametrize("name", ["folded", "outstretched", "side"])
 def test_separated_exact_distance_equals_the_polygon_distance(robot, city, name):
     q = preset(name)
-    labeller = ExactLabeller(robot, city)
+    labeller = WholeBodyDistance(robot, city)
     footprint = robot.footprint(q)
     obstacles = obstacle_shape(city)
     rng = np.random.default_rng(4)
@@ -160,7 +160,7 @@ def test_branch_and_bound_equals_all_pairs(robot, city):
     import coal
 
     q = preset("outstretched")
-    labeller = ExactLabeller(robot, city)
+    labeller = WholeBodyDistance(robot, city)
     boxes = labeller.obstacles
     request = coal.DistanceRequest()
     request.enable_signed_distance = True
@@ -184,7 +184,7 @@ def test_branch_and_bound_equals_all_pairs(robot, city):
 
 def test_gradient_matches_finite_differences(robot, city):
     q = preset("side")
-    labeller = ExactLabeller(robot, city)
+    labeller = WholeBodyDistance(robot, city)
     rng = np.random.default_rng(6)
     poses = random_poses(rng, 400, city)
     result = labeller.distance(poses, q)
@@ -203,8 +203,8 @@ def test_gradient_matches_finite_differences(robot, city):
 
 
 def test_grid_labels_agree_with_exact_ones(robot, city):
-    grid_labeller = GridLabeller(city)
-    exact = ExactLabeller(robot, city)
+    grid_labeller = GridDistance(city)
+    exact = WholeBodyDistance(robot, city)
     rng = np.random.default_rng(7)
     diagonal = np.sqrt(2) * city.resolution
     for name in ("folded", "outstretched", "side"):
@@ -227,7 +227,7 @@ def test_grid_labels_on_a_refined_map_close_in_on_the_exact_distance(robot):
     # buys. Poses stay clear of the map's edge, which the grid counts as an obstacle.
     coarse = generate_map(11).window((7.0, 7.0), 100, 0.1)
     fine = coarse.refined(5)
-    exact = ExactLabeller(robot, coarse)
+    exact = WholeBodyDistance(robot, coarse)
     rng = np.random.default_rng(0)
     potential = PotentialConfig(s=0.1)
     x0, y0, x1, y1 = coarse.extent
@@ -240,7 +240,7 @@ def test_grid_labels_on_a_refined_map_close_in_on_the_exact_distance(robot):
         assert near.sum() > 100
         errors = []
         for grid in (coarse, fine):
-            d, _ = GridLabeller(grid, potential).label(footprint, poses)
+            d, _ = GridDistance(grid, potential).label(footprint, poses)
             errors.append(np.abs(d - d_exact)[near])
             assert errors[-1].max() <= 2 * grid.resolution
         assert np.median(errors[1]) < np.median(errors[0]) / 3
@@ -248,7 +248,7 @@ def test_grid_labels_on_a_refined_map_close_in_on_the_exact_distance(robot):
 
 def test_grid_label_of_a_known_wall(robot):
     grid = wall_map()  # wall from x = 3.0, 0.05 m cells
-    labeller = GridLabeller(grid)
+    labeller = GridDistance(grid)
     footprint = robot.footprint(preset("folded"))
     gap = 0.4
     d, _ = labeller.label(footprint, [[3.0 - footprint.bbox[2] - gap, 3.0, 0.0]])
@@ -257,7 +257,7 @@ def test_grid_label_of_a_known_wall(robot):
 
 def test_integral_aggregation_counts_each_cell_once(robot):
     grid = wall_map()
-    integral = GridLabeller(grid, PotentialConfig(aggregation="integral", resolution=0.05))
+    integral = GridDistance(grid, PotentialConfig(aggregation="integral", resolution=0.05))
     footprint = robot.footprint(preset("folded"))
     far, near = integral.label(footprint, [[1.0, 3.0, 0.0], [2.44, 3.0, 0.0]])[1]
     assert 0 < far < near

@@ -12,7 +12,7 @@ from npfield_wb.mpc.dynamics import simulate
 from npfield_wb.mpc.providers import ZeroPotential
 from npfield_wb.mpc.reference import reference_states
 from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig
-from npfield_wb.potential.exact_labels import ExactLabeller
+from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,7 @@ def test_clearance_is_the_exact_distance_with_each_states_arm(robot, wall):
     states = np.array([[1.0, 1.5, 0.0, 0.0], [1.5, 1.5, 0.3, 0.2], [2.0, 1.4, 0.0, -0.3]])
     arm = np.stack([folded, out, folded])
     d = safety.clearance(states, arm)
-    exact = ExactLabeller(robot, wall)
+    exact = WholeBodyDistance(robot, wall)
     for k in range(3):
         want = exact.distance(states[k, [0, 1, 3]][None], arm[k]).distance[0]
         assert d[k] == pytest.approx(want, abs=1e-9)
@@ -40,7 +40,7 @@ def test_clearance_is_the_exact_distance_with_each_states_arm(robot, wall):
 def test_blocks_plans_that_come_close_not_those_that_leave(robot, wall):
     safety = SafetyFilter(robot, wall, SafetyFilterConfig(clearance_m=0.05))
     q = preset("folded")
-    front = ExactLabeller(robot, wall).distance(np.array([[2.0, 1.5, 0.0]]), q).distance[0]
+    front = WholeBodyDistance(robot, wall).distance(np.array([[2.0, 1.5, 0.0]]), q).distance[0]
     # Where the folded robot's front is 0.03 m from the wall.
     x_touch = 2.0 + front - 0.03
     arm = np.stack([q] * 3)
@@ -61,7 +61,7 @@ def test_blocks_plans_that_come_close_not_those_that_leave(robot, wall):
 def test_a_blind_mpc_with_the_filter_stops_short_of_the_wall(robot, wall):
     # No obstacle potential at all: only the filter knows the wall is there.
     q = preset("outstretched")
-    exact = ExactLabeller(robot, wall)
+    exact = WholeBodyDistance(robot, wall)
     path = np.array([[1.0, 1.5], [7.5, 1.5]])
     closest = {}
     for name, safety in (("filtered", SafetyFilter(robot, wall)), ("blind", None)):

@@ -1,8 +1,8 @@
 import numpy as np
 
 from npfield_wb.footprint import preset
-from npfield_wb.mpc.scenarios import generated_scenario
-from npfield_wb.potential.grid_labels import GridLabeller
+from npfield_wb.potential.grid_distance import GridDistance
+from npfield_wb.sim.scenarios import generated_scenario
 
 
 def test_generated_scenarios_are_seeded_and_clear_for_the_footprints_asked(robot):
@@ -14,9 +14,9 @@ def test_generated_scenarios_are_seeded_and_clear_for_the_footprints_asked(robot
         np.testing.assert_array_equal(plain.start, again.start)
         scenario = generated_scenario(seed, footprints=[side])
         poses = np.array([scenario.start, scenario.goal])
-        distance, _ = GridLabeller(scenario.grid).label(side, poses)
+        distance, _ = GridDistance(scenario.grid).label(side, poses)
         assert distance.min() >= 0.1
-        plain_distance, _ = GridLabeller(plain.grid).label(
+        plain_distance, _ = GridDistance(plain.grid).label(
             side, np.array([plain.start, plain.goal])
         )
         cleared += plain_distance.min() < 0.1

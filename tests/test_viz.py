@@ -10,10 +10,11 @@ from PIL import Image
 from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.maps.load import save_numpy_map
-from npfield_wb.mpc.clearance import clearance_by_part, clearance_report, whole_body_clearance
-from npfield_wb.mpc.closed_loop import ArmSchedule, LoopConfig, run_closed_loop
 from npfield_wb.mpc.grid_provider import GridPotentialProvider
-from npfield_wb.mpc.run_io import read_trajectory, write_run
+from npfield_wb.sim.arm_schedule import ArmSchedule
+from npfield_wb.sim.clearance import clearance_by_part, clearance_report, whole_body_clearance
+from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
+from npfield_wb.sim.run_files import read_trajectory, write_run
 from npfield_wb.viz.figures import plot_clearance
 from npfield_wb.viz.meshcat_scene import ROOT, RobotScene, obstacle_mesh
 from npfield_wb.viz.robot_visuals import link_transforms, load_link_visuals

@@ -9,12 +9,13 @@ import numpy as np
 
 from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset, sample_arm_configurations
 from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.learning.dataset import DatasetConfig
+from npfield_wb.learning.generation import generate_dataset
 from npfield_wb.maps.generate import MapGeneratorConfig, generate_map
+from npfield_wb.maps.sdf import sample_free_near_obstacles
 from npfield_wb.potential.config import PotentialConfig
-from npfield_wb.potential.dataset import DatasetConfig, generate_dataset
-from npfield_wb.potential.exact_labels import ExactLabeller
-from npfield_wb.potential.grid_labels import GridLabeller
-from npfield_wb.potential.sdf import sample_free_near_obstacles
+from npfield_wb.potential.grid_distance import GridDistance
+from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 
 
 def bench_labels(
@@ -45,8 +46,8 @@ def bench_labels(
     d_grid_all, d_exact_all = [], []
     for kind in ("city", "corridors"):
         grid = generate_map(seed, MapGeneratorConfig(kind=kind))
-        grid_labeller = GridLabeller(grid, PotentialConfig(resolution=grid.resolution))
-        exact = ExactLabeller(robot, grid)
+        grid_labeller = GridDistance(grid, PotentialConfig(resolution=grid.resolution))
+        exact = WholeBodyDistance(robot, grid)
         for q in arms:
             xy = sample_free_near_obstacles(grid, poses_per_arm, rng, within_m=1.5, jitter=True)
             poses = np.column_stack([xy, rng.uniform(-np.pi, np.pi, poses_per_arm)])

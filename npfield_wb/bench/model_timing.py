@@ -7,15 +7,12 @@ import time
 
 import numpy as np
 
+from npfield_wb.codegen import compile_function
 from npfield_wb.errors import NPFieldError
 from npfield_wb.footprint.arm_poses import preset
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.generate import generate_map
-from npfield_wb.potential.export import (
-    compile_function,
-    npfunction_casadi,
-    npfunction_gradient_casadi,
-)
+from npfield_wb.potential.export import npfunction_casadi, npfunction_gradient_casadi
 from npfield_wb.potential.npfield import NPField
 
 

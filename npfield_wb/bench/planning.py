@@ -29,16 +29,17 @@ from npfield_wb.footprint.arm_poses import preset
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.load import load_map
-from npfield_wb.mpc.closed_loop import ArmSchedule, LoopConfig, run_closed_loop
 from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.grid_provider import GridPotentialProvider, GridProviderConfig
-from npfield_wb.mpc.metrics import path_metrics, resample
 from npfield_wb.mpc.provider_factory import make_provider
 from npfield_wb.mpc.safety_filter import SafetyFilterConfig
-from npfield_wb.mpc.scenarios import Scenario, generated_scenario, scenario_on_map
+from npfield_wb.planning.path_metrics import path_metrics, resample
 from npfield_wb.potential.config import PotentialConfig
-from npfield_wb.potential.exact_labels import ExactLabeller, ObstacleBoxes
 from npfield_wb.potential.npfield import NPField
+from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
+from npfield_wb.sim.arm_schedule import ArmSchedule
+from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
+from npfield_wb.sim.scenarios import Scenario, generated_scenario, scenario_on_map
 
 MPC_PLANNERS = ("npfield_mpc", "grid_mpc")
 SAMPLING_PLANNERS = ("rrt", "rrtstar", "informed_rrtstar", "lbkpiece1", "rrt_simplified")
@@ -103,6 +104,18 @@ class PlanningBenchConfig:
         if self.scenarios < 0 or self.sampling_time_s <= 0:
             raise InputError("scenarios must be >= 0 and sampling_time_s positive")
 
+    @classmethod
+    def quick(cls, **changes) -> PlanningBenchConfig:
+        """A few problems and short budgets, for CI: 2 generated problems, folded and
+        scheduled arms, 0.5 s of sampling, 30 s runs."""
+        settings = {
+            "scenarios": 2,
+            "arm_cases": ("folded", "schedule"),
+            "sampling_time_s": 0.5,
+            "time_limit_s": 30.0,
+        }
+        return cls(**{**settings, **changes})
+
     @property
     def all_planners(self) -> tuple[str, ...]:
         if self.ablation is None:
@@ -164,7 +177,7 @@ class ExactChecker:
 
     def __init__(self, robot: WholeBodyRobot, grid: OccupancyGrid, configurations: np.ndarray):
         boxes = ObstacleBoxes(grid)
-        self.labellers = [ExactLabeller(robot, boxes) for _ in configurations]
+        self.labellers = [WholeBodyDistance(robot, boxes) for _ in configurations]
         self.configurations = np.atleast_2d(configurations)
         self.calls = 0
 

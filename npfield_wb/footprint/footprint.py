@@ -10,6 +10,7 @@ import shapely
 
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.convex import is_axis_aligned_rectangle
+from npfield_wb.se2 import transform_points
 
 
 def rasterize_convex(pieces, resolution: float, size: int) -> np.ndarray:
@@ -189,6 +190,4 @@ class Footprint:
 
     def placed(self, x: float, y: float, theta: float) -> list[np.ndarray]:
         """All pieces placed at base pose `(x, y, theta)` in the world, each `(K, 2)` metres."""
-        c, s = np.cos(theta), np.sin(theta)
-        rotation = np.array([[c, -s], [s, c]])
-        return [p @ rotation.T + (x, y) for p in self.pieces]
+        return [transform_points(p, (x, y, theta)) for p in self.pieces]

@@ -1,4 +1,4 @@
-"""Occupancy grids: the type, loaders (MovingAI, map_server, numpy), generators, local windows."""
+"""Occupancy grids: the type, loaders (MovingAI, map_server, numpy), generators, windows, SDF."""
 
 from npfield_wb.maps.generate import MapGeneratorConfig, generate_map
 from npfield_wb.maps.grid import OccupancyGrid
@@ -6,6 +6,7 @@ from npfield_wb.maps.load import load_map
 from npfield_wb.maps.map_server import load_map_server
 from npfield_wb.maps.movingai import MovingAIScenario, load_movingai_map, load_movingai_scenarios
 from npfield_wb.maps.rectangles import merge_rectangles
+from npfield_wb.maps.sdf import signed_distance_field
 
 __all__ = [
     "MapGeneratorConfig",
@@ -17,4 +18,5 @@ __all__ = [
     "load_movingai_map",
     "load_movingai_scenarios",
     "merge_rectangles",
+    "signed_distance_field",
 ]

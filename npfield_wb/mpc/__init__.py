@@ -1,1 +1,2 @@
-"""Local planning: vehicle models, the Theta* global path, path metrics (and the MPC to come)."""
+"""The MPC: vehicle dynamics, the Gauss-Newton SQP controller, potential providers (NPField,
+grid, none), the safety filter and the reference along the global path."""

@@ -19,10 +19,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from npfield_wb.codegen import compile_function
 from npfield_wb.errors import InputError
 from npfield_wb.mpc.dynamics import Bicycle, DiffDrive, rk4_function, simulate
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
-from npfield_wb.potential.export import compile_function
 from npfield_wb.resources import cache_dir
 
 MODELS = ("diff_drive", "bicycle")
@@ -40,16 +40,13 @@ class MPCConfig:
         wheelbase: metres, for the bicycle.
         state_weights: `(x, y, v, theta)` weights of the squared tracking error.
         control_weights: weights of the squared controls `(a, omega)` (or `(a, delta)`). The
-            turn rate's weight sets how much the robot weaves in the potential's ripples:
-            raised from 0.1 to 1, the generated scenarios' paths (folded arm, 10 each) went
-            from median smoothness 98 to 27 (NPField) and 18 to 8 (grid); reached 5 -> 4 and
-            6 -> 7 of 10.
+            turn rate's weight sets how much the robot weaves in the potential's ripples
+            (tuning: docs/benchmarks.md, "The MPC").
         terminal_factor: the last stage's state weights are this many times larger.
-        potential_weight: weight of J_o (potential units) in the cost. 0.25: the potential
-            then steers (J_o climbs by two orders of magnitude over its last 0.2 m) without
-            holding the robot out of passages that it passes with centimetres to spare; the
-            safety filter catches what the weighted potential lets through. With the NPField
-            provider, generated scenarios 0-9, folded: 6 reached at 0.25, 4 at 1, none collided.
+        potential_weight: weight of J_o (potential units) in the cost. The potential steers
+            (J_o climbs by two orders of magnitude over its last 0.2 m) without holding the
+            robot out of passages that it passes with centimetres to spare; the safety filter
+            catches what the weighted potential lets through.
         v_max: |v| bound, m/s (Husky: 1.0).
         omega_max: |omega| bound, rad/s (Husky: 2.0).
         a_max: |a| bound, m/s^2 (Husky: 3.0).
@@ -62,9 +59,7 @@ class MPCConfig:
             instead. The obstacle term is a finite cost that a strong enough pull (or a bad
             local solution) pays; this keeps the robot from paying it with a collision.
             Default: 85% of J_o's maximum `w1 pi` with the paper's w1 = 15 (40; with
-            s = 0.1 m the potential 0.08 m from contact). At half height (23.6) the robot
-            braked in doorways it can pass, for no fewer collisions on the generated
-            scenarios. None: send every solved plan.
+            s = 0.1 m the potential 0.08 m from contact). None: send every solved plan.
         compile: generate C code for the problem's functions and compile it (once per problem,
             cached on disk under `cache_dir`); about 10x faster per step.
         cache_dir: folder for compiled code (None: `npfield_wb.resources.cache_dir()`).
@@ -154,11 +149,11 @@ class MPC:
         U = ca.MX.sym("U", 2, n)
         x0 = ca.MX.sym("x0", 4)
         XR = ca.MX.sym("XR", 4, n + 1)
-        P = ca.MX.sym("P", provider.size, n)
+        stage_p = ca.MX.sym("P", provider.size, n)
         # Per-stage factor on the potential weight (1 unless the caller relaxes it).
-        S = ca.MX.sym("S", 1, n)
+        potential_factor = ca.MX.sym("S", 1, n)
         w = ca.vertcat(ca.vec(X), ca.vec(U))
-        p = ca.vertcat(x0, ca.vec(XR), ca.vec(P), ca.vec(S))
+        p = ca.vertcat(x0, ca.vec(XR), ca.vec(stage_p), ca.vec(potential_factor))
 
         # Tracking residuals: sqrt-weighted state errors (heading wrapped) and controls.
         err = X - XR
@@ -170,17 +165,17 @@ class MPC:
 
         # Potential of states 1..N (state 0 is fixed), stage k's parameters for state k.
         poses = ca.vertcat(X[0, 1:], X[1, 1:], X[3, 1:])
-        stage_params = ca.horzcat(P[:, 1:], P[:, n - 1])
+        stage_params = ca.horzcat(stage_p[:, 1:], stage_p[:, n - 1])
         value, gradient = provider.function().map(n)(poses, stage_params)
-        weight = c.potential_weight * S
+        weight = c.potential_weight * potential_factor
         scaled = weight * value
         obstacle = ca.sqrt(scaled + _EPS)
         # d obstacle / d pose, held fixed while the Jacobian is formed from the pose map alone.
         slope = ca.MX.sym("slope", 3, n)
-        frozen = ca.Function(
+        obstacle_jacobian = ca.Function(
             "obstacle_jacobian", [slope], [ca.jacobian(ca.sum1(slope * poses).T, w)]
         )
-        d_obstacle = frozen(ca.repmat(weight / (2 * obstacle), 3, 1) * gradient)
+        d_obstacle = obstacle_jacobian(ca.repmat(weight / (2 * obstacle), 3, 1) * gradient)
 
         residual = ca.vertcat(tracking, obstacle.T)
         jac = ca.vertcat(ca.jacobian(tracking, w), d_obstacle)

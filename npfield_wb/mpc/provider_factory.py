@@ -1,8 +1,9 @@
-"""Pick a potential provider by name, as the command line and the benchmarks do."""
+"""Pick a potential provider by name, as the command line and the benchmarks do.
+
+Only the `npfield` provider imports torch (for its encoders), and only when it is asked for.
+"""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 
@@ -10,8 +11,7 @@ from npfield_wb.errors import InputError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.grid_provider import GridPotentialProvider
-from npfield_wb.mpc.providers import NPFieldProvider, PotentialProvider, ZeroPotential
-from npfield_wb.potential.npfield import NPField
+from npfield_wb.mpc.providers import PotentialProvider, ZeroPotential
 
 PROVIDERS = ("npfield", "grid", "none")
 
@@ -21,11 +21,17 @@ def make_provider(
     robot: WholeBodyRobot,
     grid: OccupancyGrid,
     configurations: np.ndarray,
-    model: str | Path | NPField | None = None,
+    model=None,
 ) -> PotentialProvider:
     """`npfield` (the model, default the shipped one), `grid` (exact grid potential for the
-    `(K, 6)` arm configurations on `grid`) or `none` (tracking only)."""
+    `(K, 6)` arm configurations on `grid`) or `none` (tracking only).
+
+    `model` is a checkpoint path (`str | Path`), an `NPField`, or None for the shipped model.
+    """
     if name == "npfield":
+        from npfield_wb.mpc.npfield_provider import NPFieldProvider
+        from npfield_wb.potential.npfield import NPField
+
         npfield = model if isinstance(model, NPField) else NPField(model)
         return NPFieldProvider(npfield, robot)
     if name == "grid":

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from npfield_wb.errors import InputError
+from npfield_wb.footprint.configurations import PerConfiguration, group_by_configuration
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.mpc.clearance import arm_groups
-from npfield_wb.potential.exact_labels import ExactLabeller, ObstacleBoxes
-from npfield_wb.potential.grid_labels import GridLabeller, footprint_samples
+from npfield_wb.potential.grid_distance import GridDistance, footprint_samples
+from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
 
 
 @dataclass(frozen=True)
@@ -60,46 +60,29 @@ class SafetyFilter:
         self.robot = robot
         self.grid = grid
         self.config = config or SafetyFilterConfig()
-        self._boxes = ObstacleBoxes(grid)
-        # One labeller per arm configuration: each keeps its posed pieces prepared.
-        self._labellers: dict[bytes, ExactLabeller] = {}
-        self._grid = GridLabeller(grid)
-        self._samples: dict[bytes, np.ndarray] = {}
+        self._exact = WholeBodyDistance(robot, ObstacleBoxes(grid))
+        self._grid = GridDistance(grid)
+        self._samples = PerConfiguration(
+            lambda q: footprint_samples(robot.footprint(q), grid.resolution)
+        )
         # The grid distance of the footprint's sample points exceeds the exact one by at most
         # the distance of a point to its cell's centre plus the outline's half spacing, below
-        # one cell (measured: at most 0.069 m at 0.1 m cells, over the poses from 5 cm inside
-        # to 0.6 m off an obstacle among 12,800 random ones, 4 generated maps, 8 arm poses).
+        # one cell (docs/benchmarks.md, "The MPC", gives the largest excess measured).
         self._slack = grid.resolution
 
     def clearance(self, states: np.ndarray, arm: np.ndarray) -> np.ndarray:
         """`(K,)` metres: exact signed distance of `states (K, 4)` (x, y, v, theta) with the
         arm of each `(K, 6)`."""
         states = np.atleast_2d(np.asarray(states, dtype=float))
-        arm = np.atleast_2d(np.asarray(arm, dtype=float))
-        if len(arm) != len(states):
-            raise InputError(
-                f"{len(states)} states need {len(states)} arm configurations, not {len(arm)}"
-            )
-        out = np.empty(len(states))
-        poses = states[:, [0, 1, 3]]
-        for q, rows in arm_groups(arm):
-            key = q.tobytes()
-            if key not in self._labellers:
-                self._labellers[key] = ExactLabeller(self.robot, self._boxes)
-            out[rows] = self._labellers[key].distance(poses[rows], q).distance
-        return out
+        return self._exact.along(states[:, [0, 1, 3]], arm).distance
 
     def lower_bound(self, states: np.ndarray, arm: np.ndarray) -> np.ndarray:
         """`(K,)` metres that the exact clearance of `states (K, 4)` with `arm (K, 6)` is not
         below: the grid distance of the footprint's sample points less a cell."""
         states = np.atleast_2d(np.asarray(states, dtype=float))
         out = np.empty(len(states))
-        for q, rows in arm_groups(arm):
-            key = q.tobytes()
-            if key not in self._samples:
-                footprint = self.robot.footprint(q)
-                self._samples[key] = footprint_samples(footprint, self.grid.resolution)
-            out[rows] = self._grid.label_points(self._samples[key], states[rows][:, [0, 1, 3]])[0]
+        for q, rows in group_by_configuration(arm):
+            out[rows] = self._grid.label_points(self._samples(q), states[rows][:, [0, 1, 3]])[0]
         return out - self._slack
 
     def blocks(self, states: np.ndarray, arm: np.ndarray) -> bool:

@@ -1,6 +1,10 @@
-"""Signed distance, the repulsive potential J_o, and labels: grid (paper) and exact (Coal)."""
+"""Potentials of whole-body poses: J_o, the exact (Coal) and grid whole-body distances, pose
+tables, the learned NPField at run time (checkpoint, encoders, numpy head) and its CasADi export.
+
+Only `npfield`, `model` and `checkpoint` import torch; the rest is plain numpy, SciPy, Coal and
+CasADi.
+"""
 
 from npfield_wb.potential.config import PotentialConfig, repulsive_potential
-from npfield_wb.potential.sdf import signed_distance_field
 
-__all__ = ["PotentialConfig", "repulsive_potential", "signed_distance_field"]
+__all__ = ["PotentialConfig", "repulsive_potential"]

@@ -9,9 +9,10 @@ import torch
 
 from npfield_wb import __version__
 from npfield_wb.errors import InputError
+from npfield_wb.learning.shard_io import write_atomic
 from npfield_wb.potential.config import PotentialConfig
-from npfield_wb.potential.model import ModelConfig, NPFieldModel
-from npfield_wb.potential.shard_io import write_atomic
+from npfield_wb.potential.model import NPFieldModel
+from npfield_wb.potential.model_config import ModelConfig
 
 CHECKPOINT_FORMAT = 1
 

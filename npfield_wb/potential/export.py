@@ -7,17 +7,10 @@ encoders), so CasADi differentiates the network exactly and code generation work
 
 from __future__ import annotations
 
-import hashlib
-import os
-import shutil
-import subprocess
-from pathlib import Path
-
 import casadi as ca
 import numpy as np
 
-from npfield_wb.errors import NPFieldError
-from npfield_wb.potential.npfield import HeadWeights
+from npfield_wb.potential.head import HeadWeights
 
 
 def npfunction_casadi(
@@ -26,7 +19,7 @@ def npfunction_casadi(
     """`J = f(pose (3,), bias (H1,))` as an SX-based `casadi.Function` (potential units).
 
     Args:
-        weights: the head's weights (`npfield.head_weights(model)`).
+        weights: the head's weights (`head.head_weights(model)`).
         scale: potential units per network output (`w1 * pi`).
         name: function name (and C symbol under code generation).
     """
@@ -62,44 +55,3 @@ def evaluate(function: ca.Function, poses: np.ndarray, bias: np.ndarray) -> np.n
     return np.asarray(
         mapped(np.asarray(poses, dtype=float).T, np.tile(bias[:, None], len(poses)))
     ).ravel()
-
-
-def compile_function(function: ca.Function, folder: str | Path, flags=("-O3",)) -> ca.Function:
-    """C code generation and compilation of a CasADi function, cached on disk.
-
-    The shared library is named after a hash of the function (weights included), so a changed
-    function is rebuilt and an unchanged one is loaded again without compiling.
-
-    Args:
-        function: the function (it and a name-prefixed copy are generated).
-        folder: cache folder.
-        flags: compiler flags.
-
-    Returns:
-        The compiled function, loaded with `casadi.external`.
-
-    Raises:
-        NPFieldError: no C compiler on this machine, or compilation failed.
-    """
-    compiler = shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        raise NPFieldError("no C compiler (cc or gcc) found for code generation")
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    digest = hashlib.sha256((function.serialize() + " ".join(flags)).encode()).hexdigest()[:16]
-    stem = f"{function.name()}_{digest}"
-    library = folder / f"{stem}.so"
-    if not library.exists():
-        generator = ca.CodeGenerator(f"{stem}.c")
-        generator.add(function)
-        generator.generate(str(folder) + "/")
-        tmp = folder / f"{stem}.so.tmp{os.getpid()}"
-        result = subprocess.run(
-            [compiler, *flags, "-shared", "-fPIC", str(folder / f"{stem}.c"), "-o", str(tmp)],
-            capture_output=True,
-            text=True,
-        )
-        if result.returncode != 0:
-            raise NPFieldError(f"compiling {stem}.c failed: {result.stderr.strip()[:200]}")
-        os.replace(tmp, library)
-    return ca.external(function.name(), str(library))

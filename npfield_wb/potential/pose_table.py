@@ -3,7 +3,7 @@
 For one heading the footprint covers a fixed set of cell offsets from the base's cell, so the
 minimum SDF under the footprint at every base cell is a minimum filter of the SDF with that set
 as its footprint (the configuration-space obstacle of the robot, softened by J_o). At cell
-centres this equals :meth:`GridLabeller.label` exactly, for all cells in one pass per heading.
+centres this equals :meth:`GridDistance.label` exactly, for all cells in one pass per heading.
 
 The filter runs row by row: each row of a footprint is a few runs of consecutive cells, and the
 minimum over a run is a 1-D running minimum, computed once per run width for every heading. Its
@@ -21,9 +21,10 @@ from scipy.ndimage import correlate, minimum_filter1d
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.footprint import Footprint
 from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.maps.sdf import signed_distance_field
 from npfield_wb.potential.config import PotentialConfig
-from npfield_wb.potential.grid_labels import footprint_samples
-from npfield_wb.potential.sdf import signed_distance_field
+from npfield_wb.potential.grid_distance import footprint_samples
+from npfield_wb.se2 import transform_points
 
 
 @dataclass(frozen=True)
@@ -54,12 +55,8 @@ def footprint_offsets(footprint: Footprint, theta: float, resolution: float) -> 
     `p` then falls in the cell `floor(R(theta) p / resolution + 1/2)` away.
     """
     points = footprint_samples(footprint, resolution)
-    c, s = np.cos(theta), np.sin(theta)
-    wx = c * points[:, 0] - s * points[:, 1]
-    wy = s * points[:, 0] + c * points[:, 1]
-    offsets = np.column_stack(
-        [np.floor(wy / resolution + 0.5), np.floor(wx / resolution + 0.5)]
-    ).astype(np.int64)
+    world = transform_points(points, (0.0, 0.0, theta))
+    offsets = np.floor(world[:, ::-1] / resolution + 0.5).astype(np.int64)
     return np.unique(offsets, axis=0)
 
 
@@ -140,7 +137,7 @@ def pose_table(
         headings: headings over the full turn.
         config: potential settings (`s` defaults to the map's resolution); with the `integral`
             aggregation the potential is the sum of J_o over the covered cells times the cell
-            area, as `GridLabeller` gives it.
+            area, as `GridDistance` gives it.
         pad: cells added beyond each edge of the map (so a spline over the table stays valid
             up to the edge).
         outside_is_obstacle: whether cells beyond the map's edge count as obstacles.

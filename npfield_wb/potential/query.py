@@ -7,12 +7,15 @@ from pathlib import Path
 
 import numpy as np
 
+from npfield_wb.csv_files import read_numeric_csv
 from npfield_wb.errors import InputError
+from npfield_wb.footprint.configurations import group_by_configuration
+from npfield_wb.footprint.images import FootprintImages
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.potential.config import PotentialConfig
-from npfield_wb.potential.exact_labels import ExactLabeller
-from npfield_wb.potential.grid_labels import GridLabeller
+from npfield_wb.potential.grid_distance import GridDistance
+from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 
 POSE_COLUMNS = ("x", "y", "theta", "q1", "q2", "q3", "q4", "q5", "q6")
 """Header of a pose table: world metres and radians, one arm configuration per row."""
@@ -27,36 +30,10 @@ def read_pose_table(path: str | Path) -> np.ndarray:
         `(N, 9) float64`.
 
     Raises:
-        InputError: a missing file, a wrong header, or a row with a missing or non-finite
-            value (the message gives the row number, 1 being the first row under the header).
+        InputError: see `read_numeric_csv` (a message names the row, 1 being the first row
+            under the header).
     """
-    path = Path(path)
-    try:
-        with path.open(newline="") as handle:
-            rows = list(csv.reader(handle))
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such pose file") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a text file") from None
-    if not rows or [c.strip() for c in rows[0]] != list(POSE_COLUMNS):
-        raise InputError(f"{path}: the header must be '{','.join(POSE_COLUMNS)}'")
-    table = []
-    for number, row in enumerate(rows[1:], start=1):
-        if not row or all(not c.strip() for c in row):
-            continue
-        if len(row) != len(POSE_COLUMNS):
-            raise InputError(f"{path}: row {number} has {len(row)} values, expected 9")
-        try:
-            values = [float(c) for c in row]
-        except ValueError:
-            raise InputError(f"{path}: row {number} has a value that is not a number") from None
-        bad = [POSE_COLUMNS[i] for i, v in enumerate(values) if not np.isfinite(v)]
-        if bad:
-            raise InputError(f"{path}: row {number} has a non-finite {bad[0]}")
-        table.append(values)
-    if not table:
-        raise InputError(f"{path}: no poses under the header")
-    return np.array(table)
+    return read_numeric_csv(path, "pose file", columns=POSE_COLUMNS)[1]
 
 
 def check_arm_configurations(robot: WholeBodyRobot, table: np.ndarray, source: str = "poses"):
@@ -78,7 +55,7 @@ def query_poses(
     """Clearance of whole-body poses on a map.
 
     Args:
-        grid: the map (world frame of the map issue).
+        grid: the map.
         table: `(N, 9)` rows `x, y, theta, q1..q6`.
         method: `exact` (Coal whole-body signed distance) or `grid` (footprint-max SDF).
         config: potential settings (default: paper values with `s` = the map's resolution).
@@ -94,16 +71,9 @@ def query_poses(
     config = config or PotentialConfig(resolution=grid.resolution)
     check_arm_configurations(robot, table)
     distance = np.empty(len(table))
-    gradient = np.zeros((len(table), 3))
-    arms, group = np.unique(table[:, 3:], axis=0, return_inverse=True)
-    group = group.reshape(-1)
     if method == "exact":
-        labeller = ExactLabeller(robot, grid)
-        for k, q in enumerate(arms):
-            rows = np.flatnonzero(group == k)
-            result = labeller.distance(table[rows, :3], q)
-            distance[rows] = result.distance
-            gradient[rows] = result.gradient
+        result = WholeBodyDistance(robot, grid).along(table[:, :3], table[:, 3:])
+        distance, gradient = result.distance, result.gradient
         potential = config.potential(distance)
         # dJ/dd * dd/dpose; J_o' = -w1 w2 / s / (1 + (w2 - w2 d / s)^2).
         u = config.w2 - config.w2 * distance / config.scale
@@ -115,11 +85,10 @@ def query_poses(
             "potential": potential.tolist(),
             "gradient": gradient.tolist(),
         }
-    labeller = GridLabeller(grid, config)
+    grid_distance = GridDistance(grid, config)
     potential = np.empty(len(table))
-    for k, q in enumerate(arms):
-        rows = np.flatnonzero(group == k)
-        distance[rows], potential[rows] = labeller.label(robot.footprint(q), table[rows, :3])
+    for q, rows in group_by_configuration(table[:, 3:]):
+        distance[rows], potential[rows] = grid_distance.label(robot.footprint(q), table[rows, :3])
     return {
         "config": config.to_dict(),
         "distance_m": distance.tolist(),
@@ -166,11 +135,8 @@ def query_model(grid: OccupancyGrid, table: np.ndarray, model=None, robot=None) 
     npfield = model if isinstance(model, NPField) else NPField(model)
     robot = robot or WholeBodyRobot()
     check_arm_configurations(robot, table)
-    arms, group = np.unique(table[:, 3:], axis=0, return_inverse=True)
-    images = np.stack(
-        [robot.footprint(q).image(npfield.resolution, npfield.image_size) for q in arms]
-    )
-    potential, gradient = npfield.query(grid, table[:, :3], images[group.reshape(-1)])
+    images = FootprintImages(robot, npfield.resolution, npfield.image_size)
+    potential, gradient = npfield.query(grid, table[:, :3], images.of(table[:, 3:]))
     return {
         "config": npfield.potential_config.to_dict(),
         "model": str(npfield.path),

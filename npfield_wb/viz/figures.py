@@ -12,6 +12,7 @@ import numpy as np
 from matplotlib.patches import Polygon as PolygonPatch
 
 from npfield_wb.errors import InputError
+from npfield_wb.footprint.configurations import PerConfiguration
 from npfield_wb.footprint.footprint import Footprint
 
 
@@ -78,7 +79,7 @@ def potential_grids(npfield, labeller, grid, q, footprint_image, center, theta: 
 
     Args:
         npfield: the trained model (`NPField`).
-        labeller: an `ExactLabeller` of `grid`.
+        labeller: an `WholeBodyDistance` of `grid`.
         grid: the map.
         q: `(6,)` arm configuration.
         footprint_image: the model's footprint image of `q`.
@@ -169,12 +170,9 @@ def plot_run(
     fig, ax = plt.subplots(figsize=(7, 7 * (y1 - y0) / max(x1 - x0, 1e-9) + 0.5), dpi=110)
     ax.imshow(grid.blocked, origin="lower", extent=(x0, x1, y0, y1), cmap="Greys", vmin=0, vmax=1.3)
     q = np.column_stack([trajectory[f"q{k}"] for k in range(1, 7)])
-    images = {}
+    footprints = PerConfiguration(robot.footprint)
     for k in range(0, len(q), every):
-        key = q[k].tobytes()
-        if key not in images:
-            images[key] = robot.footprint(q[k])
-        for ring in images[key].placed(
+        for ring in footprints(q[k]).placed(
             trajectory["x"][k], trajectory["y"][k], trajectory["theta"][k]
         ):
             if len(ring) >= 3:

@@ -17,9 +17,11 @@ import numpy as np
 import trimesh
 from meshcat.animation import Animation, AnimationFrameVisualizer
 
+from npfield_wb.footprint.configurations import PerConfiguration
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.rectangles import merge_rectangles, rectangles_to_world
+from npfield_wb.se2 import homogeneous
 from npfield_wb.viz.robot_visuals import LinkVisual, link_transforms, load_link_visuals
 
 ROOT = "npfield"
@@ -102,14 +104,6 @@ def _place(target, matrix: np.ndarray) -> None:
         target.set_transform(matrix)
 
 
-def _planar(pose) -> np.ndarray:
-    x, y, theta = (float(v) for v in pose)
-    out = np.eye(4)
-    out[:2, :2] = [[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]]
-    out[:2, 3] = (x, y)
-    return out
-
-
 class RobotScene:
     """A Meshcat scene of one map and the whole robot.
 
@@ -142,7 +136,7 @@ class RobotScene:
         vis["/Cameras/default/rotated/<object>"].set_property("position", [cx, cz, -cy])
         self.visuals: list[LinkVisual] = load_link_visuals(robot)
         self.links = sorted({v.link for v in self.visuals})
-        self._footprints: dict[bytes, str] = {}
+        self._footprints = PerConfiguration(self._add_footprint)
         self._add_map()
         self._add_robot()
         self._add_clearance()
@@ -191,19 +185,17 @@ class RobotScene:
 
     def footprint_node(self, q) -> str:
         """Path of the footprint outline of configuration `q` (made on first use, hidden)."""
-        key = np.asarray(q, dtype=float).tobytes()
-        if key not in self._footprints:
-            name = f"footprint/{len(self._footprints)}"
-            for r, ring in enumerate(self.robot.footprint(q).rings()):
-                xyz = np.column_stack([np.asarray(ring), np.full(len(ring), 0.01)]).T
-                self.root[f"{name}/{r}"].set_object(
-                    g.LineLoop(
-                        g.PointsGeometry(xyz), g.LineBasicMaterial(color=0x1E64C8, linewidth=2)
-                    )
-                )
-            self.root[name].set_transform(_HIDDEN)
-            self._footprints[key] = name
-        return self._footprints[key]
+        return self._footprints(q)
+
+    def _add_footprint(self, q) -> str:
+        name = f"footprint/{len(self._footprints)}"
+        for r, ring in enumerate(self.robot.footprint(q).rings()):
+            xyz = np.column_stack([np.asarray(ring), np.full(len(ring), 0.01)]).T
+            self.root[f"{name}/{r}"].set_object(
+                g.LineLoop(g.PointsGeometry(xyz), g.LineBasicMaterial(color=0x1E64C8, linewidth=2))
+            )
+        self.root[name].set_transform(_HIDDEN)
+        return name
 
     # ------------------------------------------------------------------ a robot state
     def show(self, target, pose, q, clearance=None) -> None:
@@ -220,7 +212,7 @@ class RobotScene:
             target[f"robot/{link}"].set_transform(tf)
         active = self.footprint_node(q)
         for name in self._footprints.values():
-            _place(target[name], _planar(pose) if name == active else _HIDDEN)
+            _place(target[name], homogeneous(pose) if name == active else _HIDDEN)
         bands = self.config.clearance_bands
         band = -1
         if clearance is not None and np.isfinite(clearance[0]):

@@ -12,6 +12,7 @@ import yourdfpy
 
 from npfield_wb.errors import NPFieldError
 from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.se2 import homogeneous
 
 ARM_COLOR = (0.72, 0.75, 0.78, 1.0)
 """Meshes come without a URDF material (their colours are textures): a light UR grey."""
@@ -97,10 +98,7 @@ def link_transforms(robot: WholeBodyRobot, links: list[str], pose, q) -> dict[st
     """World `(4, 4)` transform of each link for base pose `(x, y, theta)` and arm `q (6,)`."""
     q = robot.validate_q(q)
     pin.framesForwardKinematics(robot.model, robot.data, q)
-    x, y, theta = (float(v) for v in pose)
-    base = np.eye(4)
-    base[:2, :2] = [[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]]
-    base[:2, 3] = (x, y)
+    base = homogeneous(pose)
     out = {}
     for link in links:
         frame = robot.model.getFrameId(link)

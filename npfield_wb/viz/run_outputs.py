@@ -7,9 +7,9 @@ from pathlib import Path
 
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.mpc.clearance import clearance_report
-from npfield_wb.mpc.closed_loop import Run
-from npfield_wb.mpc.run_io import read_trajectory, write_run
+from npfield_wb.sim.clearance import clearance_report
+from npfield_wb.sim.closed_loop import Run
+from npfield_wb.sim.run_files import read_trajectory, write_run
 from npfield_wb.viz.figures import plot_clearance, plot_run
 
 

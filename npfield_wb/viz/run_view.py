@@ -11,8 +11,8 @@ import numpy as np
 
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.mpc.clearance import whole_body_clearance
-from npfield_wb.mpc.run_io import read_global_path, read_run_map, read_trajectory
+from npfield_wb.sim.clearance import whole_body_clearance
+from npfield_wb.sim.run_files import read_global_path, read_run_map, read_trajectory
 from npfield_wb.viz.meshcat_scene import RobotScene, SceneConfig
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from npfield_wb.csv_files import read_numeric_csv
 from npfield_wb.errors import InputError
 from npfield_wb.json_files import read_json
 
@@ -50,22 +51,14 @@ def write_run(folder: str | Path, run, meta: dict) -> Path:
 
 
 def read_trajectory(folder: str | Path) -> dict[str, np.ndarray]:
-    """Columns of a run's `trajectory.csv` as arrays."""
+    """Columns of a run's `trajectory.csv` as arrays, `(T,)` each."""
     path = Path(folder) / "trajectory.csv"
-    try:
-        with path.open(newline="") as handle:
-            rows = list(csv.reader(handle))
-    except FileNotFoundError:
-        raise InputError(f"{folder}: no trajectory.csv (not a run directory)") from None
-    header = rows[0] if rows else []
-    missing = [c for c in TRAJECTORY_COLUMNS[:11] if c not in header]
-    if missing:
-        raise InputError(f"{path}: missing column '{missing[0]}'")
-    try:
-        data = np.array([[float(v) for v in row] for row in rows[1:] if row], dtype=float)
-    except ValueError:
-        raise InputError(f"{path}: a value is not a number") from None
-    return {name: data[:, header.index(name)] for name in header}
+    if not path.is_file():
+        raise InputError(f"{folder}: no trajectory.csv (not a run directory)")
+    header, data = read_numeric_csv(
+        path, "run trajectory", required=TRAJECTORY_COLUMNS[:11], finite=False
+    )
+    return {name: data[:, k] for k, name in enumerate(header)}
 
 
 def read_run_meta(folder: str | Path) -> dict:
@@ -76,7 +69,7 @@ def read_run_meta(folder: str | Path) -> dict:
 def read_run_map(folder: str | Path):
     """The map a run was planned on, as its `run.json` names it (generated seed or file)."""
     from npfield_wb.maps.load import load_map
-    from npfield_wb.mpc.scenarios import generated_scenario
+    from npfield_wb.sim.scenarios import generated_scenario
 
     ref = read_run_meta(folder).get("map", {})
     if "generated" in ref:
@@ -87,7 +80,7 @@ def read_run_map(folder: str | Path):
 
 
 def read_global_path(folder: str | Path) -> np.ndarray:
-    """`(K, 2)` metres, the run's global path (Theta*, centred)."""
+    """`(K, 2)` metres, the run's global path."""
     path = Path(folder) / "global_path.csv"
     if not path.exists():
         return np.empty((0, 2))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -13,51 +13,13 @@ import torch
 import torch.nn.functional as F
 
 from npfield_wb.errors import InputError
-from npfield_wb.potential.augment import D4Augmenter
+from npfield_wb.learning.augment import D4Augmenter
+from npfield_wb.learning.dataset import DatasetConfig, shard_name
+from npfield_wb.learning.generation import read_manifest, verify_dataset
+from npfield_wb.learning.shard_io import read_npz, sha256_of
+from npfield_wb.learning.train_config import TrainConfig
 from npfield_wb.potential.checkpoint import check_compatible, read_checkpoint, save_checkpoint
-from npfield_wb.potential.dataset import DatasetConfig, read_manifest, shard_name, verify_dataset
-from npfield_wb.potential.model import ModelConfig, NPFieldModel
-from npfield_wb.potential.shard_io import read_npz, sha256_of
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """How the network is trained.
-
-    Attributes:
-        epochs: passes over the training groups.
-        groups_per_batch: (window, arm) groups per step; each group's encoders run once.
-        learning_rate: peak Adam learning rate (cosine decay to 5% of it).
-        weight_decay: AdamW weight decay.
-        reconstruction_weight: weight of the map-reconstruction cross-entropy (paper's second loss).
-        gradient_weight: weight of `1 - cos` between the predicted and the exact direction of
-            steepest ascent, on poses with 0 < d < 3 s.
-        validation_fraction: share of shards (hence of maps) held out for validation.
-        augment: turn and mirror each training group by a random element of D4 (labels stay
-            exact; see `augment.py`).
-        seed: seed of initialisation, shuffling and the validation split.
-        threads: torch CPU threads.
-        device: `cpu`, `cuda` or `auto` (cuda when available).
-        model: architecture.
-    """
-
-    epochs: int = 20
-    groups_per_batch: int = 32
-    learning_rate: float = 2e-3
-    weight_decay: float = 1e-5
-    reconstruction_weight: float = 0.1
-    gradient_weight: float = 0.05
-    validation_fraction: float = 0.1
-    augment: bool = True
-    seed: int = 0
-    threads: int = 2
-    device: str = "cpu"
-    model: ModelConfig = field(default_factory=ModelConfig)
-
-    def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["model"] = self.model.to_dict()
-        return d
+from npfield_wb.potential.model import NPFieldModel
 
 
 @dataclass

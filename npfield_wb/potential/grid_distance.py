@@ -7,8 +7,9 @@ import shapely
 
 from npfield_wb.footprint.footprint import Footprint
 from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.maps.sdf import signed_distance_field
 from npfield_wb.potential.config import PotentialConfig
-from npfield_wb.potential.sdf import signed_distance_field
+from npfield_wb.se2 import transform_points
 
 
 def footprint_samples(footprint: Footprint, resolution: float) -> np.ndarray:
@@ -29,7 +30,7 @@ def footprint_samples(footprint: Footprint, resolution: float) -> np.ndarray:
     return np.concatenate([centres, shapely.get_coordinates(outline)])
 
 
-class GridLabeller:
+class GridDistance:
     """Footprint-max (or integral) potential of base poses on one map, vectorised over poses.
 
     Args:
@@ -79,9 +80,8 @@ class GridLabeller:
         res, (x0, y0) = self.grid.resolution, self.grid.origin
         for start in range(0, len(poses), chunk):
             block = poses[start : start + chunk]
-            c, s = np.cos(block[:, 2:3]), np.sin(block[:, 2:3])
-            wx = block[:, 0:1] + c * points[:, 0] - s * points[:, 1]
-            wy = block[:, 1:2] + s * points[:, 0] + c * points[:, 1]
+            world = transform_points(points, block)
+            wx, wy = world[..., 0], world[..., 1]
             # Indices into the padded grid: anything beyond the edge lands on the border ring.
             col = np.clip(np.floor((wx - x0) / res), -1, width).astype(np.int64) + 1
             row = np.clip(np.floor((wy - y0) / res), -1, height).astype(np.int64) + 1

@@ -9,8 +9,8 @@ import numpy as np
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.mpc.path_centring import PathCentringConfig, centre_path, shift_sideways
-from npfield_wb.mpc.theta_star import theta_star
+from npfield_wb.planning.path_centring import PathCentringConfig, centre_path, shift_sideways
+from npfield_wb.planning.theta_star import theta_star
 
 
 @dataclass(frozen=True)
@@ -20,13 +20,13 @@ class GlobalPathConfig:
     Attributes:
         inflation_m: Theta* plans on the map inflated by this radius. None: half the lateral
             span of the footprints the robot will have (across the direction of travel; for
-            the folded or outstretched arm the base's half width, the inscribed circle of
-            the issue, for the arm held sideways more), so a passage the footprint can not
+            the folded or outstretched arm the base's half width, the inscribed circle,
+            for the arm held sideways more), so a passage the footprint can not
             pass straight through is not planned through.
         margin_m: Theta* first tries the map inflated by this much more, so the path keeps
             off corners that the footprint sweeps while turning; where that closes every
             path, it plans with the bare inflation.
-        centring: move the path away from walls (`mpc.path_centring`); None keeps the
+        centring: move the path away from walls (`planning.path_centring`); None keeps the
             shortest path as Theta* gives it.
     """
 

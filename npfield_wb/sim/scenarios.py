@@ -11,9 +11,9 @@ from npfield_wb.errors import NPFieldError
 from npfield_wb.footprint.footprint import Footprint
 from npfield_wb.maps.generate import MAP_KINDS, MapGeneratorConfig, generate_map
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.mpc.theta_star import theta_star
-from npfield_wb.potential.grid_labels import GridLabeller
-from npfield_wb.potential.sdf import signed_distance_field
+from npfield_wb.maps.sdf import signed_distance_field
+from npfield_wb.planning.theta_star import theta_star
+from npfield_wb.potential.grid_distance import GridDistance
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,7 @@ def scenario_on_map(
     if len(cells) < 2:
         raise NPFieldError(f"map {grid.name} has no room for a start and a goal")
     rng = np.random.default_rng([seed, 7])
-    labeller = GridLabeller(grid) if footprints else None
+    labeller = GridDistance(grid) if footprints else None
     for _ in range(200):
         a, b = cells[rng.integers(len(cells), size=2)]
         start, goal = grid.cell_centers(*a), grid.cell_centers(*b)

@@ -1,4 +1,7 @@
-"""Exact labels: Coal's signed distance between the posed robot and the map's obstacles.
+"""The whole-body distance: Coal's exact signed distance between the posed robot and the map.
+
+One engine serves every exact measurement of the project: the exact labels of the datasets,
+the safety filter, the clearance report of a run and the benchmarks' collision counts.
 
 Obstacles are the blocked cells merged into rectangles and extruded into tall boxes, so a
 penetration depth is that of a whole wall or block, not of one cell. The whole-body signed
@@ -15,10 +18,12 @@ import coal
 import numpy as np
 
 from npfield_wb.errors import InputError
+from npfield_wb.footprint.configurations import PerConfiguration, group_by_configuration
 from npfield_wb.footprint.convex import convex_polygons_2d, is_axis_aligned_rectangle
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.rectangles import merge_rectangles, rectangles_to_world
+from npfield_wb.se2 import rotation
 
 BOX_Z = (-10.0, 10.0)
 """Vertical extent of obstacle boxes, metres: far beyond the robot, so that no pose escapes a
@@ -28,7 +33,7 @@ _BOUND_SLACK = 1e-3  # metres; the 2D rings of cylinders are inscribed polygons
 
 
 @dataclass(frozen=True)
-class ExactResult:
+class WholeBodyDistanceResult:
     """Whole-body signed distances of many poses.
 
     Attributes:
@@ -89,8 +94,23 @@ class ObstacleBoxes:
         return np.fromiter(found, dtype=np.int64, count=len(found))
 
 
-class ExactLabeller:
+@dataclass(frozen=True)
+class _PosedPieces:
+    """The robot's pieces for one arm configuration, in the base frame."""
+
+    keep: np.ndarray  # indices into robot.pieces, those that can be closest
+    rotations: np.ndarray  # (K, 3, 3)
+    translations: np.ndarray  # (K, 3)
+    points: np.ndarray  # (P, 2) the kept pieces' vertices projected on the floor
+    starts: np.ndarray  # (K,) first row of each piece in `points`
+    reach: float  # metres, the farthest vertex from the base's origin
+
+
+class WholeBodyDistance:
     """Exact whole-body signed distance between the robot and a map's obstacles (Coal).
+
+    The pieces are posed once per arm configuration and kept, so one engine serves a run
+    whose arm changes.
 
     Args:
         robot: the whole-body model; its convex collision pieces are used as they are.
@@ -112,18 +132,16 @@ class ExactLabeller:
         everything = np.arange(len(robot.pieces))
         self._subset = everything if pieces is None else np.asarray(pieces, dtype=np.int64)
         if len(self._subset) == 0:
-            raise InputError("the exact labeller needs at least one robot piece")
+            raise InputError("the whole-body distance needs at least one robot piece")
         self.obstacles = grid if isinstance(grid, ObstacleBoxes) else ObstacleBoxes(grid)
         self.search_m = float(search_m)
         self._request = coal.DistanceRequest()
         self._request.enable_signed_distance = True
         self._result = coal.DistanceResult()
         self._geometries = [obj.geometry for obj in robot.collision_model.geometryObjects]
-        self._prepared_q: np.ndarray | None = None
+        self._posed = PerConfiguration(self._pose_pieces)
 
-    def _prepare(self, q: np.ndarray) -> None:
-        if self._prepared_q is not None and np.array_equal(q, self._prepared_q):
-            return
+    def _pose_pieces(self, q: np.ndarray) -> _PosedPieces:
         rotations, translations = self.robot.placements(q)
         shadows = [v[:, :2] for v in self.robot.posed_vertices(q)]
         boxes = np.array([np.r_[p.min(axis=0), p.max(axis=0)] for p in shadows])
@@ -144,25 +162,26 @@ class ExactLabeller:
             return False
 
         subset = set(self._subset.tolist())
-        keep = [i for i in self._subset.tolist() if not covered(i)]
-        self._keep = np.array(keep)
-        self._rot = rotations[self._keep]
-        self._trans = translations[self._keep]
+        keep = np.array([i for i in self._subset.tolist() if not covered(i)])
         points = [shadows[i] for i in keep]
-        self._points = np.concatenate(points)
-        self._starts = np.cumsum([0] + [len(p) for p in points[:-1]])
-        self._reach = float(np.hypot(self._points[:, 0], self._points[:, 1]).max())
-        self._prepared_q = q.copy()
+        flat = np.concatenate(points)
+        return _PosedPieces(
+            keep=keep,
+            rotations=rotations[keep],
+            translations=translations[keep],
+            points=flat,
+            starts=np.cumsum([0] + [len(p) for p in points[:-1]]),
+            reach=float(np.hypot(flat[:, 0], flat[:, 1]).max()),
+        )
 
-    def distance(self, poses: np.ndarray, q) -> ExactResult:
+    def distance(self, poses: np.ndarray, q) -> WholeBodyDistanceResult:
         """Exact signed distances for base poses with one arm configuration.
 
         Args:
             poses: `(N, 3)` world `x, y` metres, `theta` radians.
             q: `(6,)` radians.
         """
-        q = self.robot.validate_q(q)
-        self._prepare(q)
+        posed = self._posed(self.robot.validate_q(q))
         poses = np.atleast_2d(np.asarray(poses, dtype=float))
         n = len(poses)
         distance = np.empty(n)
@@ -170,19 +189,43 @@ class ExactLabeller:
         p_robot = np.zeros((n, 3))
         p_obstacle = np.zeros((n, 3))
         for k, (x, y, theta) in enumerate(poses):
-            distance[k], gradient[k], p_robot[k], p_obstacle[k] = self._one(x, y, theta)
-        return ExactResult(distance, gradient, p_robot, p_obstacle)
+            distance[k], gradient[k], p_robot[k], p_obstacle[k] = self._pose_distance(
+                posed, x, y, theta
+            )
+        return WholeBodyDistanceResult(distance, gradient, p_robot, p_obstacle)
 
-    def _one(self, x: float, y: float, theta: float):
-        c, s = np.cos(theta), np.sin(theta)
-        rot2 = np.array([[c, -s], [s, c]])
-        world = self._points @ rot2.T
-        lo = np.minimum.reduceat(world, self._starts, axis=0) + (x, y)
-        hi = np.maximum.reduceat(world, self._starts, axis=0) + (x, y)
+    def along(self, poses: np.ndarray, arm: np.ndarray) -> WholeBodyDistanceResult:
+        """Exact signed distances of base poses, each with its own arm configuration.
+
+        Args:
+            poses: `(N, 3)` world `x, y` metres, `theta` radians.
+            arm: `(N, 6)` radians, the configuration at each pose.
+        """
+        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        arm = np.atleast_2d(np.asarray(arm, dtype=float))
+        if len(arm) != len(poses):
+            raise InputError(
+                f"{len(poses)} poses need {len(poses)} arm configurations, not {len(arm)}"
+            )
+        n = len(poses)
+        out = WholeBodyDistanceResult(
+            np.empty(n), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        )
+        for q, rows in group_by_configuration(arm):
+            part = self.distance(poses[rows], q)
+            for name in ("distance", "gradient", "robot_point", "obstacle_point"):
+                getattr(out, name)[rows] = getattr(part, name)
+        return out
+
+    def _pose_distance(self, posed: _PosedPieces, x: float, y: float, theta: float):
+        rot2 = rotation(theta)
+        world = posed.points @ rot2.T
+        lo = np.minimum.reduceat(world, posed.starts, axis=0) + (x, y)
+        hi = np.maximum.reduceat(world, posed.starts, axis=0) + (x, y)
         radius = self.search_m
         while True:
-            candidates = self.obstacles.near(x, y, self._reach + radius)
-            best = self._branch_and_bound(x, y, rot2, lo, hi, candidates)
+            candidates = self.obstacles.near(x, y, posed.reach + radius)
+            best = self._branch_and_bound(posed, x, y, rot2, lo, hi, candidates)
             if best is not None and (best[0] <= radius or len(candidates) == len(self.obstacles)):
                 return best
             if best is None and len(candidates) == len(self.obstacles):
@@ -190,7 +233,7 @@ class ExactLabeller:
                 return inf, np.zeros(3), np.full(3, np.nan), np.full(3, np.nan)
             radius *= 4.0
 
-    def _branch_and_bound(self, x, y, rot2, lo, hi, candidates):
+    def _branch_and_bound(self, posed, x, y, rot2, lo, hi, candidates):
         if len(candidates) == 0:
             return None
         boxes = self.obstacles.boxes[candidates]
@@ -214,11 +257,13 @@ class ExactLabeller:
             piece, box = divmod(int(flat), len(candidates))
             if best is not None and bound.flat[flat] > best[0]:
                 break
-            tf = coal.Transform3s(rot3 @ self._rot[piece], rot3 @ self._trans[piece] + offset)
+            tf = coal.Transform3s(
+                rot3 @ posed.rotations[piece], rot3 @ posed.translations[piece] + offset
+            )
             result.clear()
             ob = candidates[box]
             d = coal.distance(
-                self._geometries[self._keep[piece]],
+                self._geometries[posed.keep[piece]],
                 tf,
                 self.obstacles.geometries[ob],
                 self.obstacles.transforms[ob],

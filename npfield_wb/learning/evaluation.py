@@ -6,13 +6,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from npfield_wb.errors import InputError
 from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset, sample_arm_configurations
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.generate import MAP_KINDS, MapGeneratorConfig, generate_map
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.potential.exact_labels import ExactLabeller
+from npfield_wb.maps.sdf import sample_free_near_obstacles
 from npfield_wb.potential.npfield import NPField
-from npfield_wb.potential.sdf import sample_free_near_obstacles
+from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 
 UNSEEN_MAP_SEEDS = 10**9
 """Generated evaluation maps use seeds from here on; training draws its map seeds at random
@@ -36,6 +37,15 @@ class EvalConfig:
     unseen_arms: int = 4
     arm_seed: int = 2024
     fd_step_m: float = 1e-3
+
+    def __post_init__(self):
+        for name in ("poses_per_arm", "unseen_arms"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) > 0):
+                raise InputError(f"evaluation setting {name} must be a positive integer")
+        if self.arm_seed < 0:
+            raise InputError("evaluation setting arm_seed must be a non-negative integer")
+        if not (self.within_m > 0 and self.fd_step_m > 0):
+            raise InputError("evaluation settings within_m and fd_step_m must be positive")
 
 
 def default_eval_maps(count: int = 4, resolution: float = 0.10) -> list[OccupancyGrid]:
@@ -121,7 +131,7 @@ def evaluate(
     for label, arms in arm_sets.items():
         collected = {k: [] for k in ("J", "dJ", "d", "ascent")}
         for grid in grids:
-            exact = ExactLabeller(robot, grid)
+            exact = WholeBodyDistance(robot, grid)
             for q in arms:
                 poses = _poses(grid, config.poses_per_arm, config.within_m, rng)
                 image = robot.footprint(q).image(npfield.resolution, npfield.image_size)

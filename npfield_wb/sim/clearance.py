@@ -6,41 +6,25 @@ import numpy as np
 
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.potential.exact_labels import ExactLabeller, ExactResult, ObstacleBoxes
+from npfield_wb.potential.whole_body_distance import (
+    ObstacleBoxes,
+    WholeBodyDistance,
+    WholeBodyDistanceResult,
+)
 
 BASE_PART = "base"
 
 
-def arm_groups(arm: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """`(q (6,), rows)` for each distinct configuration of `arm (T, 6)`: the rows that have it.
-
-    Geometry is posed once per arm configuration, so per-step work is done a group at a time.
-    """
-    arm = np.atleast_2d(np.asarray(arm, dtype=float))
-    return [(q, np.flatnonzero(np.all(arm == q, axis=1))) for q in np.unique(arm, axis=0)]
-
-
-def _per_arm(labeller: ExactLabeller, states: np.ndarray, arm: np.ndarray) -> ExactResult:
-    n = len(states)
-    out = ExactResult(np.empty(n), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
-    poses = np.asarray(states)[:, [0, 1, 3]]
-    for q, rows in arm_groups(arm):
-        part = labeller.distance(poses[rows], q)
-        for name in ("distance", "gradient", "robot_point", "obstacle_point"):
-            getattr(out, name)[rows] = getattr(part, name)
-    return out
-
-
 def whole_body_clearance(
     robot: WholeBodyRobot, grid: OccupancyGrid, states: np.ndarray, arm: np.ndarray
-) -> ExactResult:
+) -> WholeBodyDistanceResult:
     """Exact whole-body signed distance and its witness points at each step.
 
     Args:
         states: `(T, 4)` `x, y, v, theta`.
         arm: `(T, 6)` the arm configuration at each step.
     """
-    return _per_arm(ExactLabeller(robot, grid), states, np.asarray(arm))
+    return WholeBodyDistance(robot, grid).along(np.asarray(states)[:, [0, 1, 3]], arm)
 
 
 def robot_parts(robot: WholeBodyRobot) -> dict[str, np.ndarray]:
@@ -57,9 +41,9 @@ def clearance_by_part(
 ) -> dict[str, np.ndarray]:
     """Exact signed distance `(T,)` metres of each robot part (see `robot_parts`) per step."""
     boxes = ObstacleBoxes(grid)
-    arm = np.asarray(arm)
+    poses = np.asarray(states)[:, [0, 1, 3]]
     return {
-        name: _per_arm(ExactLabeller(robot, boxes, pieces=indices), states, arm).distance
+        name: WholeBodyDistance(robot, boxes, pieces=indices).along(poses, arm).distance
         for name, indices in robot_parts(robot).items()
     }
 

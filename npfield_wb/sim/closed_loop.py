@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -10,47 +11,15 @@ import numpy as np
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.mpc.clearance import whole_body_clearance
 from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
-from npfield_wb.mpc.global_path import GlobalPathConfig, plan_global_path
-from npfield_wb.mpc.metrics import path_length, path_metrics
 from npfield_wb.mpc.providers import PotentialProvider
 from npfield_wb.mpc.reference import lead_arc_length, project_on_path, reference_states
 from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig
-
-
-@dataclass(frozen=True)
-class ArmSchedule:
-    """The arm configuration over time: `q(t)` is the last entry whose time is <= t.
-
-    Attributes:
-        times: `(K,)` seconds, increasing, the first 0.
-        configurations: `(K, 6)` radians.
-    """
-
-    times: np.ndarray
-    configurations: np.ndarray
-
-    @classmethod
-    def constant(cls, q) -> ArmSchedule:
-        return cls(np.array([0.0]), np.asarray(q, dtype=float)[None])
-
-    def __post_init__(self):
-        times = np.asarray(self.times, dtype=float)
-        qs = np.atleast_2d(np.asarray(self.configurations, dtype=float))
-        if len(times) != len(qs) or len(times) == 0:
-            raise InputError("an arm schedule needs one time per configuration")
-        if not np.all(np.isfinite(times)):
-            raise InputError("arm schedule times must be finite numbers of seconds")
-        if times[0] != 0.0 or np.any(np.diff(times) <= 0):
-            raise InputError("arm schedule times must start at 0 and increase")
-        object.__setattr__(self, "times", times)
-        object.__setattr__(self, "configurations", qs)
-
-    def at(self, t: float) -> np.ndarray:
-        k = int(np.searchsorted(self.times, t, side="right")) - 1
-        return self.configurations[max(k, 0)]
+from npfield_wb.planning.global_path import GlobalPathConfig, plan_global_path
+from npfield_wb.planning.path_metrics import path_length, path_metrics
+from npfield_wb.sim.arm_schedule import ArmSchedule
+from npfield_wb.sim.clearance import whole_body_clearance
 
 
 @dataclass(frozen=True)
@@ -61,7 +30,7 @@ class LoopConfig:
         speed: reference speed, m/s.
         time_limit_s: simulated seconds before giving up.
         goal_tolerance_m: the goal is reached within this distance.
-        global_path: how the global path is planned (`mpc.global_path`).
+        global_path: how the global path is planned (`planning.global_path`).
         preview_arm: give each horizon stage the footprint of the arm pose it will have
             (False: the current one for the whole horizon, as the paper does).
         time_factor: the run may take this many times the reference's own travel time along
@@ -79,11 +48,9 @@ class LoopConfig:
         lead_hold_potential: while the last plan's highest stage potential exceeds this, the
             lead shrinks instead of growing, so the pull never outgrows a barrier the plan
             would have to cross. None (default): the lead always grows; the safety filter,
-            not the potential, keeps the robot off what it would run into. NPField
-            overestimates narrow passages (a 1.1 m doorway the folded robot clears by 0.2 m a
-            side: exact 1-3, model about 30), and the held lead left robots in front of them
-            (outstretched, generated scenarios 0-9: 5 reached without the hold, 3 with it at
-            J_o's half height, none collided).
+            not the potential, keeps the robot off what it would run into (NPField
+            overestimates narrow passages, and a held lead left robots in front of them:
+            docs/benchmarks.md, "The MPC").
         safety_filter: the plan's states within braking distance are checked with the exact
             whole-body distance, with the planned arm, before the plan is sent (see
             `SafetyFilter`). None: the potential alone keeps the robot clear.
@@ -100,6 +67,13 @@ class LoopConfig:
     lead_m: float = 1.5
     lead_hold_potential: float | None = None
     safety_filter: SafetyFilterConfig | None = field(default_factory=SafetyFilterConfig)
+
+    def __post_init__(self):
+        names = ("speed", "time_limit_s", "goal_tolerance_m", "time_factor")
+        bad = [n for n in names if not (math.isfinite(getattr(self, n)) and getattr(self, n) > 0)]
+        if bad:
+            values = ", ".join(f"{n}={getattr(self, n)}" for n in bad)
+            raise InputError(f"loop settings must be positive numbers, got {values}")
 
 
 @dataclass
@@ -191,8 +165,8 @@ def run_closed_loop(
     success = False
     step = 0
     t = 0.0
-    carrot = 0.0
-    blocked = False
+    reference_start_m = 0.0
+    hold_lead = False
     time_limit = max(loop.time_limit_s, loop.time_factor * path_length(path) / loop.speed)
     while t <= time_limit:
         if np.linalg.norm(state[:2] - goal[:2]) <= loop.goal_tolerance_m:
@@ -203,8 +177,12 @@ def run_closed_loop(
         stage_arm = np.stack([planned.at(s) for s in stage_times])
         params = provider.step_parameters(grid, state[[0, 1, 3]], stage_arm)
         here = project_on_path(path, state[:2])
-        carrot = lead_arc_length(carrot, here, loop.speed * dt, loop.lead_m, blocked)
-        reference = reference_states(path, state[:2], loop.speed, dt, n, arc_length=carrot)
+        reference_start_m = lead_arc_length(
+            reference_start_m, here, loop.speed * dt, loop.lead_m, hold_lead
+        )
+        reference = reference_states(
+            path, state[:2], loop.speed, dt, n, arc_length=reference_start_m
+        )
         to_goal = np.linalg.norm(reference[1:, :2] - goal[:2], axis=1)
         relax = np.clip(to_goal / max(loop.goal_relax_m, 1e-9), loop.goal_relax_min, 1.0)
         check = None
@@ -218,7 +196,7 @@ def run_closed_loop(
         encode_ms.append(params.encode_s * 1e3)
         failures += int(plan.fallback)
         brakes += int(plan.braked)
-        blocked = bool(
+        hold_lead = bool(
             loop.lead_hold_potential is not None
             and len(plan.potential)
             and plan.potential.max() > loop.lead_hold_potential

@@ -17,9 +17,9 @@ import numpy as np
 from scipy.ndimage import map_coordinates
 
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.mpc.metrics import resample
-from npfield_wb.mpc.theta_star import inflate, line_of_sight
-from npfield_wb.potential.sdf import signed_distance_field
+from npfield_wb.maps.sdf import signed_distance_field
+from npfield_wb.planning.path_metrics import resample
+from npfield_wb.planning.theta_star import inflate, line_of_sight
 
 
 @dataclass(frozen=True)

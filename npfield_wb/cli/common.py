@@ -1,0 +1,182 @@
+"""What every command shares: the one-line parser, number lists, output, and options that take
+their defaults and help texts from the config dataclasses (so a default lives in one place)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import inspect
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from npfield_wb.errors import NPFieldError
+
+PROG = "npfield-wb"
+
+
+class UsageError(NPFieldError):
+    """A command line that does not parse."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (raised, for `main` to print)."""
+
+    def error(self, message):
+        raise UsageError(f"{self.prog}: error: {message} (see --help)")
+
+
+def floats(text: str, what: str) -> np.ndarray:
+    """`(K,) float64` from comma-separated numbers; `what` names the option in errors."""
+    try:
+        return np.array([float(v) for v in text.replace(" ", "").split(",") if v != ""])
+    except ValueError:
+        raise NPFieldError(f"{what} must be comma-separated numbers, got '{text}'") from None
+
+
+def emit(result: dict, as_json: bool, human: str) -> None:
+    """Print the result as one JSON object, or the human line."""
+    print(json.dumps(result) if as_json else human)
+
+
+def write_result(result: dict, path: Path | None) -> None:
+    """Also write the JSON result to `path`, when given."""
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(result, indent=2) + "\n")
+
+
+def load_map_arg(path: Path, resolution: float | None, unknown_free: bool = False):
+    """The map file a command was given (`--map`, `--resolution`)."""
+    from npfield_wb.maps import load_map
+
+    if resolution is not None and not resolution > 0:
+        raise NPFieldError("--resolution must be positive")
+    return load_map(path, resolution, unknown_is_obstacle=not unknown_free)
+
+
+def add_json(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+# ------------------------------------------------------------ options from config dataclasses
+def field_help(cls, name: str) -> str:
+    """The first sentence of field `name`'s entry in `cls`'s docstring `Attributes:` section."""
+    doc = inspect.getdoc(cls) or ""
+    match = re.search(rf"^(\s*){re.escape(name)}(?:, \w+)*: (.*(?:\n\1\s+.*)*)", doc, re.M)
+    if match is None:
+        raise NPFieldError(f"{cls.__name__}.{name} has no entry in its docstring")
+    text = " ".join(match.group(2).split())
+    first = re.split(r"(?<=[a-z0-9)])\. ", text, maxsplit=1)[0]
+    return first.rstrip(".")
+
+
+def field_default(cls, name: str):
+    """The default of field `name` of dataclass `cls`."""
+    for f in dataclasses.fields(cls):
+        if f.name == name:
+            if f.default is not dataclasses.MISSING:
+                return f.default
+            if f.default_factory is not dataclasses.MISSING:
+                return f.default_factory()
+    raise NPFieldError(f"{cls.__name__} has no field '{name}' with a default")
+
+
+def _dest(cls, name: str) -> str:
+    return f"{cls.__name__}__{name}"
+
+
+def _text(value) -> str:
+    if isinstance(value, tuple):
+        return ",".join(str(v) for v in value)
+    return str(value)
+
+
+def config_option(
+    parser: argparse.ArgumentParser,
+    cls,
+    name: str,
+    flag: str | None = None,
+    kind=None,
+    text: str | None = None,
+) -> None:
+    """An option for field `name` of config `cls`: its help is the field's docstring entry
+    (or `text`) with the dataclass's default; unset, it leaves the default to the dataclass.
+
+    A bool field that defaults to True becomes `--no-<flag>`; a tuple field takes a
+    comma-separated list.
+    """
+    default = field_default(cls, name)
+    flag = flag or "--" + name.replace("_", "-")
+    help_text = (text or field_help(cls, name)).replace("%", "%%")
+    dest = _dest(cls, name)
+    if isinstance(default, bool):
+        parser.add_argument(
+            flag,
+            dest=dest,
+            action="store_const",
+            const=not default,
+            default=None,
+            help=f"switch off (on by default): {help_text}" if default else help_text,
+        )
+        return
+    if kind is None:
+        kind = _tuple_of_strings if isinstance(default, tuple) else type(default)
+        if default is None:
+            kind = float
+    metavar = flag.lstrip("-").replace("-", "_").upper()
+    parser.add_argument(
+        flag,
+        dest=dest,
+        type=kind,
+        default=None,
+        metavar=metavar,
+        help=f"{help_text} (default {_text(default)})",
+    )
+
+
+def _tuple_of_strings(text: str) -> tuple[str, ...]:
+    return tuple(v for v in text.replace(" ", "").split(",") if v)
+
+
+def config_changes(args: argparse.Namespace, cls) -> dict:
+    """The fields of `cls` the command line set, as `{name: value}`."""
+    prefix = f"{cls.__name__}__"
+    return {
+        key[len(prefix) :]: value
+        for key, value in vars(args).items()
+        if key.startswith(prefix) and value is not None
+    }
+
+
+def option_value(args: argparse.Namespace, cls, name: str):
+    """What the command line set for field `name` of `cls`, else the field's default."""
+    value = getattr(args, _dest(cls, name))
+    return field_default(cls, name) if value is None else value
+
+
+def config_from_args(args: argparse.Namespace, cls, base=None, **fixed):
+    """`base` (default `cls()`) with what the command line set, and `fixed`, replaced."""
+    changes = {**config_changes(args, cls), **fixed}
+    return dataclasses.replace(base, **changes) if base is not None else cls(**changes)
+
+
+def parameter_option(
+    parser: argparse.ArgumentParser, function, name: str, flag: str | None = None, text: str = ""
+) -> None:
+    """An option whose default is that of parameter `name` of `function` (one place)."""
+    default = inspect.signature(function).parameters[name].default
+    if default is inspect.Parameter.empty:
+        raise NPFieldError(f"{function.__name__}({name}) has no default")
+    kind = type(default)
+    if isinstance(default, tuple):
+        kind = str
+        default = ",".join(str(v) for v in default)
+    flag = flag or "--" + name.replace("_", "-")
+    parser.add_argument(flag, type=kind, default=default, help=f"{text} (default {default})")
+
+
+def one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())

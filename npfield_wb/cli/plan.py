@@ -1,0 +1,161 @@
+"""`npfield-wb plan`: plan and simulate a run with the MPC, and write it."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+from npfield_wb.cli.common import (
+    add_json,
+    config_from_args,
+    config_option,
+    emit,
+    floats,
+    load_map_arg,
+)
+from npfield_wb.errors import NPFieldError
+
+NAME = "plan"
+HELP = "plan and simulate a run with the MPC"
+
+
+def add(sub) -> None:
+    from npfield_wb.mpc.controller import MPCConfig
+    from npfield_wb.mpc.provider_factory import PROVIDERS
+    from npfield_wb.sim.closed_loop import LoopConfig
+
+    p = sub.add_parser(NAME, help=HELP)
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--map", type=Path, help="map file")
+    where.add_argument("--generated", type=int, help="seed of a generated scenario")
+    p.add_argument("--resolution", type=float, help="m per cell for .map/.npy (default 0.1)")
+    p.add_argument("--start", help="x,y,theta (world frame); default: the scenario's")
+    p.add_argument(
+        "--goal",
+        help="x,y,theta; default: the scenario's (a run ends within the goal tolerance of x,y; "
+        "theta is not tracked: the reference's heading follows the path)",
+    )
+    arm = p.add_mutually_exclusive_group()
+    arm.add_argument("--arm", default="folded", help="folded | outstretched | side (folded)")
+    arm.add_argument("--arm-schedule", type=Path, help="CSV t,q1,...,q6 (t in seconds from 0)")
+    p.add_argument("--model", type=Path, help="NPField checkpoint (default: the shipped model)")
+    p.add_argument(
+        "--potential",
+        choices=PROVIDERS,
+        default=PROVIDERS[0],
+        help="obstacle term: the NPField model, the exact grid potential, or none",
+    )
+    config_option(p, MPCConfig, "model", "--vehicle")
+    p.add_argument(
+        "--no-compile",
+        action="store_true",
+        help="run the solver's functions in CasADi's virtual machine (no C compiler needed)",
+    )
+    p.add_argument(
+        "--no-safety-filter",
+        action="store_true",
+        help="send plans unchecked (no exact whole-body check of the next states)",
+    )
+    config_option(p, LoopConfig, "speed")
+    config_option(
+        p,
+        LoopConfig,
+        "time_limit_s",
+        "--time-limit",
+        text="simulated seconds (raised to time_factor x the reference's travel time where "
+        "that is longer)",
+    )
+    config_option(p, LoopConfig, "goal_tolerance_m", "--goal-tolerance")
+    p.add_argument("--out", type=Path, default=Path("out/plan"), help="run directory")
+    add_json(p)
+    p.set_defaults(run=run)
+
+
+def _problem(args):
+    """`(grid, start (3,), goal (3,), map reference)` from `--generated` or `--map`."""
+    from npfield_wb.sim.scenarios import generated_scenario
+
+    if args.generated is not None:
+        scenario = generated_scenario(args.generated)
+        grid, start, goal = scenario.grid, scenario.start, scenario.goal
+        map_ref = {"generated": args.generated, "name": grid.name}
+    else:
+        grid = load_map_arg(args.map, args.resolution)
+        if args.start is None or args.goal is None:
+            raise NPFieldError("--start and --goal are needed with --map")
+        start = goal = None
+        map_ref = {"file": str(args.map.resolve()), "resolution": grid.resolution}
+    if args.start is not None:
+        start = floats(args.start, "--start")
+    if args.goal is not None:
+        goal = floats(args.goal, "--goal")
+    for name, value in (("--start", start), ("--goal", goal)):
+        if len(value) != 3 or not np.all(np.isfinite(value)):
+            raise NPFieldError(f"{name} must be three finite numbers x,y,theta")
+    return grid, start, goal, map_ref
+
+
+def _schedule(args, robot):
+    from npfield_wb.footprint import ARM_PRESETS, preset
+    from npfield_wb.sim.arm_schedule import ArmSchedule, read_arm_schedule
+
+    if args.arm_schedule is not None:
+        schedule = read_arm_schedule(args.arm_schedule)
+        for q in schedule.configurations:
+            robot.validate_q(q)
+        return schedule
+    if args.arm not in ARM_PRESETS:
+        raise NPFieldError(f"unknown arm pose '{args.arm}' (known: {', '.join(ARM_PRESETS)})")
+    return ArmSchedule.constant(preset(args.arm))
+
+
+def run(args) -> None:
+    from npfield_wb.footprint import WholeBodyRobot
+    from npfield_wb.mpc.controller import MPCConfig
+    from npfield_wb.mpc.provider_factory import make_provider
+    from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
+    from npfield_wb.viz.run_outputs import write_run_outputs
+
+    robot = WholeBodyRobot()
+    grid, start, goal, map_ref = _problem(args)
+    schedule = _schedule(args, robot)
+    loop = config_from_args(args, LoopConfig)
+    if args.no_safety_filter:
+        loop = dataclasses.replace(loop, safety_filter=None)
+    mpc_config = config_from_args(args, MPCConfig, compile=not args.no_compile)
+    if loop.speed > mpc_config.v_max:
+        raise NPFieldError(
+            f"--speed {loop.speed} m/s exceeds the vehicle's top speed, {mpc_config.v_max} m/s"
+        )
+    if args.model is not None and args.potential != "npfield":
+        raise NPFieldError("--model goes with --potential npfield")
+    provider = make_provider(args.potential, robot, grid, schedule.configurations, args.model)
+    run = run_closed_loop(grid, robot, provider, start, goal, schedule, mpc_config, loop)
+    meta = {
+        "map": map_ref,
+        "start": list(map(float, start)),
+        "goal": list(map(float, goal)),
+        "potential": args.potential,
+        "model": str(provider.npfield.path) if args.potential == "npfield" else None,
+        "mpc": dataclasses.asdict(mpc_config),
+        "loop": dataclasses.asdict(loop),
+    }
+    meta = json.loads(json.dumps(meta, default=list))
+    title = f"{grid.name or 'map'}, {args.potential} potential, {args.arm_schedule or args.arm} arm"
+    written = write_run_outputs(args.out, run, meta, robot, grid, title)
+    result = {**run.metrics(), **written}
+    clearance = result["min_clearance_m"]
+    clearance = "n/a" if clearance is None else f"{clearance:.3f} m"
+    if result["step_ms_median"] is None:
+        # Start within the goal tolerance: the run ends before its first step.
+        human = f"already at the goal, min clearance {clearance}"
+    else:
+        human = (
+            f"{'reached the goal' if result['success'] else 'did not reach the goal'} in "
+            f"{result['time_s']:.1f} s, min clearance {clearance}, "
+            f"median step {result['step_ms_median']:.1f} ms"
+        )
+    emit(result, args.json, f"{human}; run written to {args.out}")

@@ -1,0 +1,53 @@
+"""Arm configurations as keys: group a run's steps by configuration, and cache per configuration.
+
+Geometry is posed once per arm configuration (footprints, Coal pieces, images, tables), so work
+over many steps is done a configuration at a time, and what a configuration gives is kept.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Generic, TypeVar
+
+import numpy as np
+
+T = TypeVar("T")
+
+
+def configuration_key(q) -> bytes:
+    """A hashable key for `q (6,)` radians: equal keys for bit-equal configurations."""
+    return np.ascontiguousarray(q, dtype=np.float64).tobytes()
+
+
+def group_by_configuration(arm: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`(q (6,), rows)` for each distinct configuration of `arm (T, 6)`: the rows that have it."""
+    arm = np.atleast_2d(np.asarray(arm, dtype=float))
+    return [(q, np.flatnonzero(np.all(arm == q, axis=1))) for q in np.unique(arm, axis=0)]
+
+
+class PerConfiguration(Generic[T]):
+    """What `make(q)` gives for each arm configuration, computed once per configuration.
+
+    Args:
+        make: `q (6,) -> value`.
+    """
+
+    def __init__(self, make: Callable[[np.ndarray], T]):
+        self._make = make
+        self._values: dict[bytes, T] = {}
+
+    def __call__(self, q) -> T:
+        key = configuration_key(q)
+        if key not in self._values:
+            self._values[key] = self._make(np.frombuffer(key))
+        return self._values[key]
+
+    def values(self) -> list[T]:
+        """What has been made so far, in the order the configurations first came."""
+        return list(self._values.values())
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def clear(self) -> None:
+        self._values.clear()

@@ -1,0 +1,95 @@
+"""The trained NPField as the MPC's potential: encoders once per step, the head in the solver."""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from npfield_wb.footprint.configurations import group_by_configuration
+from npfield_wb.footprint.images import FootprintImages
+from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.mpc.providers import PotentialProvider, StepParameters
+from npfield_wb.potential.export import npfunction_casadi
+from npfield_wb.potential.npfield import NPField
+
+
+class NPFieldProvider(PotentialProvider):
+    """The trained NPField: encoders once per step and footprint, the head inside the solver.
+
+    The network's linear output ripples by a few units in free space, where J_o is about 0: dips
+    are wells that trap the optimiser, and bumps hold a robot short of its goal. The solver sees
+    a smooth `max(J - dead_zone, 0)`, `(j + sqrt(j^2 + floor^2)) / 2` with `j = J - dead_zone`;
+    J_o itself is 2 at 0.18 m from contact (paper's weights, 0.1 m cells), so the dead zone
+    removes only the far tail.
+
+    The window stays where it is until the place it would go for the current pose has moved
+    more than `recenter_m` away: a window that shifts every step re-encodes the same obstacles
+    at a new offset, and the network's small shift-dependence then makes the field flicker
+    under the solver. The encoders still run every step (the arm may have changed).
+
+    Args:
+        npfield: the trained model.
+        robot: the robot whose footprints the encoder sees.
+        floor: smoothing width of the clamp, potential units.
+        dead_zone: potential units taken off the model's output before the clamp, so that
+            its free-space ripples hold no robot short of its goal (tuning: docs/benchmarks.md,
+            "The MPC").
+        recenter_m: how far the wanted window centre may drift before the window follows.
+    """
+
+    name = "npfield"
+
+    def __init__(
+        self,
+        npfield: NPField,
+        robot: WholeBodyRobot,
+        floor: float = 0.5,
+        dead_zone: float = 2.0,
+        recenter_m: float = 0.5,
+    ):
+        self.npfield = npfield
+        self.recenter_m = recenter_m
+        self._window = None
+        self.footprints = FootprintImages(robot, npfield.resolution, npfield.image_size)
+        raw = npfunction_casadi(npfield.weights, npfield.scale)
+        pose = ca.SX.sym("pose", 3)
+        p = ca.SX.sym("p", 2 + raw.size1_in(1))
+        local = ca.vertcat(pose[0] - p[0], pose[1] - p[1], pose[2])
+        j = raw(local, p[2:]) - dead_zone
+        clamped = 0.5 * (j + ca.sqrt(j**2 + floor**2))
+        self._function = ca.Function(
+            "npfield_potential", [pose, p], [clamped, ca.gradient(clamped, pose)]
+        )
+
+    @property
+    def size(self) -> int:
+        return self._function.size1_in(1)
+
+    def function(self) -> ca.Function:
+        return self._function
+
+    def reset(self) -> None:
+        self._window = None
+
+    def step_parameters(self, grid, pose, arm) -> StepParameters:
+        start = time.perf_counter()
+        wanted = self.npfield.window_center(grid, pose)
+        if (
+            self._window is None
+            or self._window[0] is not grid
+            or (np.linalg.norm(wanted - self._window[1]) > self.recenter_m)
+        ):
+            self._window = (grid, wanted, self.npfield.window_at(grid, wanted))
+        _, center, window = self._window
+        # Usually one arm configuration per horizon, two around a change: encode each once.
+        groups = group_by_configuration(arm)
+        images = self.footprints.of([q for q, _ in groups])
+        windows = np.repeat(window.blocked[None], len(groups), axis=0)
+        biases = self.npfield.encode(windows, images)
+        stage = np.empty((len(arm), 2 + biases.shape[1]))
+        stage[:, :2] = center
+        for (_, rows), bias in zip(groups, biases, strict=True):
+            stage[rows, 2:] = bias
+        return StepParameters(stage, time.perf_counter() - start)
