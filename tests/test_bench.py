@@ -116,3 +116,15 @@ def test_ablations_name_their_rows():
     assert resolution == base + ("grid_mpc_unfiltered", "grid_mpc_2cm")
     with pytest.raises(InputError, match="unknown ablation"):
         PlanningBenchConfig(ablation="w3")
+
+
+def test_global_planner_bench_reports_tables_apart_from_the_search():
+    from npfield_wb.bench.global_timing import bench_global
+    from npfield_wb.footprint import WholeBodyRobot
+
+    result = bench_global(WholeBodyRobot(), scenarios=1, first_seed=3, arms=("folded",))
+    assert result["problems"] == 1 and result["found"] == 1
+    (run,) = result["runs"]
+    assert run["outcome"] == "found" and run["min_clearance_m"] >= 0.05
+    assert run["table_s"] > 0 and run["search_s"] > 0
+    assert {"search_s_median", "search_s_p95", "table_s_median"} <= result.keys()

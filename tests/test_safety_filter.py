@@ -108,3 +108,18 @@ def test_the_grid_bound_never_exceeds_the_exact_clearance(robot):
         near = (exact > -0.05) & (exact < 0.5)
         assert near.sum() > 30
         assert np.all(safety.lower_bound(states, arm)[near] <= exact[near])
+
+
+def test_the_motion_between_planned_states_is_checked():
+    from npfield_wb.mpc.safety_filter import densify_states
+
+    q1, q2 = np.zeros(6), np.full(6, 0.1)
+    states = np.array([[0.0, 0.0, 0.0, 0.0], [0.1, 0.0, 0.5, 0.0], [0.1, 0.0, 0.0, 1.0]])
+    dense, arm = densify_states(states, np.stack([q1, q1, q2]), 0.02, 0.02)
+    assert np.allclose(dense[0], states[0])
+    steps = np.diff(dense[:6], axis=0)
+    assert np.all(np.hypot(steps[:, 0], steps[:, 1]) <= 0.02 + 1e-12)
+    # The rotation in place between the arm change is there with both arms.
+    turning = dense[6:]
+    assert len(turning) == 2 * 50 and np.isclose(turning[:, 3].max(), 1.0)
+    assert {tuple(a) for a in arm[6:]} == {tuple(q1), tuple(q2)}

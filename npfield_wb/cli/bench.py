@@ -24,6 +24,7 @@ HELP = "measure performance; writes JSON"
 
 def add(sub) -> None:
     from npfield_wb.bench.footprint_timing import bench_footprint
+    from npfield_wb.bench.global_timing import bench_global
     from npfield_wb.bench.label_timing import bench_labels
     from npfield_wb.bench.model_timing import bench_model
     from npfield_wb.bench.mpc_study import MPCStudyConfig
@@ -102,6 +103,13 @@ def add(sub) -> None:
     plan.add_argument("--out", type=Path, default=Path("out/bench_planning"), help="run folder")
     add_json(plan)
     plan.set_defaults(run=_run_bench_planning)
+    glob = bench.add_parser("global", help="SE(2) global planner: pose tables and search")
+    parameter_option(glob, bench_global, "scenarios", text="generated problems")
+    parameter_option(glob, bench_global, "first_seed", text="seed of the first problem")
+    parameter_option(glob, bench_global, "arms", text="comma-separated arm presets")
+    parameter_option(glob, bench_global, "budget_s", "--budget", text="seconds per search")
+    _add_output(glob)
+    glob.set_defaults(run=_run_bench_global)
     scene = bench.add_parser("scene", help="Meshcat scene build time for a large map")
     parameter_option(scene, bench_scene, "size_m", "--size", text="map side, metres")
     _add_output(scene)
@@ -271,4 +279,27 @@ def _run_bench_scene(args) -> None:
         args.json,
         f"{args.size:g} m map ({result['obstacle_boxes']} boxes): scene built in "
         f"{result['scene_build_s']:.2f} s, robot posed in {result['pose_update_s'] * 1e3:.0f} ms",
+    )
+
+
+def _run_bench_global(args) -> None:
+    from tqdm import tqdm
+
+    from npfield_wb.bench.global_timing import bench_global
+    from npfield_wb.footprint import WholeBodyRobot
+
+    arms = tuple(a for a in args.arms.split(",") if a)
+    if args.scenarios <= 0 or not args.budget > 0:
+        raise NPFieldError("--scenarios and --budget must be positive")
+    with tqdm(total=args.scenarios * len(arms), desc="plans", file=sys.stderr, disable=None) as bar:
+        result = bench_global(
+            WholeBodyRobot(), args.scenarios, args.first_seed, arms, args.budget, None, bar.update
+        )
+    write_result(result, args.out)
+    emit(
+        result,
+        args.json,
+        f"{result['found']} of {result['problems']} found; search median "
+        f"{result['search_s_median']:.2f} s, p95 {result['search_s_p95']:.2f} s; "
+        f"pose table median {result['table_s_median']:.2f} s per arm",
     )

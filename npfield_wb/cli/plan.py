@@ -69,6 +69,15 @@ def add(sub) -> None:
         "that is longer)",
     )
     config_option(p, LoopConfig, "goal_tolerance_m", "--goal-tolerance")
+    from npfield_wb.planning.global_path import GLOBAL_PLANNERS, GlobalPathConfig
+
+    config_option(
+        p,
+        GlobalPathConfig,
+        "planner",
+        "--global",
+        text=f"global planner: {' | '.join(GLOBAL_PLANNERS)}",
+    )
     p.add_argument("--out", type=Path, default=Path("out/plan"), help="run directory")
     add_json(p)
     p.set_defaults(run=run)
@@ -116,13 +125,14 @@ def run(args) -> None:
     from npfield_wb.footprint import WholeBodyRobot
     from npfield_wb.mpc.controller import MPCConfig
     from npfield_wb.mpc.provider_factory import make_provider
+    from npfield_wb.planning.global_path import GlobalPathConfig
     from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
     from npfield_wb.viz.run_outputs import write_run_outputs
 
     robot = WholeBodyRobot()
     grid, start, goal, map_ref = _problem(args)
     schedule = _schedule(args, robot)
-    loop = config_from_args(args, LoopConfig)
+    loop = config_from_args(args, LoopConfig, global_path=config_from_args(args, GlobalPathConfig))
     if args.no_safety_filter:
         loop = dataclasses.replace(loop, safety_filter=None)
     mpc_config = config_from_args(args, MPCConfig, compile=not args.no_compile)

@@ -328,8 +328,12 @@ class MPC:
             plan = self._fallback(state, elapsed)
             unsafe = False
         if not unsafe and safety_check is not None:
-            # A fallback (the last plan, shifted) now reaches a stage further than was checked.
-            unsafe = safety_check(plan.states[: self._braking_stages(state) + 1])
+            # What is checked is what the robot will drive: the controls simulated from the
+            # state (a cut-short SQP's states need not satisfy the dynamics). A fallback (the
+            # last plan, shifted) now reaches a stage further than was checked.
+            stages = self._braking_stages(state)
+            driven = simulate(self.config.vehicle(), state, plan.controls[:stages], self.config.dt)
+            unsafe = safety_check(driven)
         if unsafe:
             braking = self._simulated(state, self._braking(state))
             plan = dataclasses.replace(plan, **braking, braked=True)

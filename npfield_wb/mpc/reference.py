@@ -77,3 +77,31 @@ def reference_states(
         out[k] = [xy[0], xy[1], v, heading]
         s = min(total, s + v * dt)
     return out
+
+
+class PolylineReference:
+    """The reference along a polyline path, step after step: it leads a robot that falls
+    behind by up to `lead_m` (see `lead_arc_length`), and slows to the goal.
+
+    Args:
+        path: `(K, 2)` metres.
+        speed: m/s.
+        dt: seconds per stage.
+        horizon: stages.
+        lead_m: metres of path the reference may run ahead of the robot.
+    """
+
+    def __init__(self, path: np.ndarray, speed: float, dt: float, horizon: int, lead_m: float):
+        self.path = np.asarray(path, dtype=float)
+        self.speed, self.dt, self.horizon, self.lead_m = speed, dt, horizon, lead_m
+        self._start_m = 0.0
+
+    def next(self, state: np.ndarray, hold: bool = False) -> np.ndarray:
+        """`(horizon + 1, 4)` reference states for the robot at `state (4,)`."""
+        here = project_on_path(self.path, state[:2])
+        self._start_m = lead_arc_length(
+            self._start_m, here, self.speed * self.dt, self.lead_m, hold
+        )
+        return reference_states(
+            self.path, state[:2], self.speed, self.dt, self.horizon, arc_length=self._start_m
+        )

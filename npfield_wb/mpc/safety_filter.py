@@ -21,6 +21,7 @@ from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.potential.grid_distance import GridDistance, footprint_samples
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
+from npfield_wb.se2 import wrap_angle
 
 
 @dataclass(frozen=True)
@@ -33,10 +34,14 @@ class SafetyFilterConfig:
         tolerance_m: a robot already closer than `clearance_m` (a tight doorway, an arm
             that swung near a wall) may still move while it gets no closer than this below
             its own distance, so it can leave.
+        step_m: the motion between planned states is checked at poses this far apart at most.
+        step_rad: and this far apart in heading at most.
     """
 
     clearance_m: float = 0.05
     tolerance_m: float = 0.005
+    step_m: float = 0.02
+    step_rad: float = 0.02
 
     def __post_init__(self):
         for name in ("clearance_m", "tolerance_m"):
@@ -87,9 +92,43 @@ class SafetyFilter:
 
     def blocks(self, states: np.ndarray, arm: np.ndarray) -> bool:
         """Whether the plan's `states (K, 4)` (the first is where the robot stands), with the
-        arm of each `(K, 6)`, come closer than allowed."""
+        arm of each `(K, 6)`, come closer than allowed.
+
+        The motion between consecutive states is checked too, at poses at most `step_m` and
+        `step_rad` apart (each with the arm of both states it lies between).
+        """
+        states, arm = densify_states(states, arm, self.config.step_m, self.config.step_rad)
         c = self.config
-        if self.lower_bound(states[1:], arm[1:]).min() >= c.clearance_m:
+        bound = self.lower_bound(states[1:], arm[1:])
+        near = np.flatnonzero(bound < c.clearance_m) + 1
+        if len(near) == 0:
             return False
-        d = self.clearance(states, arm)
+        # Coal only where the grid bound does not already clear the state.
+        d = self.clearance(states[np.r_[0, near]], arm[np.r_[0, near]])
         return bool(d[1:].min() < min(c.clearance_m, d[0] - c.tolerance_m))
+
+
+def densify_states(
+    states: np.ndarray, arm: np.ndarray, step_m: float, step_rad: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """States `(K, 4)` with poses in between, so that no two consecutive poses are more than
+    `step_m` / `step_rad` apart, and the arm `(K, 6)` of each.
+
+    The first state stays first. A pose between two states whose arms differ appears once with
+    each arm.
+    """
+    states = np.atleast_2d(np.asarray(states, dtype=float))
+    arm = np.atleast_2d(np.asarray(arm, dtype=float))
+    out_s, out_a = [states[:1]], [arm[:1]]
+    for k in range(len(states) - 1):
+        a, b = states[k], states[k + 1]
+        turn = float(wrap_angle(b[3] - a[3]))
+        n = max(1, math.ceil(max(np.hypot(*(b[:2] - a[:2])) / step_m, abs(turn) / step_rad)))
+        u = np.arange(1, n + 1)[:, None] / n
+        between = a + u * (b - a)
+        between[:, 3] = a[3] + u[:, 0] * turn
+        arms = [arm[k + 1]] if np.array_equal(arm[k], arm[k + 1]) else [arm[k], arm[k + 1]]
+        for q in arms:
+            out_s.append(between)
+            out_a.append(np.tile(q, (n, 1)))
+    return np.vstack(out_s), np.vstack(out_a)

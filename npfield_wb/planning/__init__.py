@@ -1,2 +1,3 @@
-"""Global planning over the map for the robot's footprints: Theta* on an inflated grid, path
-centring, and path metrics (Bench-MR)."""
+"""Global planning over the map for the robot's footprints: Theta* on an inflated grid with path
+centring (what the closed loop follows today), the SE(2) Hybrid-A* for a differential-drive base
+(`hybrid_astar`, with its collision checker and motion primitives), and path metrics."""

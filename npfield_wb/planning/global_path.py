@@ -9,8 +9,13 @@ import numpy as np
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.planning.hybrid_astar import HybridAStar, HybridAStarConfig, SE2Path
 from npfield_wb.planning.path_centring import PathCentringConfig, centre_path, shift_sideways
+from npfield_wb.planning.se2_collision import AllOfCheckers, FootprintCollisionChecker
 from npfield_wb.planning.theta_star import theta_star
+from npfield_wb.potential.whole_body_distance import ObstacleBoxes
+
+GLOBAL_PLANNERS = ("theta_star", "hybrid_astar")
 
 
 @dataclass(frozen=True)
@@ -28,11 +33,27 @@ class GlobalPathConfig:
             path, it plans with the bare inflation.
         centring: move the path away from walls (`planning.path_centring`); None keeps the
             shortest path as Theta* gives it.
+        planner: `theta_star` (on the inflated map, as above) or `hybrid_astar` (the SE(2)
+            search over the footprints themselves, `planning.hybrid_astar`, whose poses and
+            directions the MPC then tracks, reverse included: `mpc.timed_path`).
+        hybrid_astar: the SE(2) search's settings.
+        budget_s: wall-clock seconds the SE(2) search may take.
     """
 
     inflation_m: float | None = None
     margin_m: float = 0.15
     centring: PathCentringConfig | None = field(default_factory=PathCentringConfig)
+    planner: str = "theta_star"
+    hybrid_astar: HybridAStarConfig = field(
+        default_factory=lambda: HybridAStarConfig(heuristic_weight=2.0)
+    )
+    budget_s: float = 10.0
+
+    def __post_init__(self):
+        if self.planner not in GLOBAL_PLANNERS:
+            raise InputError(
+                f"unknown global planner '{self.planner}' (known: {', '.join(GLOBAL_PLANNERS)})"
+            )
 
 
 @dataclass(frozen=True)
@@ -45,11 +66,13 @@ class GlobalPath:
         lateral_offset_m: how far left of the base the footprint's lateral span is centred:
             the centred path is shifted right by it, away from the ends (0 when the path is
             not centred or `inflation_m` is given).
+        se2: the SE(2) search's path (headings and directions), for `hybrid_astar`.
     """
 
     points: np.ndarray
     inflation_m: float
     lateral_offset_m: float
+    se2: SE2Path | None = None
 
 
 def lateral_span(robot: WholeBodyRobot, configurations: np.ndarray) -> tuple[float, float]:
@@ -67,14 +90,17 @@ def plan_global_path(
     configurations: np.ndarray,
     config: GlobalPathConfig | None = None,
 ) -> GlobalPath:
-    """Theta* from `start_xy (2,)` to `goal_xy (2,)` for a robot whose arm takes
-    `configurations (K, 6)` on the way.
+    """A path from `start_xy` to `goal_xy` for a robot whose arm takes `configurations (K, 6)`
+    on the way: Theta* between positions `(2,)`, or the SE(2) search between poses `(3,)`
+    (`config.planner`).
 
     Raises:
         InputError: no path on the map inflated by `inflation_m` (the message gives it: a
             footprint too wide for every passage is told so, not driven into one).
     """
     config = config or GlobalPathConfig()
+    if config.planner == "hybrid_astar":
+        return _hybrid_astar_path(grid, robot, start_xy, goal_xy, configurations, config)
     right, left = lateral_span(robot, configurations)
     inflation = config.inflation_m if config.inflation_m is not None else (left - right) / 2
     # Only a sized and centred path is moved to centre the span.
@@ -93,3 +119,25 @@ def plan_global_path(
         path = centre_path(grid, path, inflation, config.centring)
         path = shift_sideways(path, -offset)
     return GlobalPath(np.asarray(path, dtype=float), float(inflation), float(offset))
+
+
+def _hybrid_astar_path(grid, robot, start, goal, configurations, config) -> GlobalPath:
+    start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
+    if start.shape != (3,) or goal.shape != (3,):
+        raise InputError("the SE(2) planner needs start and goal poses x, y, theta")
+    boxes = ObstacleBoxes(grid)
+    checkers = [
+        FootprintCollisionChecker(robot, grid, q, boxes=boxes)
+        for q in np.unique(np.atleast_2d(configurations), axis=0)
+    ]
+    checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
+    path = HybridAStar(checker, config.hybrid_astar).plan(start, goal, budget_s=config.budget_s)
+    if not path.found:
+        raise InputError(
+            f"no global path between start and goal for this footprint (SE(2) search: "
+            f"{path.outcome.replace('_', ' ')} after {path.expansions} expansions)"
+        )
+    points = path.poses[:, :2]
+    # Rotations in place repeat a position; the path the MPC follows keeps distinct points.
+    keep = np.r_[True, np.any(np.abs(np.diff(points, axis=0)) > 1e-9, axis=1)]
+    return GlobalPath(points[keep], 0.0, 0.0, se2=path)

@@ -14,10 +14,12 @@ from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
 from npfield_wb.mpc.providers import PotentialProvider
-from npfield_wb.mpc.reference import lead_arc_length, project_on_path, reference_states
+from npfield_wb.mpc.reference import PolylineReference
 from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig
+from npfield_wb.mpc.timed_path import TimedPath, TimedPathConfig, TimedPathReference
 from npfield_wb.planning.global_path import GlobalPathConfig, plan_global_path
 from npfield_wb.planning.path_metrics import path_length, path_metrics
+from npfield_wb.se2 import wrap_angle
 from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.clearance import whole_body_clearance
 
@@ -30,6 +32,8 @@ class LoopConfig:
         speed: reference speed, m/s.
         time_limit_s: simulated seconds before giving up.
         goal_tolerance_m: the goal is reached within this distance.
+        goal_tolerance_rad: and, with the SE(2) planner (whose path ends in the goal's
+            heading), within this heading of the goal's.
         global_path: how the global path is planned (`planning.global_path`).
         preview_arm: give each horizon stage the footprint of the arm pose it will have
             (False: the current one for the whole horizon, as the paper does).
@@ -51,6 +55,12 @@ class LoopConfig:
             not the potential, keeps the robot off what it would run into (NPField
             overestimates narrow passages, and a held lead left robots in front of them:
             docs/benchmarks.md, "The MPC").
+        progress_m: the progress checker (as Nav2's): a robot that has neither moved this far
+            nor turned `progress_rad` within `progress_window_s` of simulated time is stalled;
+            the global path is then planned again from where it stands (a recovery).
+        progress_rad: see `progress_m`.
+        progress_window_s: see `progress_m`.
+        max_recoveries: after this many recoveries a stalled run ends (`stalled`).
         safety_filter: the plan's states within braking distance are checked with the exact
             whole-body distance, with the planned arm, before the plan is sent (see
             `SafetyFilter`). None: the potential alone keeps the robot clear.
@@ -59,6 +69,7 @@ class LoopConfig:
     speed: float = 0.6
     time_limit_s: float = 60.0
     goal_tolerance_m: float = 0.1
+    goal_tolerance_rad: float = 0.15
     global_path: GlobalPathConfig = field(default_factory=GlobalPathConfig)
     preview_arm: bool = True
     time_factor: float = 3.0
@@ -67,9 +78,13 @@ class LoopConfig:
     lead_m: float = 1.5
     lead_hold_potential: float | None = None
     safety_filter: SafetyFilterConfig | None = field(default_factory=SafetyFilterConfig)
+    progress_m: float = 0.5
+    progress_rad: float = 0.5
+    progress_window_s: float = 10.0
+    max_recoveries: int = 3
 
     def __post_init__(self):
-        names = ("speed", "time_limit_s", "goal_tolerance_m", "time_factor")
+        names = ("speed", "time_limit_s", "goal_tolerance_m", "goal_tolerance_rad", "time_factor")
         bad = [n for n in names if not (math.isfinite(getattr(self, n)) and getattr(self, n) > 0)]
         if bad:
             values = ", ".join(f"{n}={getattr(self, n)}" for n in bad)
@@ -78,7 +93,11 @@ class LoopConfig:
 
 @dataclass
 class Run:
-    """What a closed-loop run produced."""
+    """What a closed-loop run produced.
+
+    `outcome` is `reached`, `stalled` (no progress after `max_recoveries` recoveries) or
+    `timeout`; `global_time_s` is the wall-clock time of all global planning.
+    """
 
     times: np.ndarray
     states: np.ndarray  # (T, 4) x, y, v, theta
@@ -92,6 +111,9 @@ class Run:
     solver_failures: int
     safety_stops: int = 0
     clearance_m: np.ndarray = field(default_factory=lambda: np.empty(0))
+    outcome: str = "timeout"
+    recoveries: int = 0
+    global_time_s: float = 0.0
 
     def metrics(self) -> dict:
         xy = self.states[:, :2]
@@ -109,6 +131,9 @@ class Run:
             "solver_failures": int(self.solver_failures),
             "safety_stops": int(self.safety_stops),
             "global_path_length_m": path_length(self.global_path),
+            "outcome": self.outcome,
+            "recoveries": int(self.recoveries),
+            "global_time_s": float(self.global_time_s),
         }
 
 
@@ -123,10 +148,12 @@ def run_closed_loop(
     loop: LoopConfig | None = None,
     planned_schedule: ArmSchedule | None = None,
 ) -> Run:
-    """Drive from `start (x, y, theta)` to `goal` following Theta* with the MPC.
+    """Drive from `start (x, y, theta)` to `goal` along the global path with the MPC.
 
-    The goal's position is what is reached (within `loop.goal_tolerance_m`); its heading is
-    not tracked, the reference's heading following the path.
+    With Theta* (`loop.global_path.planner`), the goal's position is what is reached (within
+    `loop.goal_tolerance_m`) and the reference's heading follows the path. With the SE(2)
+    planner, the reference is the planned poses, timed (`mpc.timed_path`): headings, rotations
+    in place and the goal's heading (within `loop.goal_tolerance_rad`) are tracked.
 
     The robot's arm follows `schedule`; the planner is told `planned_schedule` (default: the
     same), so a run planned with one footprint and driven with another shows what the
@@ -148,14 +175,34 @@ def run_closed_loop(
     loop = loop or LoopConfig()
     start = np.asarray(start, dtype=float)
     goal = np.asarray(goal, dtype=float)
-    # Sized for the footprints the planner is told of, like the potential.
-    path = plan_global_path(
-        grid, robot, start[:2], goal[:2], planned.configurations, loop.global_path
-    ).points
+    se2 = loop.global_path.planner == "hybrid_astar"
+    dt, n = mpc_config.dt, mpc_config.horizon
+
+    def plan_from(pose: np.ndarray):
+        """The global path from `pose (3,)`, its follower and its travel time."""
+        # Sized for the footprints the planner is told of, like the potential.
+        planned_path = plan_global_path(
+            grid,
+            robot,
+            pose if se2 else pose[:2],
+            goal if se2 else goal[:2],
+            planned.configurations,
+            loop.global_path,
+        )
+        if se2:
+            se2_path = planned_path.se2
+            timed = TimedPath(se2_path.poses, se2_path.direction, TimedPathConfig(speed=loop.speed))
+            return planned_path.points, TimedPathReference(timed, dt, n), timed.duration_s
+        points = planned_path.points
+        follower = PolylineReference(points, loop.speed, dt, n, loop.lead_m)
+        return points, follower, path_length(points) / loop.speed
+
+    began = time.perf_counter()
+    path, follower, travel_s = plan_from(start)
+    global_time_s = time.perf_counter() - began
     mpc = MPC(provider, mpc_config)
     safety = None if loop.safety_filter is None else SafetyFilter(robot, grid, loop.safety_filter)
     provider.reset()
-    dt, n = mpc_config.dt, mpc_config.horizon
     state = np.array([start[0], start[1], 0.0, start[2]])
     vehicle = mpc_config.vehicle()
     times, states, controls, arms = [], [], [], []
@@ -165,24 +212,41 @@ def run_closed_loop(
     success = False
     step = 0
     t = 0.0
-    reference_start_m = 0.0
     hold_lead = False
-    time_limit = max(loop.time_limit_s, loop.time_factor * path_length(path) / loop.speed)
+    time_limit = max(loop.time_limit_s, loop.time_factor * travel_s)
+    outcome = "timeout"
+    recoveries = 0
+    progress_pose, progress_t = state[[0, 1, 3]].copy(), 0.0
     while t <= time_limit:
-        if np.linalg.norm(state[:2] - goal[:2]) <= loop.goal_tolerance_m:
+        if np.linalg.norm(state[:2] - goal[:2]) <= loop.goal_tolerance_m and (
+            not se2 or abs(float(wrap_angle(state[3] - goal[2]))) <= loop.goal_tolerance_rad
+        ):
             success = True
+            outcome = "reached"
             break
+        pose = state[[0, 1, 3]]
+        moved = np.hypot(*(pose[:2] - progress_pose[:2]))
+        turned = abs(float(wrap_angle(pose[2] - progress_pose[2])))
+        if moved >= loop.progress_m or turned >= loop.progress_rad:
+            progress_pose, progress_t = pose.copy(), t
+        elif t - progress_t >= loop.progress_window_s:
+            if recoveries >= loop.max_recoveries:
+                outcome = "stalled"
+                break
+            recoveries += 1
+            progress_pose, progress_t = pose.copy(), t
+            began = time.perf_counter()
+            try:
+                path, follower, _ = plan_from(pose)
+                mpc.reset()
+            except InputError:
+                pass  # no path from here: keep the old one, the next stall counts too
+            global_time_s += time.perf_counter() - began
         started = time.perf_counter()
         stage_times = np.round(t + dt * np.arange(n), 9) if loop.preview_arm else np.full(n, t)
         stage_arm = np.stack([planned.at(s) for s in stage_times])
         params = provider.step_parameters(grid, state[[0, 1, 3]], stage_arm)
-        here = project_on_path(path, state[:2])
-        reference_start_m = lead_arc_length(
-            reference_start_m, here, loop.speed * dt, loop.lead_m, hold_lead
-        )
-        reference = reference_states(
-            path, state[:2], loop.speed, dt, n, arc_length=reference_start_m
-        )
+        reference = follower.next(state, hold_lead)
         to_goal = np.linalg.norm(reference[1:, :2] - goal[:2], axis=1)
         relax = np.clip(to_goal / max(loop.goal_relax_m, 1e-9), loop.goal_relax_min, 1.0)
         check = None
@@ -224,6 +288,9 @@ def run_closed_loop(
         encode_ms=np.array(encode_ms),
         solver_failures=failures,
         safety_stops=brakes,
+        outcome=outcome,
+        recoveries=recoveries,
+        global_time_s=global_time_s,
     )
     run.clearance_m = whole_body_clearance(robot, grid, run.states, run.arm).distance
     return run

@@ -1,0 +1,329 @@
+"""Conservative collision checks of base poses for one arm configuration, for the SE(2) search.
+
+The pose table (`potential.pose_table`) holds, for every cell centre and every one of `A`
+headings, `d_T`: the minimum SDF over the footprint's sample points. For a pose between cells
+and headings, the exact whole-body distance `d` (Coal; obstacles are tall boxes, so `d` is the
+planar distance between the footprint and the blocked squares) satisfies
+
+    d_T - lower <= d <= d_T + upper
+
+with `d_T` looked up at the nearest cell centre and heading, where (r the cell size, R the
+footprint's largest radius, dtheta = pi / A half a heading bin):
+
+- snapping to the nearest cell centre moves every footprint point by at most `r / sqrt(2)`
+  (distance is 1-Lipschitz in position), and to the nearest heading by at most `R dtheta`
+  (R-Lipschitz in heading): `snap = r / sqrt(2) + R dtheta`, on both sides;
+- a sample point lies on the footprint, and the SDF of its cell is at least the distance of the
+  cell's centre to a blocked square (`sdf = |centre - blocked centre| - r / 2` and a square
+  reaches `r / sqrt(2)` from its centre), and a point of the cell is within `r / sqrt(2)` of
+  the centre: `upper = snap + r / sqrt(2)`;
+- the footprint's closest point to an obstacle lies on its outline, which is sampled every
+  half cell (within `r / 4` of a sample); a sample lies within `r / sqrt(2)` of its cell's
+  centre; that centre's distance to a blocked square is at least `sdf - (1 / sqrt(2) - 1 / 2) r`:
+  `lower = snap + (1 / sqrt(2) - 1 / 2) r + r / sqrt(2) + r / 4`. An obstacle square wholly
+  inside the outline has image samples in it or in a neighbouring cell, whose SDF is then at
+  most `(sqrt(2) - 1 / 2) r < lower`, so such a pose is never accepted by the table either.
+
+A pose is accepted when `d_T - lower >= margin`, refused when `d_T + upper < margin`, and
+otherwise decided by Coal's exact distance. Each exact distance `d` measured at a pose `P` is
+kept as a certificate: the distance is 1-Lipschitz in position and R-Lipschitz in heading, so
+every pose within `e = |position - P| + R |heading - P's|` of `P` has a distance in
+`[d - e, d + e]`, which decides it when `d - e >= margin` or `d + e < margin` without calling
+Coal again. An accepted pose is therefore never closer than `margin` by the exact distance. A
+motion is checked at poses at most `step_m` / `step_rad` apart, with the margin raised by half
+a step's worth of motion (`step_m / 2 + R step_rad / 2`), so every pose between two checked
+ones is clear too. A motion that the table already refuses at one pose costs no exact call.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from npfield_wb.errors import InputError
+from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.maps.sdf import signed_distance_field
+from npfield_wb.potential.pose_table import PoseTable, pose_table
+from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
+from npfield_wb.se2 import wrap_angle
+
+_BUCKET_CELLS = 3  # certificates are looked up in the 3 x 3 buckets around a pose
+
+
+@dataclass(frozen=True)
+class CollisionCheckConfig:
+    """Settings of the conservative pose check.
+
+    Attributes:
+        margin_m: an accepted pose is at least this far from every obstacle (exact distance).
+        headings: headings of the pose table over the full turn.
+        step_m: checked poses along a motion are at most this far apart (metres).
+        step_rad: and at most this far apart in heading (radians).
+    """
+
+    margin_m: float = 0.05
+    headings: int = 72
+    step_m: float = 0.02
+    step_rad: float = 0.02
+
+    def __post_init__(self):
+        for name in ("step_m", "step_rad"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise InputError(f"collision check setting {name} must be positive")
+        if not (math.isfinite(self.margin_m) and self.margin_m >= 0):
+            raise InputError("collision check setting margin_m must be >= 0")
+        if self.headings < 8:
+            raise InputError("collision check setting headings must be at least 8")
+
+
+class FootprintCollisionChecker:
+    """Whether base poses of one arm configuration keep `margin_m` off the map's obstacles.
+
+    Args:
+        robot: the robot.
+        grid: the map (cells beyond its edge count as obstacles).
+        q: `(6,)` radians, the arm configuration.
+        config: check settings.
+        boxes: prebuilt obstacle boxes of `grid`, to share between checkers.
+    """
+
+    def __init__(
+        self,
+        robot: WholeBodyRobot,
+        grid: OccupancyGrid,
+        q,
+        config: CollisionCheckConfig | None = None,
+        boxes: ObstacleBoxes | None = None,
+    ):
+        self.config = config or CollisionCheckConfig()
+        self.grid = grid
+        self.q = robot.validate_q(q)
+        self.footprint = robot.footprint(self.q)
+        self.table: PoseTable = pose_table(grid, self.footprint, self.config.headings)
+        self.radius_m = float(self.footprint.radius_m)
+        r = grid.resolution
+        snap = r / math.sqrt(2.0) + self.radius_m * math.pi / self.config.headings
+        self.snap_m = snap
+        self.upper_m = snap + r / math.sqrt(2.0)
+        self.lower_m = snap + (1 / math.sqrt(2.0) - 0.5) * r + r / math.sqrt(2.0) + r / 4.0
+        c = self.config
+        self.motion_slack_m = c.step_m / 2.0 + self.radius_m * c.step_rad / 2.0
+        self._exact = WholeBodyDistance(robot, boxes or ObstacleBoxes(grid))
+        outline = self.footprint.polygon
+        origin = shapely.Point(0.0, 0.0)
+        self.inscribed_m = (
+            float(outline.boundary.distance(origin)) if outline.contains(origin) else 0.0
+        )
+        self._sdf = signed_distance_field(grid)
+        # Exact distances measured so far, by bucket of position: (x, y, theta, distance).
+        self._certificates: dict[tuple[int, int], list[tuple[float, float, float, float]]] = {}
+        self._arrays: dict[tuple[int, int], np.ndarray] = {}
+        self.exact_calls = 0
+
+    def lattice(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`(N, 3) int` (heading, row, col) of the nearest table entry of each `(N, 3)` pose, and
+        `(N,) bool` whether it lies on the table."""
+        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        t = self.table
+        a, h, w = t.distance.shape
+        col = np.rint((poses[:, 0] - t.x0) / t.resolution).astype(np.int64)
+        row = np.rint((poses[:, 1] - t.y0) / t.resolution).astype(np.int64)
+        k = np.rint((wrap_angle(poses[:, 2]) + np.pi) / (2 * np.pi / a)).astype(np.int64) % a
+        inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+        return np.column_stack([k, row, col]), inside
+
+    def table_distance(self, poses: np.ndarray) -> np.ndarray:
+        """`(N,)` metres: `d_T` at the nearest cell centre and heading of each `(N, 3)` pose;
+        `-inf` for poses off the map."""
+        index, inside = self.lattice(poses)
+        out = np.full(len(index), -np.inf)
+        k, row, col = index[inside].T
+        out[inside] = self.table.distance[k, row, col]
+        return out
+
+    def valid(self, poses: np.ndarray, motion: bool = False) -> np.ndarray:
+        """`(N,) bool`: poses at least `margin_m` off obstacles by the exact distance.
+
+        `motion`: the poses sample a motion at most `step_m` / `step_rad` apart; the margin
+        then also covers the poses between them.
+        """
+        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        refused, ok, _ = self.screen(poses, np.arange(len(poses)), motion)
+        unsure = np.flatnonzero(~refused & ~ok)
+        if len(unsure):
+            ok[unsure] = self._decide(poses[unsure], motion, stop_early=False)
+        return ok
+
+    def valid_motions(
+        self, poses: np.ndarray, motions: np.ndarray | None, motion: bool = True
+    ) -> np.ndarray:
+        """Whether each motion is clear at all of its poses.
+
+        Args:
+            poses: `(N, 3)` the poses of all motions.
+            motions: `(N,) int` the motion each pose belongs to (`0 .. M - 1`); None: every
+                pose is a motion of its own.
+            motion: as in `valid`.
+
+        Returns:
+            `(M,) bool`. A motion the table already refuses at one pose costs no exact call.
+        """
+        poses = np.asarray(poses, dtype=float)
+        if motions is None:
+            motions = np.arange(len(poses))
+        refused, settled, _ = self.screen(poses, motions, motion)
+        clear = ~refused
+        for m in np.flatnonzero(clear):
+            rows = np.flatnonzero((motions == m) & ~settled)
+            if len(rows):
+                clear[m] = self.confirm(poses[rows], motion)
+        return clear
+
+    def screen(
+        self, poses: np.ndarray, motions: np.ndarray, motion: bool = True
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The table's verdict, without Coal: `(refused (M,) bool, settled (N,) bool, d_T (N,))`.
+
+        A refused motion has a pose the table refuses; a settled pose is one the table accepts.
+        The other poses of a motion that is not refused still need `confirm`.
+        """
+        margin = self.config.margin_m + (self.motion_slack_m if motion else 0.0)
+        d = self.table_distance(poses)
+        refused = np.zeros(int(motions.max()) + 1, dtype=bool)
+        np.logical_or.at(refused, motions, d + self.upper_m < margin)
+        return refused, d - self.lower_m >= margin, d
+
+    def confirm(self, poses: np.ndarray, motion: bool = True) -> bool:
+        """Whether all `poses (K, 3)` are clear, deciding what the table cannot with Coal:
+        at the nearest lattice pose (cached), then at the pose itself where that is too close
+        to call."""
+        return bool(self._decide(poses, motion, stop_early=True).all())
+
+    def _decide(self, poses: np.ndarray, motion: bool, stop_early: bool) -> np.ndarray:
+        margin = self.config.margin_m + (self.motion_slack_m if motion else 0.0)
+        ok = np.zeros(len(poses), dtype=bool)
+        last = None  # the latest certificate: the next sample of a motion is usually near it
+        for i, pose in enumerate(poses.tolist()):
+            verdict = None if last is None else _verdict(pose, last, self.radius_m, margin)
+            if verdict is None:
+                verdict = self._certified(pose, margin)
+            if verdict is None:
+                d = float(self._exact.distance(np.array([pose]), self.q).distance[0])
+                self.exact_calls += 1
+                last = (*pose, d)
+                self._certify(last)
+                verdict = d >= margin
+            ok[i] = verdict
+            if stop_early and not verdict:
+                break
+        return ok
+
+    def _bucket(self, x: float, y: float) -> tuple[int, int]:
+        size = self.grid.resolution * _BUCKET_CELLS
+        return math.floor(x / size), math.floor(y / size)
+
+    def _certified(self, pose, margin: float) -> bool | None:
+        """The verdict the kept exact distances give for `pose`, or None where they give none."""
+        x, y, theta = pose
+        bx, by = self._bucket(x, y)
+        found = [
+            self._certificate_array(key)
+            for key in ((bx + dx, by + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1))
+            if key in self._certificates
+        ]
+        if not found:
+            return None
+        kept = np.concatenate(found)
+        turn = np.abs((theta - kept[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+        e = np.hypot(x - kept[:, 0], y - kept[:, 1]) + self.radius_m * turn
+        if np.any(kept[:, 3] - e >= margin):
+            return True
+        if np.any(kept[:, 3] + e < margin):
+            return False
+        return None
+
+    def _certificate_array(self, key) -> np.ndarray:
+        rows = self._certificates[key]
+        cached = self._arrays.get(key)
+        if cached is None or len(cached) != len(rows):
+            cached = self._arrays[key] = np.array(rows)
+        return cached
+
+    def _certify(self, certificate: tuple[float, float, float, float]) -> None:
+        key = self._bucket(certificate[0], certificate[1])
+        self._certificates.setdefault(key, []).append(certificate)
+
+    def clearance(self, poses: np.ndarray) -> np.ndarray:
+        """`(N,)` metres: the exact whole-body distance of the poses (Coal)."""
+        return self._exact.distance(np.atleast_2d(poses), self.q).distance
+
+    def free_for_some_heading(self) -> np.ndarray:
+        """`(H, W) bool`: cells where some heading may be free (for the 2D heuristic).
+
+        A cell is out when the table refuses every heading there, or when the disk the
+        footprint holds around the base's origin (`inscribed_m`) already reaches within the
+        margin of an obstacle, whatever the heading (the SDF is at least the distance of the
+        cell's centre to a blocked square).
+        """
+        some = self.table.distance.max(axis=0) + self.upper_m >= self.config.margin_m
+        return some & (self._sdf >= self.inscribed_m + self.config.margin_m)
+
+
+def _verdict(pose, certificate, radius: float, margin: float) -> bool | None:
+    """What one certificate `(x, y, theta, distance)` says of `pose`: clear, not, or None."""
+    x, y, theta = pose
+    px, py, pt, d = certificate
+    e = math.hypot(x - px, y - py) + radius * abs((theta - pt + math.pi) % (2 * math.pi) - math.pi)
+    if d - e >= margin:
+        return True
+    if d + e < margin:
+        return False
+    return None
+
+
+class AllOfCheckers:
+    """The check for a robot whose arm may take any of several configurations on the way: a
+    pose is clear when it is clear for every one. Same interface as
+    `FootprintCollisionChecker` (the tables share the map's cells and headings)."""
+
+    def __init__(self, checkers: list[FootprintCollisionChecker]):
+        if not checkers:
+            raise InputError("no arm configuration to check")
+        self.checkers = checkers
+        self.table = checkers[0].table
+        self.config = checkers[0].config
+        self.radius_m = max(c.radius_m for c in checkers)
+
+    @property
+    def exact_calls(self) -> int:
+        return sum(c.exact_calls for c in self.checkers)
+
+    def table_distance(self, poses: np.ndarray) -> np.ndarray:
+        return np.min([c.table_distance(poses) for c in self.checkers], axis=0)
+
+    def free_for_some_heading(self) -> np.ndarray:
+        return np.logical_and.reduce([c.free_for_some_heading() for c in self.checkers])
+
+    def screen(self, poses, motions, motion: bool = True):
+        parts = [c.screen(poses, motions, motion) for c in self.checkers]
+        refused = np.logical_or.reduce([r for r, _, _ in parts])
+        settled = np.logical_and.reduce([s for _, s, _ in parts])
+        return refused, settled, np.min([d for _, _, d in parts], axis=0)
+
+    def confirm(self, poses: np.ndarray, motion: bool = True) -> bool:
+        return all(c.confirm(poses, motion) for c in self.checkers)
+
+    def valid_motions(self, poses, motions, motion: bool = True) -> np.ndarray:
+        return np.logical_and.reduce(
+            [c.valid_motions(poses, motions, motion) for c in self.checkers]
+        )
+
+    def valid(self, poses: np.ndarray, motion: bool = False) -> np.ndarray:
+        return np.logical_and.reduce([c.valid(poses, motion) for c in self.checkers])
+
+    def clearance(self, poses: np.ndarray) -> np.ndarray:
+        return np.min([c.clearance(poses) for c in self.checkers], axis=0)

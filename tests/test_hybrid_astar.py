@@ -1,0 +1,131 @@
+"""The SE(2) global planner on small known grids, and its conservative collision check."""
+
+import math
+
+import numpy as np
+import pytest
+
+from npfield_wb.footprint import WholeBodyRobot, preset
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.planning.hybrid_astar import HybridAStar, cost_to_go_2d
+from npfield_wb.planning.motion_primitives import REVERSE, diff_drive_primitives
+from npfield_wb.planning.se2_collision import FootprintCollisionChecker
+from npfield_wb.se2 import wrap_angle
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return WholeBodyRobot()
+
+
+def walled(width_cells: int, height_cells: int) -> np.ndarray:
+    occ = np.zeros((height_cells, width_cells), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    return occ
+
+
+def door_map(door_m: float) -> OccupancyGrid:
+    """A 6 x 4 m room split by a wall at x = 3.0-3.2 m with a door from y = 1.6 m up."""
+    occ = walled(60, 40)
+    occ[:, 30:32] = True
+    occ[16 : 16 + round(door_m / 0.1), 30:32] = False
+    return OccupancyGrid(occ, 0.1, name=f"door {door_m} m")
+
+
+def exact_along(checker, path):
+    return checker.clearance(path.poses)
+
+
+def test_a_narrow_door_is_passed_aligned_with_it(robot):
+    # 0.9 m: the folded Husky (0.67 m wide, 0.99 m long) passes only nearly square to the door.
+    checker = FootprintCollisionChecker(robot, door_map(0.9), preset("folded"))
+    start, goal = np.array([1.5, 2.05, math.pi / 2]), np.array([4.5, 2.05, 0.0])
+    path = HybridAStar(checker).plan(start, goal)
+    assert path.found
+    in_door = path.poses[np.abs(path.poses[:, 0] - 3.1) < 0.05]
+    assert len(in_door) > 0
+    # Within about 15 degrees of the door's axis (x) while in it.
+    assert np.all(np.abs(wrap_angle(in_door[:, 2])) < math.radians(16))
+    assert exact_along(checker, path).min() >= checker.config.margin_m
+
+
+def test_goal_heading_is_reached(robot):
+    checker = FootprintCollisionChecker(robot, door_map(1.2), preset("folded"))
+    goal = np.array([4.6, 2.4, -2.0])
+    path = HybridAStar(checker).plan(np.array([1.2, 1.5, 0.3]), goal)
+    assert path.found
+    end = path.poses[-1]
+    assert np.hypot(*(end[:2] - goal[:2])) <= 0.1
+    assert abs(wrap_angle(end[2] - goal[2])) <= 0.15
+
+
+def test_a_dead_end_is_left_in_reverse(robot):
+    # A 0.9 m corridor closed at its east end: the robot, facing the dead end, cannot turn in
+    # it (the base sweeps a circle of about 1.2 m), so it backs out.
+    occ = np.ones((40, 60), dtype=bool)
+    occ[1:-1, 1:20] = False  # an open area in the west
+    occ[16:25, 20:50] = False  # the corridor, rows 16-24 (0.9 m)
+    grid = OccupancyGrid(occ, 0.1, name="dead end")
+    checker = FootprintCollisionChecker(robot, grid, preset("folded"))
+    path = HybridAStar(checker).plan(np.array([4.0, 2.05, 0.0]), np.array([1.0, 2.05, 0.0]))
+    assert path.found
+    assert np.any(path.direction == REVERSE)
+    assert exact_along(checker, path).min() >= checker.config.margin_m
+
+
+def test_a_passage_too_narrow_at_every_heading_has_no_path(robot):
+    # Two 1.6 x 2 m rooms joined by a 0.5 m door: the search runs out of poses to expand.
+    occ = walled(36, 22)
+    occ[:, 17:19] = True
+    occ[8:13, 17:19] = False
+    checker = FootprintCollisionChecker(robot, OccupancyGrid(occ, 0.1), preset("folded"))
+    path = HybridAStar(checker).plan(np.array([0.9, 1.1, 0.0]), np.array([2.7, 1.1, 0.0]))
+    assert path.outcome == "no_path"
+    assert len(path.poses) == 0
+
+
+def test_no_accepted_pose_is_closer_than_the_margin(robot):
+    # Adversarial poses: at cell corners and between heading bins, from inside the obstacle
+    # to well clear of it, for a thin-armed pose.
+    rng = np.random.default_rng(3)
+    occ = walled(40, 40)
+    occ[18:22, 10:12] = True  # a 0.4 x 0.2 m block
+    occ[5, 25:35] = True  # a one-cell wall
+    grid = OccupancyGrid(occ, 0.1)
+    checker = FootprintCollisionChecker(robot, grid, preset("side"))
+    res, a = 0.1, checker.config.headings
+    corners = rng.integers(8, 32, size=(3000, 2)) * res  # cell corners
+    poses = np.column_stack(
+        [
+            corners + rng.choice([0.0, res / 2], size=(3000, 2)),
+            -np.pi + (rng.integers(0, a, 3000) + rng.choice([0.5, 0.25], 3000)) * 2 * np.pi / a,
+        ]
+    )
+    accepted = checker.valid(poses)
+    exact = checker.clearance(poses)
+    margin = checker.config.margin_m
+    assert accepted.sum() > 100 and (~accepted).sum() > 100
+    assert exact[accepted].min() >= margin
+    # The check is not merely the table: some accepted poses lie within 5 cm of the margin.
+    assert np.any(exact[accepted] < margin + 0.05)
+
+
+def test_primitives_end_where_their_samples_end_and_reverse_backs_up():
+    prims = diff_drive_primitives(0.2, math.radians(15), math.radians(15), 0.02, 0.02)
+    for p in prims:
+        steps = np.diff(np.vstack([np.zeros(3), p.samples]), axis=0)
+        assert np.all(np.hypot(steps[:, 0], steps[:, 1]) <= 0.02 + 1e-9)
+        assert np.all(np.abs(steps[:, 2]) <= 0.02 + 1e-9)
+    reverse = [p for p in prims if p.direction == REVERSE]
+    assert all(p.end[0] < 0 for p in reverse)
+
+
+def test_cost_to_go_is_the_8_connected_distance():
+    free = np.ones((5, 5), dtype=bool)
+    free[1:4, 2] = False
+    field = cost_to_go_2d(free, (2, 0), 1.0)
+    assert field[2, 0] == 0
+    assert field[2, 1] == pytest.approx(1.0)
+    assert field[2, 2] == np.inf
+    # Around the wall: (2,1) -> (1,1)? no: (2,0)->(1,1)->(0,2)->(1,3)->(2,4)
+    assert field[2, 4] == pytest.approx(4 * math.sqrt(2))

@@ -1,0 +1,93 @@
+"""SE(2) paths tracked by the closed loop: timing, reverse and rotations, recovery."""
+
+import math
+
+import numpy as np
+import pytest
+
+from npfield_wb.footprint import WholeBodyRobot, preset
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.mpc.controller import MPCConfig
+from npfield_wb.mpc.providers import ZeroPotential
+from npfield_wb.mpc.timed_path import TimedPath, TimedPathConfig, TimedPathReference
+from npfield_wb.planning.global_path import GlobalPathConfig
+from npfield_wb.se2 import wrap_angle
+from npfield_wb.sim.arm_schedule import ArmSchedule
+from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
+
+
+def test_rotation_in_place_holds_the_position_and_reverse_drives_backwards():
+    # Forward 1 m, turn a quarter in place, back up 1 m along -y.
+    poses = np.array(
+        [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, math.pi / 2], [1.0, -1.0, math.pi / 2]]
+    )
+    direction = np.array([0, 1, 0, -1])
+    path = TimedPath(poses, direction, TimedPathConfig(speed=0.5, turn_rate=0.5, decel=0.5))
+    t_turn = path.times[1:3]
+    assert t_turn[1] - t_turn[0] == pytest.approx((math.pi / 2) / 0.5)
+    mid = path.pose_at(t_turn.mean())
+    np.testing.assert_allclose(mid[:2], [1.0, 0.0])
+    assert mid[2] == pytest.approx(math.pi / 4)
+    reference = path.reference(t_turn[1] + 0.5, 0.1, 10)
+    assert np.all(reference[:, 2] < 0)  # reversing
+    assert np.all(reference[1:, 1] < 0)  # along -y while facing +y
+    # The reference stands at the cusp (end of the forward part) and at the goal.
+    assert path.reference(t_turn[0], 0.1, 1)[0, 2] == pytest.approx(0.0)
+    assert path.reference(path.duration_s, 0.1, 3)[:, 2] == pytest.approx(0.0)
+
+
+def test_progress_never_runs_backwards_and_the_lead_is_bounded():
+    poses = np.column_stack([np.linspace(0, 3, 31), np.zeros(31), np.zeros(31)])
+    path = TimedPath(poses, np.r_[0, np.ones(30)], TimedPathConfig(speed=0.5, lead_s=1.0))
+    follower = TimedPathReference(path, 0.1, 5)
+    stuck = np.array([0.2, 0.0, 0.0, 0.0])
+    firsts = [follower.next(stuck)[0, 0] for _ in range(40)]
+    assert np.all(np.diff(firsts) >= -1e-12)
+    # The robot stays at 0.2 m: the reference goes no more than lead_s (0.5 m) beyond it.
+    assert max(firsts) <= 0.2 + 0.5 + 1e-9
+
+
+def door_map() -> OccupancyGrid:
+    occ = np.zeros((40, 60), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ[:, 30:32] = True
+    occ[15:27, 30:32] = False  # a 1.2 m door
+    return OccupancyGrid(occ, 0.1, name="door")
+
+
+def test_the_se2_stack_passes_the_door_and_reaches_the_goal_heading():
+    robot = WholeBodyRobot()
+    goal = np.array([4.6, 2.1, math.pi / 2])
+    run = run_closed_loop(
+        door_map(),
+        robot,
+        ZeroPotential(),
+        np.array([1.4, 2.1, -math.pi / 2]),
+        goal,
+        ArmSchedule.constant(preset("folded")),
+        MPCConfig(),
+        LoopConfig(global_path=GlobalPathConfig(planner="hybrid_astar"), time_limit_s=60),
+    )
+    assert run.outcome == "reached" and run.success
+    end = run.states[-1]
+    assert np.hypot(*(end[:2] - goal[:2])) <= 0.1
+    assert abs(wrap_angle(end[3] - goal[2])) <= 0.15
+    assert run.clearance_m.min() > 0
+    assert run.global_time_s > 0
+
+
+def test_a_stall_triggers_recoveries_then_ends_the_run():
+    # A progress threshold no robot meets: every window is a stall.
+    robot = WholeBodyRobot()
+    run = run_closed_loop(
+        door_map(),
+        robot,
+        ZeroPotential(),
+        np.array([1.4, 2.1, 0.0]),
+        np.array([4.6, 2.1, 0.0]),
+        ArmSchedule.constant(preset("folded")),
+        MPCConfig(),
+        LoopConfig(progress_m=100.0, progress_rad=100.0, progress_window_s=1.0, max_recoveries=2),
+    )
+    assert run.recoveries == 2 and run.outcome == "stalled" and not run.success
+    assert run.times[-1] == pytest.approx(3.0, abs=0.11)
