@@ -1,5 +1,7 @@
 """Exceptions raised for problems a user can fix (bad input, missing files)."""
 
+import math
+
 
 class NPFieldError(Exception):
     """Base class of every error the library raises on purpose."""
@@ -11,3 +13,15 @@ class InputError(NPFieldError, ValueError):
     The message names the offending item (a joint, a file, a row) so that the CLI can print it
     as a one-line diagnostic.
     """
+
+
+def require_positive(config, names: tuple[str, ...], what: str) -> None:
+    """Raise `InputError` naming every field of `names` of `config` that is not a finite
+    number above 0 (`what` says whose settings they are)."""
+    bad = []
+    for name in names:
+        value = getattr(config, name)
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            bad.append(f"{name}={value}")
+    if bad:
+        raise InputError(f"{what} settings must be positive numbers, got {', '.join(bad)}")

@@ -7,8 +7,9 @@ import pytest
 
 from npfield_wb import InputError
 from npfield_wb.bench.mpc_study import MPCStudyConfig, run_study
-from npfield_wb.bench.planning import PlanningBenchConfig, densify, markdown_table, run_benchmark
+from npfield_wb.bench.planning import PlanningBenchConfig, markdown_table, run_benchmark
 from npfield_wb.bench.records import RUNS_FILE
+from npfield_wb.bench.sampling_planners import densify
 from npfield_wb.bench.table_timing import bench_tables
 
 

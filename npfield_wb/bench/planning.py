@@ -14,8 +14,6 @@ RRT+GRIPS.
 
 from __future__ import annotations
 
-import itertools
-import time
 import zlib
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -24,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from npfield_wb.bench.records import append_record, read_records
+from npfield_wb.bench.sampling_planners import ExactChecker, densify, run_sampling
 from npfield_wb.errors import InputError, NPFieldError
 from npfield_wb.footprint.arm_poses import preset
 from npfield_wb.footprint.robot import WholeBodyRobot
@@ -36,7 +35,6 @@ from npfield_wb.mpc.safety_filter import SafetyFilterConfig
 from npfield_wb.planning.path_metrics import path_metrics, resample
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.npfield import NPField
-from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
 from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.scenarios import Scenario, generated_scenario, scenario_on_map
@@ -170,105 +168,6 @@ def benchmark_problems(
                 continue
             made += 1
     return problems
-
-
-class ExactChecker:
-    """Whole-body validity of base poses for a set of arm configurations (exact, Coal)."""
-
-    def __init__(self, robot: WholeBodyRobot, grid: OccupancyGrid, configurations: np.ndarray):
-        boxes = ObstacleBoxes(grid)
-        self.labellers = [WholeBodyDistance(robot, boxes) for _ in configurations]
-        self.configurations = np.atleast_2d(configurations)
-        self.calls = 0
-
-    def distance(self, poses: np.ndarray) -> np.ndarray:
-        """`(N,)` the smallest signed distance over the configurations, metres."""
-        poses = np.atleast_2d(poses)
-        self.calls += len(poses)
-        return np.min(
-            [
-                lab.distance(poses, q).distance
-                for lab, q in zip(self.labellers, self.configurations, strict=True)
-            ],
-            axis=0,
-        )
-
-
-def densify(poses: np.ndarray, step_m: float = 0.05, step_rad: float = 0.05) -> np.ndarray:
-    """Poses `(N, 3)` with intermediate ones so no step exceeds `step_m` or `step_rad`."""
-    out = [poses[0]]
-    for a, b in itertools.pairwise(poses):
-        turn = float(np.angle(np.exp(1j * (b[2] - a[2]))))
-        n = max(1, int(np.ceil(max(np.linalg.norm(b[:2] - a[:2]) / step_m, abs(turn) / step_rad))))
-        t = np.arange(1, n + 1)[:, None] / n
-        xy = a[:2] + t * (b[:2] - a[:2])
-        out.extend(np.column_stack([xy, a[2] + t[:, 0] * turn]))
-    return np.array(out)
-
-
-def _ompl_planner(name: str, si):
-    from ompl import geometric as og
-
-    return {
-        "rrt": og.RRT,
-        "rrt_simplified": og.RRT,
-        "rrtstar": og.RRTstar,
-        "informed_rrtstar": og.InformedRRTstar,
-        "lbkpiece1": og.LBKPIECE1,
-    }[name](si)
-
-
-def run_sampling(
-    name: str,
-    problem: Scenario,
-    checker: ExactChecker,
-    time_s: float,
-    seed: int,
-) -> dict:
-    """One OMPL planner on one problem; poses are checked with the exact distance."""
-    from ompl import base as ob
-    from ompl import geometric as og
-    from ompl import util as ou
-
-    ou.setLogLevel(ou.LOG_NONE)
-    ou.RNG.setSeed(seed + 1)
-    space = ob.SE2StateSpace()
-    bounds = ob.RealVectorBounds(2)
-    x0, y0, x1, y1 = problem.grid.extent
-    bounds.setLow(0, x0)
-    bounds.setHigh(0, x1)
-    bounds.setLow(1, y0)
-    bounds.setHigh(1, y1)
-    space.setBounds(bounds)
-    setup = og.SimpleSetup(space)
-    setup.setStateValidityChecker(
-        lambda s: bool(checker.distance(np.array([s.getX(), s.getY(), s.getYaw()]))[0] > 0)
-    )
-    start, goal = space.allocState(), space.allocState()
-    for state, pose in ((start, problem.start), (goal, problem.goal)):
-        state.setX(float(pose[0]))
-        state.setY(float(pose[1]))
-        state.setYaw(float(pose[2]))
-    setup.setStartAndGoalStates(start, goal, 0.1)
-    si = setup.getSpaceInformation()
-    si.setStateValidityCheckingResolution(0.05 / space.getMaximumExtent())
-    setup.setPlanner(_ompl_planner(name, si))
-    began = time.perf_counter()
-    status = setup.solve(time_s)
-    solved = bool(setup.haveExactSolutionPath())
-    if solved and name == "rrt_simplified":
-        og.PathSimplifier(si).simplifyMax(setup.getSolutionPath())
-    elapsed = time.perf_counter() - began
-    if not solved:
-        return {"reached": False, "time_s": elapsed, "status": str(status)}
-    path = setup.getSolutionPath()
-    poses = np.array(
-        [
-            [path.getState(i).getX(), path.getState(i).getY(), path.getState(i).getYaw()]
-            for i in range(path.getStateCount())
-        ]
-    )
-    return {"reached": True, "time_s": elapsed, "poses": poses}
 
 
 def run_mpc(

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from npfield_wb.errors import InputError
+from npfield_wb.errors import InputError, require_positive
 from npfield_wb.se2 import wrap_angle
 
 _CREEP = 0.05  # m/s: the slowest reference speed short of a stop
@@ -43,9 +43,7 @@ class TimedPathConfig:
     search_s: float = 4.0
 
     def __post_init__(self):
-        for name in ("speed", "turn_rate", "decel", "lead_s", "search_s"):
-            if not getattr(self, name) > 0:
-                raise InputError(f"timed path setting {name} must be positive")
+        require_positive(self, ("speed", "turn_rate", "decel", "lead_s", "search_s"), "timed path")
 
 
 class TimedPath:

@@ -36,7 +36,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from npfield_wb.errors import InputError
+from npfield_wb.errors import InputError, require_positive
 from npfield_wb.planning.motion_primitives import (
     FORWARD,
     REVERSE,
@@ -95,9 +95,7 @@ class HybridAStarConfig:
 
     def __post_init__(self):
         positive = ("step_m", "turn_rad", "rotate_rad", "goal_tolerance_m", "goal_tolerance_rad")
-        for name in positive:
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
-                raise InputError(f"SE(2) planner setting {name} must be positive")
+        require_positive(self, (*positive, "heuristic_weight"), "SE(2) planner")
         if self.reverse_penalty < 1:
             raise InputError("SE(2) planner setting reverse_penalty must be at least 1")
 

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from npfield_wb.errors import InputError
+from npfield_wb.errors import InputError, require_positive
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.sdf import signed_distance_field
@@ -71,9 +71,7 @@ class CollisionCheckConfig:
     step_rad: float = 0.02
 
     def __post_init__(self):
-        for name in ("step_m", "step_rad"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
-                raise InputError(f"collision check setting {name} must be positive")
+        require_positive(self, ("step_m", "step_rad"), "collision check")
         if not (math.isfinite(self.margin_m) and self.margin_m >= 0):
             raise InputError("collision check setting margin_m must be >= 0")
         if self.headings < 8:

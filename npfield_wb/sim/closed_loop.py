@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from npfield_wb.errors import InputError
+from npfield_wb.errors import InputError, require_positive
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.controller import MPC, MPCConfig
@@ -85,10 +84,7 @@ class LoopConfig:
 
     def __post_init__(self):
         names = ("speed", "time_limit_s", "goal_tolerance_m", "goal_tolerance_rad", "time_factor")
-        bad = [n for n in names if not (math.isfinite(getattr(self, n)) and getattr(self, n) > 0)]
-        if bad:
-            values = ", ".join(f"{n}={getattr(self, n)}" for n in bad)
-            raise InputError(f"loop settings must be positive numbers, got {values}")
+        require_positive(self, (*names, "progress_window_s"), "loop")
 
 
 @dataclass
