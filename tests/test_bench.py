@@ -7,7 +7,8 @@ import pytest
 
 from npfield_wb import InputError
 from npfield_wb.bench.mpc_study import MPCStudyConfig, run_study
-from npfield_wb.bench.planning import PlanningBenchConfig, markdown_table, run_benchmark
+from npfield_wb.bench.planning import PlanningBenchConfig, run_benchmark
+from npfield_wb.bench.planning_report import markdown_table
 from npfield_wb.bench.records import RUNS_FILE
 from npfield_wb.bench.sampling_planners import densify
 from npfield_wb.bench.table_timing import bench_tables
@@ -129,3 +130,31 @@ def test_global_planner_bench_reports_tables_apart_from_the_search():
     assert run["outcome"] == "found" and run["min_clearance_m"] >= 0.05
     assert run["table_s"] > 0 and run["search_s"] > 0
     assert {"search_s_median", "search_s_p95", "table_s_median"} <= result.keys()
+
+
+def test_a_touch_between_control_steps_and_on_an_unreached_run_is_counted(robot):
+    # The side arm turns 0.8 rad in place between two control steps; a post lies on the arc
+    # the arm sweeps, clear of both steps' poses.
+    from npfield_wb.bench.planning_runs import evaluate_result, executed_clearance
+    from npfield_wb.footprint import preset
+    from npfield_wb.maps import OccupancyGrid
+    from npfield_wb.potential.whole_body_distance import WholeBodyDistance
+    from npfield_wb.sim.arm_schedule import ArmSchedule
+    from npfield_wb.sim.scenarios import Scenario
+
+    occ = np.zeros((60, 60), dtype=bool)
+    base = np.array([3.05, 3.05])
+    post = base + 0.9 * np.array([np.cos(np.radians(90)), np.sin(np.radians(90))])
+    occ[int(post[1] / 0.1), int(post[0] / 0.1)] = True
+    grid = OccupancyGrid(occ, 0.1)
+    q = preset("side")
+    states = np.array([[*base, 0.0, 0.0], [*base, 0.0, 0.8]])
+    arm = np.tile(q, (2, 1))
+    at_steps = WholeBodyDistance(robot, grid).along(states[:, [0, 1, 3]], arm).distance
+    assert at_steps.min() > 0.1  # the sampled steps alone see no touch
+    along = executed_clearance(robot, grid, states, arm)
+    assert along.min() < 0
+    problem = Scenario(grid, states[0, [0, 1, 3]], np.array([5.0, 5.0, 0.0]), "post")
+    result = {"reached": False, "poses": states[:, [0, 1, 3]], "clearance": along}
+    record = evaluate_result(result, problem, robot, ArmSchedule.constant(q))
+    assert record["collision"] and not record["success"]

@@ -286,15 +286,25 @@ def test_quick_planning_benchmark_produces_the_table(tmp_path):
         timeout=600,
     )
     assert result.returncode == 0, result.stderr
-    planners = json.loads(result.stdout)["planners"]
-    expected = {"npfield_mpc", "grid_mpc", "rrt", "rrtstar", "informed_rrtstar", "lbkpiece1"}
-    assert expected | {"rrt_simplified"} == set(planners)
+    summary = json.loads(result.stdout)
+    planners = summary["planners"]
+    expected = {"npfield_mpc", "grid_mpc", "npfield_mpc_se2", "grid_mpc_se2", "hybrid_astar"}
+    expected |= {"rrt", "rrtstar", "informed_rrtstar", "lbkpiece1", "rrt_simplified"}
+    assert expected | {"rrt_reeds_shepp"} == set(planners)
+    assert summary["problems"] == 4 and 0 <= summary["solvable"] <= 4
     keys = {"success_rate", "collisions", "time_s_median", "length_m_mean", "smoothness_mean"}
+    keys |= {"success_rate_solvable", "holonomic", "outcomes", "global_time_s_median"}
     for name, entry in planners.items():
-        assert keys | {"aol_mean", "safety_m_mean"} <= entry.keys()
+        assert keys | {"aol_mean", "safety_m_mean", "global_time_s_p95"} <= entry.keys()
         assert entry["problems"] == 4, name  # 2 problems x (folded, schedule)
-    # Our stack, with its safety filter, touches nothing, counted with the exact distance.
-    assert planners["npfield_mpc"]["collisions"] == 0
+        assert sum(entry["outcomes"].values()) == 4
+        assert entry["holonomic"] == (
+            name in {"rrt", "rrtstar", "informed_rrtstar"} | {"lbkpiece1", "rrt_simplified"}
+        )
+    # Our stacks, with the safety filter, touch nothing along the continuously checked motion
+    # of every run, reached or not.
+    for name in ("npfield_mpc", "grid_mpc", "npfield_mpc_se2", "grid_mpc_se2", "hybrid_astar"):
+        assert planners[name]["collisions"] == 0, name
     table = (tmp_path / "table.md").read_text()
     assert all(f"| {name} |" in table for name in planners)
     assert (tmp_path / "summary.json").exists() and (tmp_path / "safety.png").exists()

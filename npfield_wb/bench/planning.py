@@ -21,27 +21,38 @@ from pathlib import Path
 
 import numpy as np
 
+from npfield_wb.bench.planning_report import summarise, write_report
+from npfield_wb.bench.planning_runs import evaluate_result, run_mpc, run_se2_search
 from npfield_wb.bench.records import append_record, read_records
-from npfield_wb.bench.sampling_planners import ExactChecker, densify, run_sampling
+from npfield_wb.bench.sampling_planners import (
+    REEDS_SHEPP_PLANNERS,
+    SE2_PLANNERS,
+    ExactChecker,
+    run_sampling,
+)
 from npfield_wb.errors import InputError, NPFieldError
 from npfield_wb.footprint.arm_poses import preset
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.load import load_map
-from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.grid_provider import GridPotentialProvider, GridProviderConfig
 from npfield_wb.mpc.provider_factory import make_provider
-from npfield_wb.mpc.safety_filter import SafetyFilterConfig
-from npfield_wb.planning.path_metrics import path_metrics, resample
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.npfield import NPField
 from npfield_wb.sim.arm_schedule import ArmSchedule
-from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.scenarios import Scenario, generated_scenario, scenario_on_map
 
-MPC_PLANNERS = ("npfield_mpc", "grid_mpc")
-SAMPLING_PLANNERS = ("rrt", "rrtstar", "informed_rrtstar", "lbkpiece1", "rrt_simplified")
-PLANNERS = MPC_PLANNERS + SAMPLING_PLANNERS
+THETA_MPC_PLANNERS = ("npfield_mpc", "grid_mpc")
+"""The MPC stacks on Theta*'s path (the paper's configuration)."""
+SE2_MPC_PLANNERS = ("npfield_mpc_se2", "grid_mpc_se2")
+"""The MPC stacks on the SE(2) planner's path, tracked as a timed path."""
+MPC_PLANNERS = THETA_MPC_PLANNERS + SE2_MPC_PLANNERS
+SE2_SEARCH = ("hybrid_astar",)
+"""The SE(2) planner alone: its plan, followed exactly."""
+SAMPLING_PLANNERS = SE2_PLANNERS + REEDS_SHEPP_PLANNERS
+PLANNERS = MPC_PLANNERS + SE2_SEARCH + SAMPLING_PLANNERS
+SOLVABILITY = "solvability"
+"""The record of the long SE(2) search that decides whether a problem is solvable."""
 ARM_CASES = ("folded", "outstretched", "side", "schedule")
 # Grid-potential variants, each run without the safety filter: the row and its provider.
 GRID_ABLATIONS = {
@@ -69,6 +80,10 @@ class PlanningBenchConfig:
         planners: names from `PLANNERS`.
         sampling_time_s: time the optimising planners (RRT*, Informed RRT*) get; the others
             stop at their first solution or at this limit.
+        se2_budget_s: wall-clock seconds of the SE(2) search (the planner row and the
+            global planner of the `_se2` MPC rows).
+        solvable_time_s: a problem no kinematically feasible row solves gets one SE(2) search
+            of this many seconds; it is solvable when that finds a path.
         time_limit_s: simulated seconds of an MPC run.
         speed: MPC reference speed, m/s.
         ablation: None, or variants run beside the rest: `integral` (grid MPC, potential
@@ -86,6 +101,8 @@ class PlanningBenchConfig:
     arm_cases: tuple[str, ...] = ARM_CASES
     planners: tuple[str, ...] = PLANNERS
     sampling_time_s: float = 2.0
+    se2_budget_s: float = 10.0
+    solvable_time_s: float = 30.0
     time_limit_s: float = 40.0
     speed: float = 0.6
     ablation: str | None = None
@@ -110,6 +127,8 @@ class PlanningBenchConfig:
             "scenarios": 2,
             "arm_cases": ("folded", "schedule"),
             "sampling_time_s": 0.5,
+            "se2_budget_s": 5.0,
+            "solvable_time_s": 5.0,
             "time_limit_s": 30.0,
         }
         return cls(**{**settings, **changes})
@@ -119,7 +138,7 @@ class PlanningBenchConfig:
         if self.ablation is None:
             return self.planners
         if self.ablation == "unfiltered":
-            mpc = [p for p in self.planners if p in MPC_PLANNERS]
+            mpc = [p for p in self.planners if p in THETA_MPC_PLANNERS]
             return self.planners + tuple(f"{p}_unfiltered" for p in mpc)
         row = GRID_ABLATIONS[self.ablation][0]
         if self.ablation == "resolution":
@@ -170,67 +189,6 @@ def benchmark_problems(
     return problems
 
 
-def run_mpc(
-    provider,
-    problem: Scenario,
-    robot: WholeBodyRobot,
-    schedule: ArmSchedule,
-    config: PlanningBenchConfig,
-    compile_solver: bool,
-    safety_filter: bool = True,
-) -> dict:
-    """Theta* + MPC closed loop; its time is the median MPC step (encoding + solve)."""
-    try:
-        run = run_closed_loop(
-            problem.grid,
-            robot,
-            provider,
-            problem.start,
-            problem.goal,
-            schedule,
-            MPCConfig(compile=compile_solver),
-            LoopConfig(
-                speed=config.speed,
-                time_limit_s=config.time_limit_s,
-                safety_filter=SafetyFilterConfig() if safety_filter else None,
-            ),
-        )
-    except InputError as error:
-        # No passage to the goal fits the footprint: the planner declines, as a sampling
-        # planner that finds nothing does.
-        return {"reached": False, "time_s": None, "status": str(error)}
-    poses = run.states[:, [0, 1, 3]]
-    return {
-        "reached": bool(run.success),
-        "time_s": float(np.median(run.step_ms) / 1e3) if len(run.step_ms) else None,
-        "poses": poses,
-        "clearance": run.clearance_m,
-    }
-
-
-def evaluate_result(result: dict, problem: Scenario, robot, schedule: ArmSchedule) -> dict:
-    """Success, collision, metrics and safety distance of a planner's result."""
-    if not result.get("reached") or "poses" not in result:
-        return {"success": False, "collision": False, "time_s": result.get("time_s")}
-    poses = np.asarray(result["poses"])
-    if "clearance" in result:
-        # An executed run: the closed loop measured each step with the arm it had.
-        clearance = np.asarray(result["clearance"])
-    else:
-        clearance = ExactChecker(robot, problem.grid, schedule.configurations).distance(
-            densify(poses)
-        )
-    safety = float(clearance.min())
-    return {
-        "success": safety > 0,
-        "collision": safety <= 0,
-        "time_s": result["time_s"],
-        "safety_m": safety,
-        **path_metrics(poses[:, :2]),
-        "path": np.round(resample(poses[:, :2], 0.1), 3).tolist(),
-    }
-
-
 def run_benchmark(
     config: PlanningBenchConfig,
     folder: str | Path,
@@ -272,9 +230,11 @@ def run_benchmark(
             checker = ExactChecker(robot, problem.grid, schedule.configurations)
             limit = config.sampling_time_s
             result = run_sampling(planner, problem, checker, limit, k)
+        elif planner in SE2_SEARCH:
+            result = run_se2_search(problem, robot, schedule, config.se2_budget_s)
         else:
             # MPC rows: the main two, their unfiltered twins, or a grid-potential ablation.
-            base = planner.removesuffix("_unfiltered")
+            base = planner.removesuffix("_unfiltered").removesuffix("_se2")
             if base == "npfield_mpc":
                 provider = make_provider("npfield", robot, problem.grid, None, npfield)
             elif base == "grid_mpc":
@@ -285,7 +245,10 @@ def run_benchmark(
                     robot, problem.grid, schedule.configurations, variant
                 )
             filtered = planner in MPC_PLANNERS
-            result = run_mpc(provider, problem, robot, schedule, config, compile_solver, filtered)
+            global_planner = "hybrid_astar" if planner in SE2_MPC_PLANNERS else "theta_star"
+            result = run_mpc(
+                provider, problem, robot, schedule, config, compile_solver, filtered, global_planner
+            )
         record = {
             "key": key,
             "problem": problem.name,
@@ -298,92 +261,44 @@ def run_benchmark(
         if progress:
             progress(1)
     records = [done[key] for key in keys]
-    summary = summarise(records)
+    solvable = _solvable_pairs(config, problems, records, done, folder, robot)
+    summary = summarise(records, solvable)
     summary["config"] = asdict(config)
-    summary["problems"] = [p.name for p in problems]
+    summary["problems"] = len(problems) * len(config.arm_cases)
+    summary["solvable"] = len(solvable)
+    summary["problem_names"] = [p.name for p in problems]
     summary["files"] = write_report(summary, records, problems, folder)
     return summary
 
 
-def _stat(values: list[float], fn) -> float | None:
-    values = [v for v in values if v is not None]
-    return float(fn(values)) if values else None
-
-
-def summarise(records: list[dict]) -> dict:
-    """`{"planners": {NAME: {success_rate, collisions, time_s_median, length_m_mean,
-    smoothness_mean, aol_mean, safety_m_mean, and medians}}}` over each planner's records;
-    metrics average over its solved (successful) problems."""
-    planners = {}
-    for name in dict.fromkeys(r["planner"] for r in records):
-        mine = [r for r in records if r["planner"] == name]
-        solved = [r for r in mine if r["success"]]
-        entry = {
-            "problems": len(mine),
-            "success_rate": len(solved) / len(mine),
-            "collisions": sum(bool(r["collision"]) for r in mine),
-        }
-        for metric, key in (
-            ("time_s", "time_s"),
-            ("length_m", "path_length_m"),
-            ("smoothness", "smoothness"),
-            ("aol", "aol"),
-            ("safety_m", "safety_m"),
-        ):
-            values = [r.get(key) for r in solved]
-            entry[f"{metric}_mean"] = _stat(values, np.mean)
-            entry[f"{metric}_median"] = _stat(values, np.median)
-        planners[name] = entry
-    return {"planners": planners}
-
-
-def markdown_table(summary: dict) -> str:
-    """Planner x metric, each as mean / median over solved problems."""
-    head = (
-        "| planner | success | collisions | time (s) | length (m) | smoothness | AOL | "
-        "safety (m) |\n|---|---|---|---|---|---|---|---|\n"
-    )
-    rows = []
-    for name, e in summary["planners"].items():
-
-        def pair(metric, fmt, e=e):
-            mean, median = e[f"{metric}_mean"], e[f"{metric}_median"]
-            return "-" if mean is None else f"{mean:{fmt}} / {median:{fmt}}"
-
-        rows.append(
-            f"| {name} | {e['success_rate']:.2f} | {e['collisions']} | {pair('time_s', '.3f')} | "
-            f"{pair('length_m', '.2f')} | {pair('smoothness', '.3f')} | {pair('aol', '.3f')} | "
-            f"{pair('safety_m', '.3f')} |"
-        )
-    return head + "\n".join(rows) + "\n"
-
-
-def write_report(summary: dict, records: list[dict], problems: list[Scenario], folder) -> dict:
-    """`table.md`, `summary.json`-ready dict, and plots (paths on the first problems, safety
-    distribution) in `folder`; returns the files written."""
-    from npfield_wb.viz.figures import plot_planner_paths, plot_safety_distribution
-
-    folder = Path(folder)
-    (folder / "table.md").write_text(markdown_table(summary))
-    files = {"table": str(folder / "table.md")}
-    by_name = {p.name: p for p in problems}
-    shown = list(dict.fromkeys(r["problem"] for r in records))[:3]
-    for k, name in enumerate(shown):
-        case = next(r["arm_case"] for r in records if r["problem"] == name)
-        paths = {
-            r["planner"]: r.get("path", [])
-            for r in records
-            if r["problem"] == name and r["arm_case"] == case
-        }
-        p = by_name[name]
-        files[f"paths_{k}"] = str(
-            plot_planner_paths(
-                p.grid, paths, p.start, p.goal, folder / f"paths_{k}.png", f"{name}, {case} arm"
-            )
-        )
-    safety = {}
-    for r in records:
-        if r.get("safety_m") is not None:
-            safety.setdefault(r["planner"], []).append(r["safety_m"])
-    files["safety"] = str(plot_safety_distribution(safety, folder / "safety.png"))
-    return files
+def _solvable_pairs(config, problems, records, done, folder, robot) -> set[tuple[str, str]]:
+    """`(problem, arm case)` pairs some kinematically feasible planner solves: a row that is
+    not holonomic succeeded, or a long SE(2) search (`solvable_time_s`) finds a path."""
+    solved = {
+        (r["problem"], r["arm_case"])
+        for r in records
+        if r["success"] and r["planner"] not in SE2_PLANNERS
+    }
+    out = set()
+    for problem in problems:
+        for case in config.arm_cases:
+            pair = (problem.name, case)
+            if pair in solved:
+                out.add(pair)
+                continue
+            key = f"{problem.name}/{case}/{SOLVABILITY}"
+            if key not in done:
+                schedule = arm_schedule(case)
+                result = run_se2_search(problem, robot, schedule, config.solvable_time_s)
+                record = {
+                    "key": key,
+                    "problem": problem.name,
+                    "arm_case": case,
+                    "planner": SOLVABILITY,
+                    **evaluate_result(result, problem, robot, schedule),
+                }
+                append_record(folder, record)
+                done[key] = record
+            if done[key]["success"]:
+                out.add(pair)
+    return out

@@ -36,7 +36,7 @@ class ExactChecker:
         )
 
 
-def densify(poses: np.ndarray, step_m: float = 0.05, step_rad: float = 0.05) -> np.ndarray:
+def densify(poses: np.ndarray, step_m: float = 0.02, step_rad: float = 0.02) -> np.ndarray:
     """Poses `(N, 3)` with intermediate ones so no step exceeds `step_m` or `step_rad`."""
     out = [poses[0]]
     for a, b in itertools.pairwise(poses):
@@ -48,6 +48,15 @@ def densify(poses: np.ndarray, step_m: float = 0.05, step_rad: float = 0.05) -> 
     return np.array(out)
 
 
+SE2_PLANNERS = ("rrt", "rrtstar", "informed_rrtstar", "lbkpiece1", "rrt_simplified")
+"""OMPL's planners in the holonomic SE(2) space: they may slide sideways, as a Husky cannot."""
+REEDS_SHEPP_PLANNERS = ("rrt_reeds_shepp",)
+"""Planners over Reeds-Shepp curves (forward and reverse arcs and segments): drivable by a
+differential-drive base."""
+REEDS_SHEPP_RADIUS_M = 0.25
+"""Turning radius of the Reeds-Shepp space: small, as a skid-steered base turns nearly in place."""
+
+
 def _ompl_planner(name: str, si):
     from ompl import geometric as og
 
@@ -57,6 +66,7 @@ def _ompl_planner(name: str, si):
         "rrtstar": og.RRTstar,
         "informed_rrtstar": og.InformedRRTstar,
         "lbkpiece1": og.LBKPIECE1,
+        "rrt_reeds_shepp": og.RRT,
     }[name](si)
 
 
@@ -67,14 +77,18 @@ def run_sampling(
     time_s: float,
     seed: int,
 ) -> dict:
-    """One OMPL planner on one problem; poses are checked with the exact distance."""
+    """One OMPL planner on one problem; poses are checked with the exact distance, motions every
+    5 cm (OMPL's validity resolution; the benchmark checks the result again every 2 cm)."""
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
 
     ou.setLogLevel(ou.LOG_NONE)
     ou.RNG.setSeed(seed + 1)
-    space = ob.SE2StateSpace()
+    if name in REEDS_SHEPP_PLANNERS:
+        space = ob.ReedsSheppStateSpace(REEDS_SHEPP_RADIUS_M)
+    else:
+        space = ob.SE2StateSpace()
     bounds = ob.RealVectorBounds(2)
     x0, y0, x1, y1 = problem.grid.extent
     bounds.setLow(0, x0)
@@ -104,6 +118,9 @@ def run_sampling(
     if not solved:
         return {"reached": False, "time_s": elapsed, "status": str(status)}
     path = setup.getSolutionPath()
+    if name in REEDS_SHEPP_PLANNERS:
+        # The states along the curves themselves, not the chords between the tree's states.
+        path.interpolate(int(path.length() / 0.02) + 2)
     poses = np.array(
         [
             [path.getState(i).getX(), path.getState(i).getY(), path.getState(i).getYaw()]

@@ -79,7 +79,8 @@ def add(sub) -> None:
     add_json(mpc)
     mpc.set_defaults(run=_run_bench_mpc)
     plan = bench.add_parser(
-        "planning", help="global planner + MPC (NPField, grid) against OMPL's sampling planners"
+        "planning",
+        help="global planners + MPC (NPField, grid), the SE(2) planner alone, OMPL's planners",
     )
     config_option(plan, PlanningBenchConfig, "scenarios")
     config_option(plan, PlanningBenchConfig, "first_seed")
@@ -258,10 +259,14 @@ def _run_bench_planning(args) -> None:
 
         result = run_benchmark(config, args.out, args.model, progress, not args.no_compile)
     write_result(result, args.out / "summary.json")
-    lines = [
-        f"{name}: success {e['success_rate']:.2f}, collisions {e['collisions']}"
-        for name, e in result["planners"].items()
-    ]
+    lines = [f"{result['solvable']} of {result['problems']} problems solvable"]
+    for name, e in result["planners"].items():
+        solvable = e["success_rate_solvable"]
+        solvable = "-" if solvable is None else f"{solvable:.2f}"
+        lines.append(
+            f"{name}: success {e['success_rate']:.2f} ({solvable} of the solvable), "
+            f"collisions {e['collisions']}"
+        )
     lines.append(f"table: {result['files']['table']}")
     emit(result, args.json, "\n".join(lines))
 

@@ -74,6 +74,8 @@ class HybridAStarConfig:
         goal_tolerance_rad: see `goal_tolerance_m`.
         max_expansions: the search gives up after this many expansions (outcome `budget`).
         heuristic_weight: factor on the heuristic (above 1: faster, no longer optimal).
+        heading_bins: heading bins of the search's visited set (the table's headings are the
+            collision check's).
     """
 
     step_m: float = 0.2
@@ -92,6 +94,7 @@ class HybridAStarConfig:
     goal_tolerance_rad: float = 0.15
     max_expansions: int = 200_000
     heuristic_weight: float = 1.0
+    heading_bins: int = 72
 
     def __post_init__(self):
         positive = ("step_m", "turn_rad", "rotate_rad", "goal_tolerance_m", "goal_tolerance_rad")
@@ -171,7 +174,7 @@ class HybridAStar:
         self.primitives = diff_drive_primitives(
             c.step_m, c.turn_rad, c.rotate_rad, cc.step_m, cc.step_rad, c.reverse
         )
-        self._headings = cc.headings
+        self._headings = c.heading_bins
         self._relative = np.vstack([p.samples for p in self.primitives])
         self._counts = np.array([len(p.samples) for p in self.primitives])
         self._motion_of = np.repeat(np.arange(len(self.primitives)), self._counts)
@@ -179,12 +182,18 @@ class HybridAStar:
 
     # ------------------------------------------------------------------ helpers
     def _cell(self, pose) -> tuple[int, int]:
+        """(row, col) of the table cell (and of the heuristic's field) holding `pose`."""
         t = self.checker.table
         return round((pose[1] - t.y0) / t.resolution), round((pose[0] - t.x0) / t.resolution)
 
     def _bin(self, pose) -> tuple[int, int, int]:
+        """The search's bin of `pose`: a map cell and a heading bin (a finer table does not
+        make the bins finer)."""
+        t, size = self.checker.table, self.checker.table.resolution * self.checker.config.refine
         k = round((float(wrap_angle(pose[2])) + math.pi) / (2 * math.pi / self._headings))
-        return (*self._cell(pose), k % self._headings)
+        row = math.floor((pose[1] - t.y0 + t.resolution / 2) / size)
+        col = math.floor((pose[0] - t.x0 + t.resolution / 2) / size)
+        return row, col, k % self._headings
 
     def _clearance_cost(self, table_distance: np.ndarray, length: float) -> float:
         """Cost (metres) of driving `length` at poses of these tabulated distances."""
@@ -266,14 +275,14 @@ class HybridAStar:
             return result("start_in_collision")
         if not self.checker.valid(goal[None])[0]:
             return result("goal_in_collision")
-        gr, gc, _ = self._bin(goal)
+        gr, gc = self._cell(goal)
         free = self.checker.free_for_some_heading()
         h, w = free.shape
         if not (0 <= gr < h and 0 <= gc < w):
             return result("goal_in_collision")
         free[gr, gc] = True
         field2d = cost_to_go_2d(free, (gr, gc), self.checker.table.resolution)
-        sr, sc, _ = self._bin(start)
+        sr, sc = self._cell(start)
         if not (0 <= sr < h and 0 <= sc < w) or not np.isfinite(field2d[sr, sc]):
             return result("no_path")
 

@@ -63,17 +63,23 @@ class CollisionCheckConfig:
         headings: headings of the pose table over the full turn.
         step_m: checked poses along a motion are at most this far apart (metres).
         step_rad: and at most this far apart in heading (radians).
+        refine: the pose table is built on the map's cells split this many times per side
+            (the same obstacles on smaller cells): a tighter bound, so fewer Coal calls, for
+            a table `refine^2` times larger.
     """
 
     margin_m: float = 0.05
     headings: int = 72
     step_m: float = 0.02
     step_rad: float = 0.02
+    refine: int = 1
 
     def __post_init__(self):
         require_positive(self, ("step_m", "step_rad"), "collision check")
         if not (math.isfinite(self.margin_m) and self.margin_m >= 0):
             raise InputError("collision check setting margin_m must be >= 0")
+        if not (isinstance(self.refine, int) and self.refine >= 1):
+            raise InputError("collision check setting refine must be a positive integer")
         if self.headings < 8:
             raise InputError("collision check setting headings must be at least 8")
 
@@ -101,9 +107,10 @@ class FootprintCollisionChecker:
         self.grid = grid
         self.q = robot.validate_q(q)
         self.footprint = robot.footprint(self.q)
-        self.table: PoseTable = pose_table(grid, self.footprint, self.config.headings)
+        fine = grid.refined(self.config.refine) if self.config.refine > 1 else grid
+        self.table: PoseTable = pose_table(fine, self.footprint, self.config.headings)
         self.radius_m = float(self.footprint.radius_m)
-        r = grid.resolution
+        r = fine.resolution
         snap = r / math.sqrt(2.0) + self.radius_m * math.pi / self.config.headings
         self.snap_m = snap
         self.upper_m = snap + r / math.sqrt(2.0)
@@ -116,7 +123,7 @@ class FootprintCollisionChecker:
         self.inscribed_m = (
             float(outline.boundary.distance(origin)) if outline.contains(origin) else 0.0
         )
-        self._sdf = signed_distance_field(grid)
+        self._sdf = signed_distance_field(fine)
         # Exact distances measured so far, by bucket of position: (x, y, theta, distance).
         self._certificates: dict[tuple[int, int], list[tuple[float, float, float, float]]] = {}
         self._arrays: dict[tuple[int, int], np.ndarray] = {}

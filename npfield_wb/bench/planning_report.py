@@ -1,0 +1,119 @@
+"""The planning benchmark's summary: per-row figures, the markdown table and the plots."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from npfield_wb.bench.sampling_planners import SE2_PLANNERS
+from npfield_wb.sim.scenarios import Scenario
+
+
+def _stat(values: list[float], fn) -> float | None:
+    values = [v for v in values if v is not None]
+    return float(fn(values)) if values else None
+
+
+def summarise(records: list[dict], solvable: set[tuple[str, str]] | None = None) -> dict:
+    """`{"planners": {NAME: {...}}}` over each planner's records.
+
+    Per planner: `problems`, `success_rate` (over all its problems) and
+    `success_rate_solvable` (over the solvable `(problem, arm case)` pairs), `collisions` (over
+    all runs, reached or not), `holonomic`, `outcomes` (counts), `global_time_s_median` and
+    `_p95`, and the means and medians of time, length, smoothness, AOL and safety over its
+    solved problems.
+    """
+    solvable = solvable if solvable is not None else set()
+    planners = {}
+    for name in dict.fromkeys(r["planner"] for r in records):
+        mine = [r for r in records if r["planner"] == name]
+        solved = [r for r in mine if r["success"]]
+        in_solvable = [r for r in mine if (r["problem"], r["arm_case"]) in solvable]
+        outcomes: dict[str, int] = {}
+        for r in mine:
+            outcome = r.get("outcome", "reached" if r["success"] else "no_path")
+            outcomes[outcome] = outcomes.get(outcome, 0) + 1
+        global_times = [r.get("global_time_s") for r in mine]
+        entry = {
+            "problems": len(mine),
+            "success_rate": len(solved) / len(mine),
+            "success_rate_solvable": (
+                sum(r["success"] for r in in_solvable) / len(in_solvable) if in_solvable else None
+            ),
+            "collisions": sum(bool(r["collision"]) for r in mine),
+            "holonomic": name in SE2_PLANNERS,
+            "outcomes": outcomes,
+            "global_time_s_median": _stat(global_times, np.median),
+            "global_time_s_p95": _stat(global_times, lambda v: np.percentile(v, 95)),
+        }
+        for metric, key in (
+            ("time_s", "time_s"),
+            ("length_m", "path_length_m"),
+            ("smoothness", "smoothness"),
+            ("aol", "aol"),
+            ("safety_m", "safety_m"),
+        ):
+            values = [r.get(key) for r in solved]
+            entry[f"{metric}_mean"] = _stat(values, np.mean)
+            entry[f"{metric}_median"] = _stat(values, np.median)
+        planners[name] = entry
+    return {"planners": planners}
+
+
+def markdown_table(summary: dict) -> str:
+    """Planner x metric, each as mean / median over solved problems."""
+    head = (
+        "| planner | holonomic | success | success (solvable) | collisions | global time (s) "
+        "median / p95 | time (s) | length (m) | smoothness | AOL | safety (m) |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|\n"
+    )
+    rows = []
+    for name, e in summary["planners"].items():
+
+        def pair(metric, fmt, e=e):
+            mean, median = e[f"{metric}_mean"], e[f"{metric}_median"]
+            return "-" if mean is None else f"{mean:{fmt}} / {median:{fmt}}"
+
+        solvable = e.get("success_rate_solvable")
+        solvable = "-" if solvable is None else f"{solvable:.2f}"
+        g_med, g_p95 = e.get("global_time_s_median"), e.get("global_time_s_p95")
+        global_time = "-" if g_med is None else f"{g_med:.3f} / {g_p95:.3f}"
+        rows.append(
+            f"| {name} | {'yes' if e.get('holonomic') else 'no'} | {e['success_rate']:.2f} | "
+            f"{solvable} | {e['collisions']} | {global_time} | {pair('time_s', '.3f')} | "
+            f"{pair('length_m', '.2f')} | {pair('smoothness', '.3f')} | {pair('aol', '.3f')} | "
+            f"{pair('safety_m', '.3f')} |"
+        )
+    return head + "\n".join(rows) + "\n"
+
+
+def write_report(summary: dict, records: list[dict], problems: list[Scenario], folder) -> dict:
+    """`table.md`, `summary.json`-ready dict, and plots (paths on the first problems, safety
+    distribution) in `folder`; returns the files written."""
+    from npfield_wb.viz.figures import plot_planner_paths, plot_safety_distribution
+
+    folder = Path(folder)
+    (folder / "table.md").write_text(markdown_table(summary))
+    files = {"table": str(folder / "table.md")}
+    by_name = {p.name: p for p in problems}
+    shown = list(dict.fromkeys(r["problem"] for r in records))[:3]
+    for k, name in enumerate(shown):
+        case = next(r["arm_case"] for r in records if r["problem"] == name)
+        paths = {
+            r["planner"]: r.get("path", [])
+            for r in records
+            if r["problem"] == name and r["arm_case"] == case
+        }
+        p = by_name[name]
+        files[f"paths_{k}"] = str(
+            plot_planner_paths(
+                p.grid, paths, p.start, p.goal, folder / f"paths_{k}.png", f"{name}, {case} arm"
+            )
+        )
+    safety = {}
+    for r in records:
+        if r.get("safety_m") is not None:
+            safety.setdefault(r["planner"], []).append(r["safety_m"])
+    files["safety"] = str(plot_safety_distribution(safety, folder / "safety.png"))
+    return files

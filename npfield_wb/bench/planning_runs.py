@@ -1,0 +1,138 @@
+"""One run of a planning-benchmark row (an MPC stack, the SE(2) planner alone) and the exact
+evaluation of any row's result."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from npfield_wb.bench.sampling_planners import ExactChecker, densify
+from npfield_wb.errors import InputError
+from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.mpc.controller import MPCConfig
+from npfield_wb.mpc.safety_filter import SafetyFilterConfig, densify_states
+from npfield_wb.planning.global_path import GlobalPathConfig
+from npfield_wb.planning.hybrid_astar import HybridAStar
+from npfield_wb.planning.path_metrics import path_metrics, resample
+from npfield_wb.planning.se2_collision import AllOfCheckers, FootprintCollisionChecker
+from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
+from npfield_wb.sim.arm_schedule import ArmSchedule
+from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
+from npfield_wb.sim.scenarios import Scenario
+
+
+def run_mpc(
+    provider,
+    problem: Scenario,
+    robot: WholeBodyRobot,
+    schedule: ArmSchedule,
+    config,
+    compile_solver: bool,
+    safety_filter: bool = True,
+    global_planner: str = "theta_star",
+) -> dict:
+    """Global planner + MPC closed loop; its time is the median MPC step (encoding + solve).
+
+    The clearance is that of the executed motion, checked continuously (`executed_clearance`).
+    """
+    try:
+        run = run_closed_loop(
+            problem.grid,
+            robot,
+            provider,
+            problem.start,
+            problem.goal,
+            schedule,
+            MPCConfig(compile=compile_solver),
+            LoopConfig(
+                speed=config.speed,
+                time_limit_s=config.time_limit_s,
+                safety_filter=SafetyFilterConfig() if safety_filter else None,
+                global_path=GlobalPathConfig(planner=global_planner, budget_s=config.se2_budget_s),
+            ),
+        )
+    except InputError as error:
+        # No passage to the goal fits the footprint: the planner declines, as a sampling
+        # planner that finds nothing does.
+        return {"reached": False, "time_s": None, "status": str(error), "outcome": "no_path"}
+    return {
+        "reached": bool(run.success),
+        "time_s": float(np.median(run.step_ms) / 1e3) if len(run.step_ms) else None,
+        "poses": run.states[:, [0, 1, 3]],
+        "clearance": executed_clearance(robot, problem.grid, run.states, run.arm),
+        "outcome": run.outcome,
+        "global_time_s": run.global_time_s,
+        "recoveries": run.recoveries,
+    }
+
+
+def executed_clearance(
+    robot: WholeBodyRobot, grid: OccupancyGrid, states: np.ndarray, arm: np.ndarray
+) -> np.ndarray:
+    """Exact whole-body distance along a run's motion: the states `(T, 4)` and the base poses
+    between control steps every 2 cm / 0.02 rad (rotations in place included), each with the
+    arm `(T, 6)` it has (both arms where the arm changes between two steps)."""
+    dense, dense_arm = densify_states(states, arm, 0.02, 0.02)
+    return WholeBodyDistance(robot, grid).along(dense[:, [0, 1, 3]], dense_arm).distance
+
+
+def run_se2_search(
+    problem: Scenario, robot: WholeBodyRobot, schedule: ArmSchedule, budget_s: float
+) -> dict:
+    """The SE(2) planner alone on one problem, for every arm configuration of the schedule."""
+    boxes = ObstacleBoxes(problem.grid)
+    checkers = [
+        FootprintCollisionChecker(robot, problem.grid, q, boxes=boxes)
+        for q in np.unique(schedule.configurations, axis=0)
+    ]
+    checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
+    began = time.perf_counter()
+    path = HybridAStar(checker, GlobalPathConfig().hybrid_astar).plan(
+        problem.start, problem.goal, budget_s
+    )
+    elapsed = time.perf_counter() - began
+    if not path.found:
+        return {"reached": False, "time_s": elapsed, "outcome": "no_path", "global_time_s": elapsed}
+    return {
+        "reached": True,
+        "time_s": elapsed,
+        "poses": path.poses,
+        "outcome": "reached",
+        "global_time_s": elapsed,
+    }
+
+
+def evaluate_result(result: dict, problem: Scenario, robot, schedule: ArmSchedule) -> dict:
+    """Success, collision, metrics and safety distance of a planner's result.
+
+    Every result with poses is checked, reached or not: a run that touched and then stalled
+    counts as a collision. A success is a reached goal with no touch.
+    """
+    reached = bool(result.get("reached"))
+    outcome = result.get("outcome", "reached" if reached else "no_path")
+    base = {
+        "time_s": result.get("time_s"),
+        "outcome": outcome,
+        "global_time_s": result.get("global_time_s", result.get("time_s")),
+    }
+    if "poses" not in result:
+        return {"success": False, "collision": False, **base}
+    poses = np.asarray(result["poses"])
+    if "clearance" in result:
+        # An executed run: its motion, measured with the arm it had.
+        clearance = np.asarray(result["clearance"])
+    else:
+        clearance = ExactChecker(robot, problem.grid, schedule.configurations).distance(
+            densify(poses)
+        )
+    safety = float(clearance.min())
+    return {
+        "success": reached and safety > 0,
+        "collision": safety <= 0,
+        "safety_m": safety,
+        **base,
+        **path_metrics(poses[:, :2]),
+        "path": np.round(resample(poses[:, :2], 0.1), 3).tolist(),
+    }
