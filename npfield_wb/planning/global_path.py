@@ -36,7 +36,9 @@ class GlobalPathConfig:
         planner: `theta_star` (on the inflated map, as above) or `hybrid_astar` (the SE(2)
             search over the footprints themselves, `planning.hybrid_astar`, whose poses and
             directions the MPC then tracks, reverse included: `mpc.timed_path`).
-        hybrid_astar: the SE(2) search's settings.
+        hybrid_astar: the SE(2) search's settings: its heuristic weighted 2 (fast, not
+            optimal), and a clearance term strong enough that the path keeps off walls where
+            it can, since the MPC tracks it with some error (docs/benchmarks.md).
         budget_s: wall-clock seconds the SE(2) search may take.
     """
 
@@ -45,7 +47,9 @@ class GlobalPathConfig:
     centring: PathCentringConfig | None = field(default_factory=PathCentringConfig)
     planner: str = "theta_star"
     hybrid_astar: HybridAStarConfig = field(
-        default_factory=lambda: HybridAStarConfig(heuristic_weight=2.0)
+        default_factory=lambda: HybridAStarConfig(
+            heuristic_weight=2.0, clearance_weight=5.0, clearance_m=0.5
+        )
     )
     budget_s: float = 10.0
 
