@@ -91,3 +91,7 @@ def test_a_stall_triggers_recoveries_then_ends_the_run():
     )
     assert run.recoveries == 2 and run.outcome == "stalled" and not run.success
     assert run.times[-1] == pytest.approx(3.0, abs=0.11)
+    # The second recovery backs up (the space behind the robot is free): it drives backwards.
+    assert run.backups == 1
+    after = run.states[run.times >= 2.0]
+    assert np.any(after[:, 2] < -0.05) and after[-1, 0] < after[0, 0] - 0.05

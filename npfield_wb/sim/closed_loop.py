@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -18,6 +19,7 @@ from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig
 from npfield_wb.mpc.timed_path import TimedPath, TimedPathConfig, TimedPathReference
 from npfield_wb.planning.global_path import GlobalPathConfig, plan_global_path
 from npfield_wb.planning.path_metrics import path_length, path_metrics
+from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 from npfield_wb.se2 import wrap_angle
 from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.clearance import whole_body_clearance
@@ -59,7 +61,11 @@ class LoopConfig:
             the global path is then planned again from where it stands (a recovery).
         progress_rad: see `progress_m`.
         progress_window_s: see `progress_m`.
-        max_recoveries: after this many recoveries a stalled run ends (`stalled`).
+        max_recoveries: after this many recoveries a stalled run ends (`stalled`). The
+            recoveries alternate as Nav2's do: replan from where the robot stands; then back
+            up `backup_m` straight (when the exact distance keeps the safety filter's clearance
+            along it) and replan; and so on.
+        backup_m: metres a back-up recovery reverses.
         safety_filter: the plan's states within braking distance are checked with the exact
             whole-body distance, with the planned arm, before the plan is sent (see
             `SafetyFilter`). None: the potential alone keeps the robot clear.
@@ -81,10 +87,11 @@ class LoopConfig:
     progress_rad: float = 0.5
     progress_window_s: float = 10.0
     max_recoveries: int = 3
+    backup_m: float = 0.3
 
     def __post_init__(self):
         names = ("speed", "time_limit_s", "goal_tolerance_m", "goal_tolerance_rad", "time_factor")
-        require_positive(self, (*names, "progress_window_s"), "loop")
+        require_positive(self, (*names, "progress_window_s", "backup_m"), "loop")
 
 
 @dataclass
@@ -109,6 +116,7 @@ class Run:
     clearance_m: np.ndarray = field(default_factory=lambda: np.empty(0))
     outcome: str = "timeout"
     recoveries: int = 0
+    backups: int = 0
     global_time_s: float = 0.0
 
     def metrics(self) -> dict:
@@ -129,6 +137,7 @@ class Run:
             "global_path_length_m": path_length(self.global_path),
             "outcome": self.outcome,
             "recoveries": int(self.recoveries),
+            "backups": int(self.backups),
             "global_time_s": float(self.global_time_s),
         }
 
@@ -196,6 +205,32 @@ def run_closed_loop(
     began = time.perf_counter()
     path, follower, travel_s = plan_from(start)
     global_time_s = time.perf_counter() - began
+    exact = WholeBodyDistance(robot, grid)
+
+    def replan(pose: np.ndarray) -> None:
+        nonlocal path, follower, global_time_s
+        began = time.perf_counter()
+        try:
+            path, follower, _ = plan_from(pose)
+            mpc.reset()
+        except InputError:
+            pass  # no path from here: keep the old one, the next stall counts too
+        global_time_s += time.perf_counter() - began
+
+    def backup_path(pose: np.ndarray, q: np.ndarray) -> TimedPath | None:
+        """Straight back by `backup_m` from `pose`, if the exact distance keeps the safety
+        filter's clearance (or 0) all along it, every 2 cm."""
+        steps = max(2, math.ceil(loop.backup_m / 0.02) + 1)
+        back = np.linspace(0.0, loop.backup_m, steps)[:, None]
+        poses = np.column_stack(
+            [pose[:2] - back * [math.cos(pose[2]), math.sin(pose[2])], np.full(steps, pose[2])]
+        )
+        needed = 0.0 if loop.safety_filter is None else loop.safety_filter.clearance_m
+        if exact.distance(poses[1:], q).distance.min() < needed:
+            return None
+        directions = np.r_[0, np.full(steps - 1, -1)]
+        return TimedPath(poses, directions, TimedPathConfig(speed=min(loop.speed, 0.3)))
+
     mpc = MPC(provider, mpc_config)
     safety = None if loop.safety_filter is None else SafetyFilter(robot, grid, loop.safety_filter)
     provider.reset()
@@ -211,7 +246,8 @@ def run_closed_loop(
     hold_lead = False
     time_limit = max(loop.time_limit_s, loop.time_factor * travel_s)
     outcome = "timeout"
-    recoveries = 0
+    recoveries = backups = 0
+    backing_up = None  # the pose a back-up in progress ends at
     progress_pose, progress_t = state[[0, 1, 3]].copy(), 0.0
     while t <= time_limit:
         if np.linalg.norm(state[:2] - goal[:2]) <= loop.goal_tolerance_m and (
@@ -231,13 +267,17 @@ def run_closed_loop(
                 break
             recoveries += 1
             progress_pose, progress_t = pose.copy(), t
-            began = time.perf_counter()
-            try:
-                path, follower, _ = plan_from(pose)
+            # As Nav2's recovery sequence: replan first; on the next stall, back up, then replan.
+            backup = backup_path(pose, schedule.at(t)) if recoveries % 2 == 0 else None
+            if backup is not None:
+                backups += 1
+                follower, backing_up = TimedPathReference(backup, dt, n), backup.poses[-1]
                 mpc.reset()
-            except InputError:
-                pass  # no path from here: keep the old one, the next stall counts too
-            global_time_s += time.perf_counter() - began
+            else:
+                replan(pose)
+        if backing_up is not None and np.hypot(*(pose[:2] - backing_up[:2])) <= 0.05:
+            backing_up = None
+            replan(pose)
         started = time.perf_counter()
         stage_times = np.round(t + dt * np.arange(n), 9) if loop.preview_arm else np.full(n, t)
         stage_arm = np.stack([planned.at(s) for s in stage_times])
@@ -286,6 +326,7 @@ def run_closed_loop(
         safety_stops=brakes,
         outcome=outcome,
         recoveries=recoveries,
+        backups=backups,
         global_time_s=global_time_s,
     )
     run.clearance_m = whole_body_clearance(robot, grid, run.states, run.arm).distance
