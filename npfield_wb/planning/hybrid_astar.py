@@ -17,7 +17,10 @@ the costs, the heuristic and the search.
   change of direction of travel (a cusp); and `clearance_weight` times how far below
   `clearance_m` the tabulated distance is, per metre.
 - Heuristic: the larger of a 2D Dijkstra cost-to-go over cells free for some heading and the
-  straight-line distance plus the turn in place needed to face the goal heading.
+  straight-line distance (within the goal tolerance of its position: the cost of the turn in
+  place still needed to the goal heading), times `heuristic_weight`.
+- Lazy checking: a motion the table refuses is dropped when it is made; the rest of its check
+  (the Coal part) runs only when the search pops the pose it leads to.
 - Analytic expansion: rotate, drive straight (forward or in reverse), rotate to the goal
   heading, tried as the search goes; the goal pose is then reached exactly.
 
