@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -95,6 +96,18 @@ def test_kill_minus_nine_then_resume_loses_and_duplicates_nothing(reference, tmp
     assert sorted(p.name for p in folder.iterdir()) == sorted(
         ["manifest.json", *(shard_name(i) for i in range(SMALL["shards"]))]
     )
+
+
+def test_resume_removes_what_a_killed_run_left_half_written(reference, tmp_path):
+    folder = tmp_path / "copy"
+    shutil.copytree(reference, folder)
+    (folder / "manifest.json.tmp4242").write_text('{"half": ')
+    (folder / f"{shard_name(1)}.tmp4242").write_bytes(b"PK")
+    generate_dataset(DatasetConfig(**SMALL), folder, workers=1, resume=True)
+    assert sorted(p.name for p in folder.iterdir()) == sorted(
+        ["manifest.json", *(shard_name(i) for i in range(SMALL["shards"]))]
+    )
+    assert checksums(folder) == checksums(reference)
 
 
 def test_inspect_verifies_checksums_and_resume_repairs(reference, tmp_path):

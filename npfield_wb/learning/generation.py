@@ -95,7 +95,8 @@ def generate_dataset(
     else:
         manifest = _manifest_for(config)
         write_json_atomic(manifest_path, manifest)
-    for stale in folder.glob("shard-*.npz.tmp*"):
+    # What a killed run was writing: a shard or a manifest never renamed into place.
+    for stale in [*folder.glob("shard-*.npz.tmp*"), *folder.glob(f"{MANIFEST}.tmp*")]:
         stale.unlink()
 
     todo = []
