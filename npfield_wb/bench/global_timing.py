@@ -9,6 +9,7 @@ import numpy as np
 
 from npfield_wb.footprint.arm_poses import preset
 from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.planning.hybrid_astar import HybridAStar, HybridAStarConfig
 from npfield_wb.planning.se2_collision import FootprintCollisionChecker
 from npfield_wb.sim.scenarios import generated_scenario
@@ -29,7 +30,7 @@ def bench_global(
     expansions and exact (Coal) calls, and the exact clearance of the found path's poses;
     medians and 95th percentiles over all runs, the table time given apart.
     """
-    config = config or HybridAStarConfig(heuristic_weight=2.0)
+    config = config or GlobalPathConfig().hybrid_astar  # what the closed loop plans with
     runs = []
     for k in range(scenarios):
         problem = generated_scenario(first_seed + k)
