@@ -38,6 +38,18 @@ def transform_points(points: np.ndarray, pose) -> np.ndarray:
     return np.einsum("...ij,mj->...mi", rot, points) + pose[..., None, :2]
 
 
+def between(a, b, step_m: float, step_rad: float) -> np.ndarray:
+    """`(n, 3)` poses from `a (3,)` to `b (3,)`, `a` excluded and `b` included, at most `step_m`
+    (metres) and `step_rad` apart: positions on the segment, headings turning the short way
+    (not wrapped, continuing from `a`'s)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    turn = float(wrap_angle(b[2] - a[2]))
+    dist = float(np.hypot(*(b[:2] - a[:2])))
+    n = max(1, int(np.ceil(max(dist / step_m, abs(turn) / step_rad))))
+    u = np.arange(1, n + 1) / n
+    return np.column_stack([a[:2] + u[:, None] * (b[:2] - a[:2]), a[2] + u * turn])
+
+
 def homogeneous(pose) -> np.ndarray:
     """`(4, 4) float64` world transform of the base frame at pose `(x, y, theta)` (z = 0)."""
     x, y, theta = (float(v) for v in pose)

@@ -11,6 +11,7 @@ import numpy as np
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
+from npfield_wb.se2 import between
 from npfield_wb.sim.scenarios import Scenario
 
 
@@ -38,14 +39,10 @@ class ExactChecker:
 
 def densify(poses: np.ndarray, step_m: float = 0.02, step_rad: float = 0.02) -> np.ndarray:
     """Poses `(N, 3)` with intermediate ones so no step exceeds `step_m` or `step_rad`."""
-    out = [poses[0]]
-    for a, b in itertools.pairwise(poses):
-        turn = float(np.angle(np.exp(1j * (b[2] - a[2]))))
-        n = max(1, int(np.ceil(max(np.linalg.norm(b[:2] - a[:2]) / step_m, abs(turn) / step_rad))))
-        t = np.arange(1, n + 1)[:, None] / n
-        xy = a[:2] + t * (b[:2] - a[:2])
-        out.extend(np.column_stack([xy, a[2] + t[:, 0] * turn]))
-    return np.array(out)
+    poses = np.asarray(poses, dtype=float)
+    return np.vstack(
+        [poses[:1], *(between(a, b, step_m, step_rad) for a, b in itertools.pairwise(poses))]
+    )
 
 
 SE2_PLANNERS = ("rrt", "rrtstar", "informed_rrtstar", "lbkpiece1", "rrt_simplified")

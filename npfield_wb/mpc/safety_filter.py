@@ -21,7 +21,7 @@ from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.potential.grid_distance import GridDistance, footprint_samples
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
-from npfield_wb.se2 import wrap_angle
+from npfield_wb.se2 import between
 
 
 @dataclass(frozen=True)
@@ -122,13 +122,12 @@ def densify_states(
     out_s, out_a = [states[:1]], [arm[:1]]
     for k in range(len(states) - 1):
         a, b = states[k], states[k + 1]
-        turn = float(wrap_angle(b[3] - a[3]))
-        n = max(1, math.ceil(max(np.hypot(*(b[:2] - a[:2])) / step_m, abs(turn) / step_rad)))
-        u = np.arange(1, n + 1)[:, None] / n
-        between = a + u * (b - a)
-        between[:, 3] = a[3] + u[:, 0] * turn
+        poses = between(a[[0, 1, 3]], b[[0, 1, 3]], step_m, step_rad)
+        n = len(poses)
+        speed = a[2] + np.arange(1, n + 1) / n * (b[2] - a[2])
+        inside = np.column_stack([poses[:, :2], speed, poses[:, 2]])
         arms = [arm[k + 1]] if np.array_equal(arm[k], arm[k + 1]) else [arm[k], arm[k + 1]]
         for q in arms:
-            out_s.append(between)
+            out_s.append(inside)
             out_a.append(np.tile(q, (n, 1)))
     return np.vstack(out_s), np.vstack(out_a)

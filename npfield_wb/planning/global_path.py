@@ -95,7 +95,8 @@ def plan_global_path(
     config: GlobalPathConfig | None = None,
 ) -> GlobalPath:
     """A path from `start_xy` to `goal_xy` for a robot whose arm takes `configurations (K, 6)`
-    on the way: Theta* between positions `(2,)`, or the SE(2) search between poses `(3,)`
+    on the way: Theta* between the positions of `start_xy` and `goal_xy` (`(2,)`, or poses
+    `(3,)` whose headings it ignores), or the SE(2) search between poses `(3,)`
     (`config.planner`).
 
     Raises:
@@ -105,6 +106,7 @@ def plan_global_path(
     config = config or GlobalPathConfig()
     if config.planner == "hybrid_astar":
         return _hybrid_astar_path(grid, robot, start_xy, goal_xy, configurations, config)
+    start_xy, goal_xy = np.asarray(start_xy, dtype=float)[:2], np.asarray(goal_xy, dtype=float)[:2]
     right, left = lateral_span(robot, configurations)
     inflation = config.inflation_m if config.inflation_m is not None else (left - right) / 2
     # Only a sized and centred path is moved to centre the span.

@@ -198,11 +198,14 @@ class HybridAStar:
         col = math.floor((pose[0] - t.x0 + t.resolution / 2) / size)
         return row, col, k % self._headings
 
-    def _clearance_cost(self, table_distance: np.ndarray, length: float) -> float:
-        """Cost (metres) of driving `length` at poses of these tabulated distances."""
+    def _shortfall(self, table_distance: np.ndarray) -> np.ndarray:
+        """Metres each tabulated distance lies below `clearance_m` (0 to `clearance_m`)."""
         c = self.config
-        shortfall = np.clip(c.clearance_m - table_distance, 0.0, c.clearance_m)
-        return c.clearance_weight * float(shortfall.mean()) * max(length, 0.05)
+        return np.clip(c.clearance_m - table_distance, 0.0, c.clearance_m)
+
+    def _clearance_cost(self, mean_shortfall: float, length: float) -> float:
+        """Cost (metres) of driving `length` (rotations count as 5 cm) at this mean shortfall."""
+        return self.config.clearance_weight * float(mean_shortfall) * max(length, 0.05)
 
     def _heuristic(self, pose, goal, field2d) -> float:
         row, col = self._cell(pose)
@@ -250,7 +253,9 @@ class HybridAStar:
             cost = (
                 length_cost
                 + c.rotation_cost_m * (abs(turn1) + abs(turn2))
-                + self._clearance_cost(self.checker.table_distance(samples), dist)
+                + self._clearance_cost(
+                    self._shortfall(self.checker.table_distance(samples)).mean(), dist
+                )
             )
             if best is not None and cost >= best[2]:
                 continue
@@ -328,8 +333,7 @@ class HybridAStar:
         arriving = nodes.arriving[node]
         world = _compose(pose, self._relative)
         refused, settled, distance = self.checker.screen(world, self._motion_of)
-        shortfall = np.clip(c.clearance_m - distance, 0.0, c.clearance_m)
-        clearance = np.add.reduceat(shortfall, self._starts) / self._counts
+        clearance = np.add.reduceat(self._shortfall(distance), self._starts) / self._counts
         offset = 0
         for k, (prim, bad) in enumerate(zip(self.primitives, refused, strict=True)):
             n = len(prim.samples)
@@ -348,7 +352,7 @@ class HybridAStar:
                 step = prim.length_m * factor + c.turn_penalty * abs(prim.turn_rad)
                 if arriving != ROTATE and arriving != prim.direction:
                     step += c.change_penalty_m
-            step += c.clearance_weight * float(clearance[k]) * max(prim.length_m, 0.05)
+            step += self._clearance_cost(clearance[k], prim.length_m)
             cost = g_node + step
             heading = prim.direction if prim.direction != ROTATE else arriving
             child = nodes.add(

@@ -112,7 +112,6 @@ class FootprintCollisionChecker:
         self.radius_m = float(self.footprint.radius_m)
         r = fine.resolution
         snap = r / math.sqrt(2.0) + self.radius_m * math.pi / self.config.headings
-        self.snap_m = snap
         self.upper_m = snap + r / math.sqrt(2.0)
         self.lower_m = snap + (1 / math.sqrt(2.0) - 0.5) * r + r / math.sqrt(2.0) + r / 4.0
         c = self.config
@@ -129,9 +128,9 @@ class FootprintCollisionChecker:
         self._arrays: dict[tuple[int, int], np.ndarray] = {}
         self.exact_calls = 0
 
-    def lattice(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """`(N, 3) int` (heading, row, col) of the nearest table entry of each `(N, 3)` pose, and
-        `(N,) bool` whether it lies on the table."""
+    def table_distance(self, poses: np.ndarray) -> np.ndarray:
+        """`(N,)` metres: `d_T` at the nearest cell centre and heading of each `(N, 3)` pose;
+        `-inf` for poses off the map."""
         poses = np.atleast_2d(np.asarray(poses, dtype=float))
         t = self.table
         a, h, w = t.distance.shape
@@ -139,15 +138,8 @@ class FootprintCollisionChecker:
         row = np.rint((poses[:, 1] - t.y0) / t.resolution).astype(np.int64)
         k = np.rint((wrap_angle(poses[:, 2]) + np.pi) / (2 * np.pi / a)).astype(np.int64) % a
         inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-        return np.column_stack([k, row, col]), inside
-
-    def table_distance(self, poses: np.ndarray) -> np.ndarray:
-        """`(N,)` metres: `d_T` at the nearest cell centre and heading of each `(N, 3)` pose;
-        `-inf` for poses off the map."""
-        index, inside = self.lattice(poses)
-        out = np.full(len(index), -np.inf)
-        k, row, col = index[inside].T
-        out[inside] = self.table.distance[k, row, col]
+        out = np.full(len(poses), -np.inf)
+        out[inside] = t.distance[k[inside], row[inside], col[inside]]
         return out
 
     def valid(self, poses: np.ndarray, motion: bool = False) -> np.ndarray:

@@ -189,8 +189,8 @@ def run_closed_loop(
         planned_path = plan_global_path(
             grid,
             robot,
-            pose if se2 else pose[:2],
-            goal if se2 else goal[:2],
+            pose,
+            goal,
             planned.configurations,
             loop.global_path,
         )
