@@ -7,7 +7,7 @@ import pytest
 
 from npfield_wb.footprint import WholeBodyRobot, preset
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.planning.hybrid_astar import HybridAStar, cost_to_go_2d
+from npfield_wb.planning.hybrid_astar import HybridAStar
 from npfield_wb.planning.motion_primitives import REVERSE, diff_drive_primitives
 from npfield_wb.planning.se2_collision import FootprintCollisionChecker
 from npfield_wb.se2 import wrap_angle
@@ -118,14 +118,3 @@ def test_primitives_end_where_their_samples_end_and_reverse_backs_up():
         assert np.all(np.abs(steps[:, 2]) <= 0.02 + 1e-9)
     reverse = [p for p in prims if p.direction == REVERSE]
     assert all(p.end[0] < 0 for p in reverse)
-
-
-def test_cost_to_go_is_the_8_connected_distance():
-    free = np.ones((5, 5), dtype=bool)
-    free[1:4, 2] = False
-    field = cost_to_go_2d(free, (2, 0), 1.0)
-    assert field[2, 0] == 0
-    assert field[2, 1] == pytest.approx(1.0)
-    assert field[2, 2] == np.inf
-    # Around the wall: (2,1) -> (1,1)? no: (2,0)->(1,1)->(0,2)->(1,3)->(2,4)
-    assert field[2, 4] == pytest.approx(4 * math.sqrt(2))

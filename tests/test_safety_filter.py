@@ -11,7 +11,7 @@ from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
 from npfield_wb.mpc.providers import ZeroPotential
 from npfield_wb.mpc.reference import reference_states
-from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig
+from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig, densify_states
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 
 
@@ -123,3 +123,32 @@ def test_the_motion_between_planned_states_is_checked():
     turning = dense[6:]
     assert len(turning) == 2 * 50 and np.isclose(turning[:, 3].max(), 1.0)
     assert {tuple(a) for a in arm[6:]} == {tuple(q1), tuple(q2)}
+
+
+def test_the_robot_can_always_brake_clear_from_where_the_filter_lets_it_go(robot):
+    # A blind MPC (no potential) told to turn left just in front of a wall, at full speed:
+    # a plan that turns away from the wall is clear, but braking straight on from where its
+    # first control leaves the robot must be clear too, or a refused next plan would carry
+    # the robot into the wall.
+    blocked = np.zeros((80, 40), dtype=bool)
+    blocked[:, 30:] = True
+    grid = OccupancyGrid(blocked, 0.1)
+    q = preset("outstretched")
+    safety = SafetyFilter(robot, grid)
+    exact = WholeBodyDistance(robot, grid)
+    mpc = MPC(ZeroPotential(), MPCConfig())
+    path = np.array([[0.6, 1.5], [2.2, 1.5], [2.2, 7.5]])
+    state = np.array([0.6, 1.5, 0.0, 0.0])
+    worst = np.inf
+    for _ in range(60):
+        reference = reference_states(path, state[:2], 1.0, 0.1, 30)
+        params = ZeroPotential().step_parameters(grid, None, [q] * 30)
+        check = lambda s: safety.blocks(s, np.stack([q] * len(s)))  # noqa: E731
+        plan = mpc.solve(state, reference, params, safety_check=check)
+        state = simulate(mpc.config.vehicle(), state, plan.controls[:1], 0.1)[-1]
+        stop = simulate(mpc.config.vehicle(), state, mpc._braking(state), 0.1)
+        dense, _ = densify_states(stop, np.stack([q] * len(stop)), 0.02, 0.02)
+        worst = min(worst, exact.distance(dense[:, [0, 1, 3]], q).distance.min())
+    # Checking the plan's own states only, braking straight on came to 0.033 m here.
+    assert worst >= safety.config.clearance_m - safety.config.tolerance_m
+    assert state[1] > 2.5  # it went round the corner, not stopped before it

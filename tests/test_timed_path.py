@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from npfield_wb import InputError
 from npfield_wb.footprint import WholeBodyRobot, preset
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.controller import MPCConfig
@@ -45,6 +46,19 @@ def test_progress_never_runs_backwards_and_the_lead_is_bounded():
     assert np.all(np.diff(firsts) >= -1e-12)
     # The robot stays at 0.2 m: the reference goes no more than lead_s (0.5 m) beyond it.
     assert max(firsts) <= 0.2 + 0.5 + 1e-9
+
+
+def test_the_stage_clearance_is_the_smaller_of_the_poses_around_it():
+    poses = np.column_stack([np.linspace(0, 1, 11), np.zeros(11), np.zeros(11)])
+    clearance = np.linspace(1.0, 0.0, 11)  # closing in on something at x = 1
+    path = TimedPath(poses, np.r_[0, np.ones(10)], TimedPathConfig(speed=0.5), clearance)
+    t = path.times[3] + 0.5 * (path.times[4] - path.times[3])
+    assert path.clearance_at(np.array([t]))[0] == pytest.approx(clearance[4])
+    assert path.clearance_at(np.array([1e9]))[0] == pytest.approx(0.0)  # past the end: the end
+    unknown = TimedPath(poses, np.r_[0, np.ones(10)], TimedPathConfig(speed=0.5))
+    assert np.isinf(unknown.clearance_at(np.array([t]))).all()
+    with pytest.raises(InputError, match="clearance"):
+        TimedPath(poses, np.r_[0, np.ones(10)], TimedPathConfig(), clearance[:5])
 
 
 def door_map() -> OccupancyGrid:

@@ -283,9 +283,11 @@ class MPC:
 
         `potential_scale (N,)` multiplies the potential weight of states 1..N (default 1).
         `safety_check(states (K + 1, 4))` is given the plan's states up to braking
-        distance (the first is `state`) and says whether they come too close to an obstacle
-        (a `SafetyFilter`); such a plan is replaced by braking, like one that runs into
-        `contact_potential`.
+        distance (the first is `state`), and the states of its first control followed by
+        braking, and says whether they come too close to an obstacle (a `SafetyFilter`); such
+        a plan is replaced by braking, like one that runs into `contact_potential`. Braking
+        from `state` was itself checked as the last plan's first control followed by braking,
+        so a robot that starts at rest is never sent into a motion it cannot stop clear of.
 
         On a solver failure, a non-finite result or a blown budget the plan is the previous one
         shifted by a stage (or a stop when there is none), flagged `fallback`; never NaN.
@@ -331,9 +333,19 @@ class MPC:
             # What is checked is what the robot will drive: the controls simulated from the
             # state (a cut-short SQP's states need not satisfy the dynamics). A fallback (the
             # last plan, shifted) now reaches a stage further than was checked.
+            vehicle, dt = self.config.vehicle(), self.config.dt
             stages = self._braking_stages(state)
-            driven = simulate(self.config.vehicle(), state, plan.controls[:stages], self.config.dt)
-            unsafe = safety_check(driven)
+            driven = simulate(vehicle, state, plan.controls[:stages], dt)
+            # The robot commits to the first control only. Should the next plan be refused, it
+            # brakes from where that control leaves it, straight on (a refused plan's turn is
+            # not driven): that motion has to be clear as well, so a plan that turns away
+            # from a wall within braking distance is not taken at a speed that braking
+            # straight on would carry into it.
+            then = driven[1]
+            committed = np.vstack(
+                [plan.controls[:1], self._braking(then)[: self._braking_stages(then)]]
+            )
+            unsafe = safety_check(driven) or safety_check(simulate(vehicle, state, committed, dt))
         if unsafe:
             braking = self._simulated(state, self._braking(state))
             plan = dataclasses.replace(plan, **braking, braked=True)

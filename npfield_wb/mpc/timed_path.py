@@ -53,12 +53,22 @@ class TimedPath:
         poses: `(K, 3)` world `x, y` metres, `theta` radians.
         direction: `(K,)` the direction of travel into each pose (`1`, `-1`, `0` in place).
         config: timing settings.
+        clearance: `(K,)` metres, the exact clearance of each pose (None: not known).
     """
 
-    def __init__(self, poses: np.ndarray, direction: np.ndarray, config: TimedPathConfig):
+    def __init__(
+        self,
+        poses: np.ndarray,
+        direction: np.ndarray,
+        config: TimedPathConfig,
+        clearance: np.ndarray | None = None,
+    ):
         poses = np.asarray(poses, dtype=float)
         if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) == 0:
             raise InputError("an SE(2) path needs poses (K, 3)")
+        if clearance is not None and np.shape(clearance) != (len(poses),):
+            raise InputError(f"path clearance must be ({len(poses)},), got {np.shape(clearance)}")
+        self.clearance = None if clearance is None else np.asarray(clearance, dtype=float)
         self.config = config
         self.poses = poses.copy()
         self.poses[:, 2] = np.unwrap(poses[:, 2])
@@ -116,6 +126,16 @@ class TimedPath:
         """Where the next reference starts: `previous + dt`, within `[here, here + lead_s]`."""
         return float(np.clip(previous + dt, here, here + self.config.lead_s))
 
+    def clearance_at(self, times: np.ndarray) -> np.ndarray:
+        """`(M,)` metres: the smaller clearance of the two poses around each schedule time
+        (inf where the path's clearance is not known)."""
+        times = np.clip(np.asarray(times, dtype=float), 0.0, self.times[-1])
+        if self.clearance is None:
+            return np.full(len(times), np.inf)
+        last = len(self.times) - 1
+        k = np.clip(np.searchsorted(self.times, times, side="right") - 1, 0, last)
+        return np.minimum(self.clearance[k], self.clearance[np.minimum(k + 1, last)])
+
     def reference(self, t0: float, dt: float, horizon: int) -> np.ndarray:
         """`(horizon + 1, 4)` states `(x, y, v, theta)` from schedule time `t0`, `dt` apart."""
         out = np.empty((horizon + 1, 4))
@@ -153,3 +173,7 @@ class TimedPathReference:
         self._here = self.path.progress(state, self._here)
         self._t = self._here if hold else self.path.lead(self._t, self._here, self.dt)
         return self.path.reference(self._t, self.dt, self.horizon)
+
+    def clearance(self) -> np.ndarray:
+        """`(horizon + 1,)` metres: the path's clearance at the last reference's stages."""
+        return self.path.clearance_at(self._t + self.dt * np.arange(self.horizon + 1))

@@ -16,9 +16,19 @@ the costs, the heuristic and the search.
   while driving and `rotation_cost_m` per radian turned in place; `change_penalty_m` per
   change of direction of travel (a cusp); and `clearance_weight` times how far below
   `clearance_m` the tabulated distance is, per metre.
-- Heuristic: the larger of a 2D Dijkstra cost-to-go over cells free for some heading and the
-  straight-line distance (within the goal tolerance of its position: the cost of the turn in
-  place still needed to the goal heading), times `heuristic_weight`.
+- Heuristics, two, each the larger of a cost-to-go and the straight-line distance (within
+  the goal tolerance of its position: the cost of the turn in place still needed to the goal
+  heading), times `heuristic_weight`:
+  the cost-to-go of a relaxed problem over (heading group, cell) (`planning.heuristic`: the
+  footprint must fit at the heading it has, and sliding sideways costs extra), and the
+  issue's 2D cost-to-go over cells where some heading may be clear. The 2D one alone calls a
+  passage open that only a heading the robot cannot turn to in front of it passes, and the
+  search then spent its budget in the pocket before it; the relaxed one alone can prefer a
+  passage it calls open within the table's bounds that the exact check then closes
+  (docs/benchmarks.md). The search keeps one queue per heuristic and pops them in turn, with
+  one tree and one visited set (a multi-heuristic A*), so that where one misleads, the
+  other still leads on (bench global: docs/benchmarks.md). A start that either relaxation
+  cannot connect to the goal has no path (outcome `no_path`, at once).
 - Lazy checking: a motion the table refuses is dropped when it is made; the rest of its check
   (the Coal part) runs only when the search pops the pose it leads to.
 - Analytic expansion: rotate, drive straight (forward or in reverse), rotate to the goal
@@ -36,10 +46,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from npfield_wb.errors import InputError, require_positive
+from npfield_wb.planning.heuristic import RelaxedCostToGo, cost_to_go_2d
 from npfield_wb.planning.motion_primitives import (
     FORWARD,
     REVERSE,
@@ -61,6 +70,10 @@ class HybridAStarConfig:
         step_m: driven length of one straight or arc motion.
         turn_rad: heading change of one arc (its radius is `step_m / turn_rad`).
         rotate_rad: heading change of one rotation in place.
+        fine_rotate_rad: heading change of a second, shorter rotation in place (0: none). The
+            arcs and the longer rotation reach only headings a multiple of 15 degrees from the
+            start's, and a passage the footprint fits within a few degrees of its axis may
+            need one in between.
         reverse: plan reverse motions (False: forward and rotations in place only, for a
             follower that drives forward).
         reverse_penalty: factor on the length driven in reverse.
@@ -79,11 +92,21 @@ class HybridAStarConfig:
         heuristic_weight: factor on the heuristic (above 1: faster, no longer optimal).
         heading_bins: heading bins of the search's visited set (the table's headings are the
             collision check's).
+        heuristic_headings: heading groups of the relaxed problem (they must divide the
+            table's headings): more are more informed and slower to compute.
+        uncertain_factor: the relaxed problem's cost factor where some heading of a group is
+            not clear by the table's nominal distance.
+        lateral_factor: the relaxed problem's cost factor of a step across the heading.
+        heuristic_reach: the relaxed cost-to-go is first computed only out to this factor
+            times the start's straight-line distance to the goal (plus 2 m); beyond, the
+            heuristic takes that reach, and where the start lies beyond it the whole field
+            is computed.
     """
 
     step_m: float = 0.2
     turn_rad: float = math.radians(15.0)
     rotate_rad: float = math.radians(15.0)
+    fine_rotate_rad: float = math.radians(5.0)
     reverse: bool = True
     reverse_penalty: float = 2.0
     turn_penalty: float = 0.1
@@ -98,10 +121,19 @@ class HybridAStarConfig:
     max_expansions: int = 200_000
     heuristic_weight: float = 1.0
     heading_bins: int = 72
+    heuristic_headings: int = 12
+    uncertain_factor: float = 20.0
+    heuristic_reach: float = 3.0
+    lateral_factor: float = 20.0
 
     def __post_init__(self):
         positive = ("step_m", "turn_rad", "rotate_rad", "goal_tolerance_m", "goal_tolerance_rad")
-        require_positive(self, (*positive, "heuristic_weight"), "SE(2) planner")
+        require_positive(
+            self, (*positive, "heuristic_weight", "heuristic_headings"), "SE(2) planner"
+        )
+        for name in ("uncertain_factor", "heuristic_reach", "lateral_factor"):
+            if not getattr(self, name) >= 1:
+                raise InputError(f"SE(2) planner setting {name} must be at least 1")
         if self.reverse_penalty < 1:
             raise InputError("SE(2) planner setting reverse_penalty must be at least 1")
 
@@ -138,26 +170,6 @@ class SE2Path:
         return int(np.count_nonzero(moving[1:] != moving[:-1]))
 
 
-def cost_to_go_2d(free: np.ndarray, goal_cell: tuple[int, int], resolution: float) -> np.ndarray:
-    """`(H, W)` metres of 8-connected travel to `goal_cell` through `free` cells (inf elsewhere)."""
-    h, w = free.shape
-    index = np.arange(h * w).reshape(h, w)
-    rows, cols, costs = [], [], []
-    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        # Cell (i, j) and its neighbour (i + dr, j + dc), both inside the grid.
-        ra, ca = slice(max(0, -dr), h - max(0, dr)), slice(max(0, -dc), w - max(0, dc))
-        rb = slice(ra.start + dr, ra.stop + dr)
-        cb = slice(ca.start + dc, ca.stop + dc)
-        both = free[ra, ca] & free[rb, cb]
-        rows.append(index[ra, ca][both])
-        cols.append(index[rb, cb][both])
-        costs.append(np.full(int(both.sum()), math.hypot(dr, dc) * resolution))
-    rows, cols, costs = np.concatenate(rows), np.concatenate(cols), np.concatenate(costs)
-    graph = coo_matrix((costs, (rows, cols)), shape=(h * w, h * w)).tocsr()
-    out = dijkstra(graph, directed=False, indices=index[goal_cell])
-    return out.reshape(h, w)
-
-
 class HybridAStar:
     """The SE(2) search for one arm configuration (one collision checker).
 
@@ -175,13 +187,21 @@ class HybridAStar:
         self.config = config or HybridAStarConfig()
         c, cc = self.config, checker.config
         self.primitives = diff_drive_primitives(
-            c.step_m, c.turn_rad, c.rotate_rad, cc.step_m, cc.step_rad, c.reverse
+            c.step_m,
+            c.turn_rad,
+            (c.rotate_rad, c.fine_rotate_rad) if c.fine_rotate_rad > 0 else c.rotate_rad,
+            cc.step_m,
+            cc.step_rad,
+            c.reverse,
         )
         self._headings = c.heading_bins
         self._relative = np.vstack([p.samples for p in self.primitives])
         self._counts = np.array([len(p.samples) for p in self.primitives])
         self._motion_of = np.repeat(np.arange(len(self.primitives)), self._counts)
         self._starts = np.concatenate([[0], np.cumsum(self._counts)[:-1]])
+        # Built at the first plan, then reused: the relaxed problem and where poses may be clear.
+        self._relaxed: RelaxedCostToGo | None = None
+        self._possible: np.ndarray | None = None
 
     # ------------------------------------------------------------------ helpers
     def _cell(self, pose) -> tuple[int, int]:
@@ -207,17 +227,29 @@ class HybridAStar:
         """Cost (metres) of driving `length` (rotations count as 5 cm) at this mean shortfall."""
         return self.config.clearance_weight * float(mean_shortfall) * max(length, 0.05)
 
-    def _heuristic(self, pose, goal, field2d) -> float:
+    def _nodes_of(self, pose) -> tuple[int, int] | None:
+        """The relaxed problem's node and the 2D cell index holding `pose`, None off the table."""
         row, col = self._cell(pose)
-        h, w = field2d.shape
-        grid_h = field2d[row, col] if 0 <= row < h and 0 <= col < w else math.inf
+        a, h, w = self.checker.table.distance.shape
+        if not (0 <= row < h and 0 <= col < w):
+            return None
+        k = round((float(wrap_angle(pose[2])) + math.pi) / (2 * math.pi / a))
+        return self._relaxed.node(k, row, col), row * w + col
+
+    def _heuristics(self, pose, goal, estimates) -> list[float]:
+        """The pose's estimate of each `(field, which index, reach)` of `estimates`."""
+        where = self._nodes_of(pose)
         dist = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
         if dist < self.config.goal_tolerance_m:
             turn = abs(float(wrap_angle(goal[2] - pose[2])))
             euclid = self.config.rotation_cost_m * max(0.0, turn - self.config.goal_tolerance_rad)
         else:
             euclid = dist
-        return max(float(grid_h), euclid)
+        out = []
+        for values, which, reach in estimates:
+            value = math.inf if where is None else values[where[which]]
+            out.append(max(reach if value == math.inf else float(value), euclid))
+        return out
 
     def _analytic(self, pose, goal) -> tuple[np.ndarray, np.ndarray, float] | None:
         """Rotate, drive straight (forward or in reverse), rotate: samples, directions, cost."""
@@ -283,22 +315,46 @@ class HybridAStar:
             return result("start_in_collision")
         if not self.checker.valid(goal[None])[0]:
             return result("goal_in_collision")
-        gr, gc = self._cell(goal)
-        free = self.checker.free_for_some_heading()
-        h, w = free.shape
-        if not (0 <= gr < h and 0 <= gc < w):
-            return result("goal_in_collision")
-        free[gr, gc] = True
-        field2d = cost_to_go_2d(free, (gr, gc), self.checker.table.resolution)
-        sr, sc = self._cell(start)
-        if not (0 <= sr < h and 0 <= sc < w) or not np.isfinite(field2d[sr, sc]):
+        if self._relaxed is None:
+            self._possible, likely = self.checker.pose_masks()
+            self._relaxed = RelaxedCostToGo(
+                self._possible,
+                likely,
+                self.checker.table_distances(),
+                self.checker.table.resolution,
+                c.heuristic_headings,
+                c.rotation_cost_m,
+                c.uncertain_factor,
+                c.clearance_m,
+                c.clearance_weight,
+                c.lateral_factor,
+            )
+        goal_at, start_at = self._nodes_of(goal), self._nodes_of(start)
+        if goal_at is None or start_at is None:
             return result("no_path")
+        reach = c.heuristic_reach * math.hypot(*(goal[:2] - start[:2])) + 2.0
+        relaxed = self._relaxed.field(goal_at[0], reach).ravel()
+        if not np.isfinite(relaxed[start_at[0]]):
+            reach = math.inf
+            relaxed = self._relaxed.field(goal_at[0]).ravel()
+            if not np.isfinite(relaxed[start_at[0]]):
+                return result("no_path")
+        some_heading = self._possible.any(axis=0)
+        some_heading.flat[goal_at[1]] = True
+        field2d = cost_to_go_2d(some_heading, goal_at[1], self.checker.table.resolution)
+        estimates = [(relaxed, 0, reach), (field2d.ravel(), 1, math.inf)]
 
         nodes = _Nodes(start)
         closed: set[tuple[int, int, int]] = set()
-        heap = [(self._heuristic(start, goal, field2d), 0.0, 0)]
-        expansions = 0
-        while heap:
+        # One queue per estimate, popped in turn, sharing the tree and the visited set (a
+        # multi-heuristic search): where one estimate misleads, the other keeps the search going.
+        heaps = [[(h, 0.0, 0)] for h in self._heuristics(start, goal, estimates)]
+        expansions = turn = 0
+        while any(heaps):
+            heap = heaps[turn % len(heaps)]
+            turn += 1
+            if not heap:
+                continue
             _, g_node, node = heapq.heappop(heap)
             pose = nodes.poses[node]
             key = self._bin(pose)
@@ -325,10 +381,10 @@ class HybridAStar:
                     samples, dirs, cost = shot
                     last = nodes.add(node, samples, dirs, int(dirs[-1]), np.empty((0, 3)))
                     return self._path(last, nodes, g_node + cost, expansions, began)
-            self._expand(node, pose, g_node, goal, field2d, closed, heap, nodes)
+            self._expand(node, pose, g_node, goal, estimates, closed, heaps, nodes)
         return result("no_path", expansions=expansions)
 
-    def _expand(self, node, pose, g_node, goal, field2d, closed, heap, nodes) -> None:
+    def _expand(self, node, pose, g_node, goal, estimates, closed, heaps, nodes) -> None:
         c = self.config
         arriving = nodes.arriving[node]
         world = _compose(pose, self._relative)
@@ -358,8 +414,11 @@ class HybridAStar:
             child = nodes.add(
                 node, samples, np.full(n, prim.direction), heading, samples[~settled[rows]]
             )
-            f = cost + c.heuristic_weight * self._heuristic(end, goal, field2d)
-            heapq.heappush(heap, (f, cost, child))
+            h = self._heuristics(end, goal, estimates)
+            if math.inf in h:
+                continue  # a relaxation has no path from there
+            for heap, estimate in zip(heaps, h, strict=True):
+                heapq.heappush(heap, (cost + c.heuristic_weight * estimate, cost, child))
 
     def _path(self, node, nodes, cost, expansions, began) -> SE2Path:
         chain = []

@@ -59,21 +59,23 @@ def arc_samples(length_m: float, turn_rad: float, step_m: float, step_rad: float
 def diff_drive_primitives(
     step_m: float,
     turn_rad: float,
-    rotate_rad: float,
+    rotate_rad: float | tuple[float, ...],
     check_m: float,
     check_rad: float,
     reverse: bool = True,
 ) -> list[MotionPrimitive]:
-    """Straight, left and right arcs forward and in reverse, and rotations in place both ways.
+    """Straight, left and right arcs forward and in reverse, and rotations in place both ways
+    (by each of `rotate_rad`).
 
     Args:
         step_m: driven length of the straight and arc primitives.
         turn_rad: heading change of an arc.
-        rotate_rad: heading change of a rotation in place.
+        rotate_rad: heading change of a rotation in place, or several.
         check_m, check_rad: the largest spacing of the checked poses.
         reverse: include the reverse motions.
     """
-    if not (step_m > 0 and turn_rad > 0 and rotate_rad > 0):
+    rotations = np.atleast_1d(np.asarray(rotate_rad, dtype=float))
+    if not (step_m > 0 and turn_rad > 0 and len(rotations) and np.all(rotations > 0)):
         raise InputError("motion primitives need positive step, turn and rotation")
     out = []
     for direction in (FORWARD, REVERSE) if reverse else (FORWARD,):
@@ -83,6 +85,8 @@ def diff_drive_primitives(
             heading = turn * direction
             samples = arc_samples(length, heading, check_m, check_rad)
             out.append(MotionPrimitive(samples, step_m, heading, direction))
-    for turn in (rotate_rad, -rotate_rad):
-        out.append(MotionPrimitive(arc_samples(0.0, turn, check_m, check_rad), 0.0, turn, ROTATE))
+    for rotation in rotations.tolist():
+        for turn in (rotation, -rotation):
+            samples = arc_samples(0.0, turn, check_m, check_rad)
+            out.append(MotionPrimitive(samples, 0.0, turn, ROTATE))
     return out

@@ -41,12 +41,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
 
 from npfield_wb.errors import InputError, require_positive
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.maps.sdf import signed_distance_field
 from npfield_wb.potential.pose_table import PoseTable, pose_table
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
 from npfield_wb.se2 import wrap_angle
@@ -117,12 +115,6 @@ class FootprintCollisionChecker:
         c = self.config
         self.motion_slack_m = c.step_m / 2.0 + self.radius_m * c.step_rad / 2.0
         self._exact = WholeBodyDistance(robot, boxes or ObstacleBoxes(grid))
-        outline = self.footprint.polygon
-        origin = shapely.Point(0.0, 0.0)
-        self.inscribed_m = (
-            float(outline.boundary.distance(origin)) if outline.contains(origin) else 0.0
-        )
-        self._sdf = signed_distance_field(fine)
         # Exact distances measured so far, by bucket of position: (x, y, theta, distance).
         self._certificates: dict[tuple[int, int], list[tuple[float, float, float, float]]] = {}
         self._arrays: dict[tuple[int, int], np.ndarray] = {}
@@ -258,16 +250,18 @@ class FootprintCollisionChecker:
         """`(N,)` metres: the exact whole-body distance of the poses (Coal)."""
         return self._exact.distance(np.atleast_2d(poses), self.q).distance
 
-    def free_for_some_heading(self) -> np.ndarray:
-        """`(H, W) bool`: cells where some heading may be free (for the 2D heuristic).
+    def table_distances(self) -> np.ndarray:
+        """`(A, H, W)` metres: the whole table of `d_T`."""
+        return self.table.distance
 
-        A cell is out when the table refuses every heading there, or when the disk the
-        footprint holds around the base's origin (`inscribed_m`) already reaches within the
-        margin of an obstacle, whatever the heading (the SDF is at least the distance of the
-        cell's centre to a blocked square).
-        """
-        some = self.table.distance.max(axis=0) + self.upper_m >= self.config.margin_m
-        return some & (self._sdf >= self.inscribed_m + self.config.margin_m)
+    def pose_masks(self) -> tuple[np.ndarray, np.ndarray]:
+        """`(possible, likely)`, each `(A, H, W) bool` over the table's headings and cells, at
+        the margin of a motion: `possible` where the table does not refuse the pose at the
+        cell centre and heading (so a clear pose nearby has its bin `possible`), `likely`
+        where its nominal distance `d_T` already clears the margin."""
+        margin = self.config.margin_m + self.motion_slack_m
+        d = self.table.distance
+        return d + self.upper_m >= margin, d >= margin
 
 
 def _verdict(pose, certificate, radius: float, margin: float) -> bool | None:
@@ -302,8 +296,15 @@ class AllOfCheckers:
     def table_distance(self, poses: np.ndarray) -> np.ndarray:
         return np.min([c.table_distance(poses) for c in self.checkers], axis=0)
 
-    def free_for_some_heading(self) -> np.ndarray:
-        return np.logical_and.reduce([c.free_for_some_heading() for c in self.checkers])
+    def table_distances(self) -> np.ndarray:
+        return np.min([c.table_distances() for c in self.checkers], axis=0)
+
+    def pose_masks(self) -> tuple[np.ndarray, np.ndarray]:
+        masks = [c.pose_masks() for c in self.checkers]
+        return (
+            np.logical_and.reduce([p for p, _ in masks]),
+            np.logical_and.reduce([k for _, k in masks]),
+        )
 
     def screen(self, poses, motions, motion: bool = True):
         parts = [c.screen(poses, motions, motion) for c in self.checkers]

@@ -45,6 +45,13 @@ class LoopConfig:
             about 0.5 m away from walls; unrelaxed, a goal near one can not be reached to
             `goal_tolerance_m`, while J_o's steep rise close to contact is kept.
         goal_relax_min: the potential weight's factor at the goal.
+        tight_clearance_m: with the SE(2) planner, a stage whose reference pose has less than
+            this exact clearance on the checked plan gets a lower potential weight, linearly
+            down to `tight_weight` at no clearance: where the plan passes a gap with
+            centimetres to spare, the MPC follows it instead of being pushed back by the
+            potential (whose tail reaches about 0.5 m), and the safety filter, not the
+            potential, keeps it clear. 0: the weight is not lowered.
+        tight_weight: see `tight_clearance_m`.
         lead_m: when the robot falls behind, its reference keeps moving at `speed` up to
             this far (metres of path) ahead of the robot's own place on the path. A reference
             that restarts at the robot every step exerts no more pull on a stalled robot than
@@ -80,6 +87,8 @@ class LoopConfig:
     time_factor: float = 3.0
     goal_relax_m: float = 1.0
     goal_relax_min: float = 0.25
+    tight_clearance_m: float = 0.5
+    tight_weight: float = 0.02
     lead_m: float = 1.5
     lead_hold_potential: float | None = None
     safety_filter: SafetyFilterConfig | None = field(default_factory=SafetyFilterConfig)
@@ -183,6 +192,8 @@ def run_closed_loop(
     se2 = loop.global_path.planner == "hybrid_astar"
     dt, n = mpc_config.dt, mpc_config.horizon
 
+    exact = WholeBodyDistance(robot, grid)
+
     def plan_from(pose: np.ndarray):
         """The global path from `pose (3,)`, its follower and its travel time."""
         # Sized for the footprints the planner is told of, like the potential.
@@ -196,7 +207,13 @@ def run_closed_loop(
         )
         if se2:
             se2_path = planned_path.se2
-            timed = TimedPath(se2_path.poses, se2_path.direction, TimedPathConfig(speed=loop.speed))
+            clearance = np.min(
+                [exact.distance(se2_path.poses, q).distance for q in planned.configurations],
+                axis=0,
+            )
+            timed = TimedPath(
+                se2_path.poses, se2_path.direction, TimedPathConfig(speed=loop.speed), clearance
+            )
             return planned_path.points, TimedPathReference(timed, dt, n), timed.duration_s
         points = planned_path.points
         follower = PolylineReference(points, loop.speed, dt, n, loop.lead_m)
@@ -205,7 +222,6 @@ def run_closed_loop(
     began = time.perf_counter()
     path, follower, travel_s = plan_from(start)
     global_time_s = time.perf_counter() - began
-    exact = WholeBodyDistance(robot, grid)
 
     def replan(pose: np.ndarray) -> None:
         nonlocal path, follower, global_time_s
@@ -285,6 +301,9 @@ def run_closed_loop(
         reference = follower.next(state, hold_lead)
         to_goal = np.linalg.norm(reference[1:, :2] - goal[:2], axis=1)
         relax = np.clip(to_goal / max(loop.goal_relax_m, 1e-9), loop.goal_relax_min, 1.0)
+        if loop.tight_clearance_m > 0 and isinstance(follower, TimedPathReference):
+            room = np.clip(follower.clearance()[1:] / loop.tight_clearance_m, 0.0, 1.0)
+            relax = relax * (loop.tight_weight + (1.0 - loop.tight_weight) * room)
         check = None
         if safety is not None:
             # State k has stage k's arm (the last state the last stage's), as in the solver.
