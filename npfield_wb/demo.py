@@ -12,11 +12,13 @@ from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.generate import MapGeneratorConfig, generate_map
 from npfield_wb.maps.sdf import sample_free_near_obstacles
 from npfield_wb.mpc.controller import MPCConfig
+from npfield_wb.mpc.grid_provider import GridPotentialProvider
 from npfield_wb.mpc.npfield_provider import NPFieldProvider
+from npfield_wb.planning.global_path import GLOBAL_PLANNERS, GlobalPathConfig
 from npfield_wb.potential.npfield import NPField
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 from npfield_wb.sim.arm_schedule import ArmSchedule
-from npfield_wb.sim.closed_loop import run_closed_loop
+from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.scenarios import generated_scenario
 from npfield_wb.viz.figures import plot_footprint, plot_potential_comparison
 from npfield_wb.viz.run_outputs import write_run_outputs
@@ -24,11 +26,15 @@ from npfield_wb.viz.run_view import export_html
 
 DEMO_SCENARIO = 3
 """Generated scenario the demo plans on."""
+PASSAGE_SCENARIO = 1
+"""Generated scenario of the global planners' comparison: a passage past a block's corner that
+the robot, its arm held to the side from 4 s on, has to enter turning."""
 
 
 def run_demo(out: Path, seed: int = 0, model: Path | None = None) -> dict:
-    """Write footprint pictures, learned-vs-exact potential fields on a generated map, and a
-    planned run (NPField MPC, the arm changing pose midway) with its pictures and 3D page.
+    """Write footprint pictures, learned-vs-exact potential fields on a generated map, a
+    planned run (NPField MPC, the arm changing pose midway) with its pictures and 3D page, and
+    the two global planners' runs through a passage (`compare_global_planners`).
 
     Args:
         out: folder for the pictures and `summary.json`.
@@ -78,6 +84,7 @@ def run_demo(out: Path, seed: int = 0, model: Path | None = None) -> dict:
         )
         summary["potential_fields"][name] = str(picture)
     summary["run"] = plan_demo_run(out / "run", robot, npfield)
+    summary["global_planners"] = compare_global_planners(out / "global_planners", robot)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
@@ -107,3 +114,38 @@ def plan_demo_run(out: Path, robot: WholeBodyRobot, npfield: NPField) -> dict:
     )
     html = export_html(out, out / "scene.html", robot)
     return {**run.metrics(), **written, "html": str(html)}
+
+
+def compare_global_planners(out: Path, robot: WholeBodyRobot) -> dict:
+    """Drive `PASSAGE_SCENARIO` (arm folded, then to the side from 4 s) with the exact grid
+    potential, once on Theta*'s path and once on the SE(2) planner's; write each run's files
+    under `out/<planner>` and return their metrics."""
+    schedule = ArmSchedule(np.array([0.0, 4.0]), np.array([preset("folded"), preset("side")]))
+    footprints = [robot.footprint(q) for q in schedule.configurations]
+    scenario = generated_scenario(PASSAGE_SCENARIO, footprints=footprints)
+    provider = GridPotentialProvider(robot, scenario.grid, schedule.configurations)
+    results = {}
+    for planner in GLOBAL_PLANNERS:
+        loop = LoopConfig(time_limit_s=40.0, global_path=GlobalPathConfig(planner=planner))
+        run = run_closed_loop(
+            scenario.grid,
+            robot,
+            provider,
+            scenario.start,
+            scenario.goal,
+            schedule,
+            MPCConfig(compile=True),
+            loop,
+        )
+        meta = {
+            "map": {"generated": PASSAGE_SCENARIO, "name": scenario.grid.name},
+            "start": scenario.start.tolist(),
+            "goal": scenario.goal.tolist(),
+            "potential": "grid",
+            "global_planner": planner,
+            "arm_schedule": {"t": schedule.times.tolist(), "q": schedule.configurations.tolist()},
+        }
+        title = f"{scenario.name}, side arm from 4 s: {planner} + grid MPC ({run.outcome})"
+        written = write_run_outputs(out / planner, run, meta, robot, scenario.grid, title)
+        results[planner] = {**run.metrics(), **written}
+    return results

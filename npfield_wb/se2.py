@@ -38,16 +38,31 @@ def transform_points(points: np.ndarray, pose) -> np.ndarray:
     return np.einsum("...ij,mj->...mi", rot, points) + pose[..., None, :2]
 
 
-def between(a, b, step_m: float, step_rad: float) -> np.ndarray:
-    """`(n, 3)` poses from `a (3,)` to `b (3,)`, `a` excluded and `b` included, at most `step_m`
-    (metres) and `step_rad` apart: positions on the segment, headings turning the short way
-    (not wrapped, continuing from `a`'s)."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    turn = float(wrap_angle(b[2] - a[2]))
-    dist = float(np.hypot(*(b[:2] - a[:2])))
-    n = max(1, int(np.ceil(max(dist / step_m, abs(turn) / step_rad))))
-    u = np.arange(1, n + 1) / n
-    return np.column_stack([a[:2] + u[:, None] * (b[:2] - a[:2]), a[2] + u * turn])
+def poses_between(
+    poses, step_m: float, step_rad: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The poses along `poses (K, 3)` at most `step_m` (metres) and `step_rad` apart: between
+    each two consecutive ones, positions on the segment and headings turning the short way
+    (not wrapped, continuing from the first's), the first pose excluded and the second
+    included.
+
+    Returns:
+        `(M, 3)` poses; `(M,) int` the segment `k` (from `poses[k]` to `poses[k + 1]`) of
+        each; `(M,)` its fraction along the segment, in `(0, 1]`.
+    """
+    poses = np.atleast_2d(np.asarray(poses, dtype=float))
+    step = np.diff(poses, axis=0)
+    turn = wrap_angle(step[:, 2])
+    dist = np.hypot(step[:, 0], step[:, 1])
+    count = np.maximum(1, np.ceil(np.maximum(dist / step_m, np.abs(turn) / step_rad))).astype(int)
+    segment = np.repeat(np.arange(len(count)), count)
+    fraction = (np.arange(len(segment)) - np.repeat(np.cumsum(count) - count, count) + 1) / count[
+        segment
+    ]
+    out = np.empty((len(segment), 3))
+    out[:, :2] = poses[segment, :2] + fraction[:, None] * step[segment, :2]
+    out[:, 2] = poses[segment, 2] + fraction * turn[segment]
+    return out, segment, fraction
 
 
 def homogeneous(pose) -> np.ndarray:

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -89,22 +91,43 @@ def test_a_door_too_narrow_for_the_side_arm_is_not_planned_through(robot):
     blocked[25:35, 50] = False  # a 1.0 m door: the base (0.69 m) fits, the side arm (1.2 m) not
     grid = OccupancyGrid(blocked, 0.1)
     start, goal = (2.0, 3.0), (8.0, 3.0)
-    folded = plan_global_path(grid, robot, start, goal, preset("folded")[None])
+    theta = GlobalPathConfig(planner="theta_star")
+    folded = plan_global_path(grid, robot, start, goal, preset("folded")[None], theta)
     assert folded.inflation_m == pytest.approx(lateral_span(robot, preset("folded")[None])[1])
     door = folded.points[np.argmin(np.abs(folded.points[:, 0] - 5.05))]
     assert door[1] == pytest.approx(3.0, abs=0.06)  # through the door's middle
     with pytest.raises(InputError, match="footprint"):
-        plan_global_path(grid, robot, start, goal, preset("side")[None])
+        plan_global_path(grid, robot, start, goal, preset("side")[None], theta)
     # A wider door lets the side arm through, its span centred: the base passes right of it.
     blocked = blocked.copy()
     blocked[20:40, 50] = False
     wide = OccupancyGrid(blocked, 0.1)
-    side = plan_global_path(wide, robot, start, goal, preset("side")[None])
+    side = plan_global_path(wide, robot, start, goal, preset("side")[None], theta)
     right, left = lateral_span(robot, preset("side")[None])
     assert side.lateral_offset_m == pytest.approx((left + right) / 2)
     door = side.points[np.argmin(np.abs(side.points[:, 0] - 5.05))]
     assert door[1] == pytest.approx(3.0 - side.lateral_offset_m, abs=0.08)
     plain = plan_global_path(
-        wide, robot, start, goal, preset("side")[None], GlobalPathConfig(centring=None)
+        wide, robot, start, goal, preset("side")[None], replace(theta, centring=None)
     )
     assert plain.points.shape[0] < 6  # Theta*'s turning points only
+
+
+def test_se2_falls_back_to_theta_star_where_a_schedule_starts_too_close_for_its_later_arm(robot):
+    # A corridor from y = 0.5 to 2.2 m: at y = 1.5 the folded base fits, the side arm
+    # (reaching 0.86 m left of the base) does not.
+    blocked = _walled(30, 120)
+    blocked[:5, :] = blocked[22:, :] = True
+    grid = OccupancyGrid(blocked, 0.1)
+    start, goal = (1.2, 1.5, 0.0), (10.5, 1.1, 0.0)
+    both = np.stack([preset("folded"), preset("side")])
+    config = GlobalPathConfig(margin_m=0.0)  # Theta* without its extra margin, as this start needs
+    path = plan_global_path(grid, robot, start, goal, both, config)
+    assert path.se2 is None and path.inflation_m > 0.5  # Theta*, sized for both arms
+    folded = plan_global_path(grid, robot, start, goal, preset("folded")[None], config)
+    assert folded.se2 is not None and folded.se2.found  # the SE(2) search, headings and all
+    with pytest.raises(InputError, match="start in collision"):
+        plan_global_path(grid, robot, start, goal, preset("side")[None], config)
+    strict = replace(config, theta_star_fallback=False)
+    with pytest.raises(InputError, match="start in collision"):
+        plan_global_path(grid, robot, start, goal, both, strict)

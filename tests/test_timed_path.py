@@ -109,3 +109,26 @@ def test_a_stall_triggers_recoveries_then_ends_the_run():
     assert run.backups == 1
     after = run.states[run.times >= 2.0]
     assert np.any(after[:, 2] < -0.05) and after[-1, 0] < after[0, 0] - 0.05
+
+
+def test_the_path_is_planned_again_at_the_replanning_period():
+    robot = WholeBodyRobot()
+    run = run_closed_loop(
+        door_map(),
+        robot,
+        ZeroPotential(),
+        np.array([1.4, 2.1, 0.0]),
+        np.array([4.6, 2.1, 0.0]),
+        ArmSchedule.constant(preset("folded")),
+        MPCConfig(),
+        LoopConfig(
+            global_path=GlobalPathConfig(planner="hybrid_astar"),
+            replan_period_s=2.0,
+            time_limit_s=60,
+        ),
+    )
+    assert run.outcome == "reached" and run.clearance_m.min() > 0
+    # One plan at the start, then one every 2 s of the run (none during the last part).
+    assert run.replans == pytest.approx(run.times[-1] // 2.0, abs=1) and run.replans >= 2
+    with pytest.raises(InputError, match="replan_period_s"):
+        LoopConfig(replan_period_s=0.0)

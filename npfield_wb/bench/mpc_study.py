@@ -18,6 +18,7 @@ from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.provider_factory import make_provider
+from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.potential.npfield import NPField
 from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
@@ -102,7 +103,12 @@ def run_study(
     robot = WholeBodyRobot()
     npfield = NPField(model) if "npfield" in config.providers else None
     mpc_config = MPCConfig(compile=config.compile, max_iter=config.max_iter)
-    loop = LoopConfig(speed=config.speed, time_limit_s=config.time_limit_s)
+    # The paper's global planner: this study compares local planners (potentials) on it.
+    loop = LoopConfig(
+        speed=config.speed,
+        time_limit_s=config.time_limit_s,
+        global_path=GlobalPathConfig(planner="theta_star"),
+    )
     jobs = config.jobs()
     # Start and goal must be collision-free for every arm pose the study drives.
     arms = sorted({job[2] for job in jobs} | {job[3] for job in jobs})

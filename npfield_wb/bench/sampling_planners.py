@@ -3,7 +3,6 @@ exact check of a path's poses."""
 
 from __future__ import annotations
 
-import itertools
 import time
 
 import numpy as np
@@ -11,7 +10,7 @@ import numpy as np
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
-from npfield_wb.se2 import between
+from npfield_wb.se2 import poses_between
 from npfield_wb.sim.scenarios import Scenario
 
 
@@ -39,10 +38,10 @@ class ExactChecker:
 
 def densify(poses: np.ndarray, step_m: float = 0.02, step_rad: float = 0.02) -> np.ndarray:
     """Poses `(N, 3)` with intermediate ones so no step exceeds `step_m` or `step_rad`."""
-    poses = np.asarray(poses, dtype=float)
-    return np.vstack(
-        [poses[:1], *(between(a, b, step_m, step_rad) for a, b in itertools.pairwise(poses))]
-    )
+    poses = np.atleast_2d(np.asarray(poses, dtype=float))
+    if len(poses) < 2:
+        return poses
+    return np.vstack([poses[:1], poses_between(poses, step_m, step_rad)[0]])
 
 
 SE2_PLANNERS = ("rrt", "rrtstar", "informed_rrtstar", "lbkpiece1", "rrt_simplified")

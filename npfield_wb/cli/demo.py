@@ -22,11 +22,16 @@ def _run_demo(args) -> None:
 
     summary = run_demo(args.out)
     run = summary["run"]
+    planners = ", ".join(
+        f"{name} {result['outcome']} (min clearance {result['min_clearance_m']:.3f} m)"
+        for name, result in summary["global_planners"].items()
+    )
     emit(
         summary,
         args.json,
         f"demo written to {summary['out']}: footprints, potential fields, and a run "
         f"({'reached the goal' if run['success'] else 'did not reach the goal'}, min clearance "
         f"{run['min_clearance_m']:.3f} m, median step {run['step_ms_median']:.1f} ms) with "
-        f"{run['png']}, {run['clearance_png']} and the 3D page {run['html']}",
+        f"{run['png']}, {run['clearance_png']} and the 3D page {run['html']}; through a "
+        f"passage with the arm to the side, grid MPC on each global path: {planners}",
     )

@@ -69,6 +69,7 @@ def add(sub) -> None:
         "that is longer)",
     )
     config_option(p, LoopConfig, "goal_tolerance_m", "--goal-tolerance")
+    config_option(p, LoopConfig, "replan_period_s", "--replan-period")
     from npfield_wb.planning.global_path import GLOBAL_PLANNERS, GlobalPathConfig
 
     config_option(

@@ -21,7 +21,7 @@ from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.potential.grid_distance import GridDistance, footprint_samples
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
-from npfield_wb.se2 import between
+from npfield_wb.se2 import poses_between
 
 
 @dataclass(frozen=True)
@@ -111,23 +111,22 @@ class SafetyFilter:
 def densify_states(
     states: np.ndarray, arm: np.ndarray, step_m: float, step_rad: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """States `(K, 4)` with poses in between, so that no two consecutive poses are more than
-    `step_m` / `step_rad` apart, and the arm `(K, 6)` of each.
+    """States `(K, 4)` with poses in between, so that along the motion no two neighbouring
+    poses are more than `step_m` / `step_rad` apart, and the arm `(K, 6)` of each.
 
-    The first state stays first. A pose between two states whose arms differ appears once with
-    each arm.
+    The first state stays first, then the poses in order of the motion, each with the arm of
+    the state it leads to. A pose between two states whose arms differ appears once more, at
+    the end, with the earlier arm. Speeds are interpolated like the poses.
     """
     states = np.atleast_2d(np.asarray(states, dtype=float))
     arm = np.atleast_2d(np.asarray(arm, dtype=float))
-    out_s, out_a = [states[:1]], [arm[:1]]
-    for k in range(len(states) - 1):
-        a, b = states[k], states[k + 1]
-        poses = between(a[[0, 1, 3]], b[[0, 1, 3]], step_m, step_rad)
-        n = len(poses)
-        speed = a[2] + np.arange(1, n + 1) / n * (b[2] - a[2])
-        inside = np.column_stack([poses[:, :2], speed, poses[:, 2]])
-        arms = [arm[k + 1]] if np.array_equal(arm[k], arm[k + 1]) else [arm[k], arm[k + 1]]
-        for q in arms:
-            out_s.append(inside)
-            out_a.append(np.tile(q, (n, 1)))
-    return np.vstack(out_s), np.vstack(out_a)
+    if len(states) < 2:
+        return states, arm
+    poses, segment, fraction = poses_between(states[:, [0, 1, 3]], step_m, step_rad)
+    speed = states[segment, 2] + fraction * (states[segment + 1, 2] - states[segment, 2])
+    inside = np.column_stack([poses[:, :2], speed, poses[:, 2]])
+    changed = np.any(arm[segment] != arm[segment + 1], axis=1)
+    return (
+        np.vstack([states[:1], inside, inside[changed]]),
+        np.vstack([arm[:1], arm[segment + 1], arm[segment[changed]]]),
+    )

@@ -33,25 +33,31 @@ class GlobalPathConfig:
             path, it plans with the bare inflation.
         centring: move the path away from walls (`planning.path_centring`); None keeps the
             shortest path as Theta* gives it.
-        planner: `theta_star` (on the inflated map, as above) or `hybrid_astar` (the SE(2)
-            search over the footprints themselves, `planning.hybrid_astar`, whose poses and
-            directions the MPC then tracks, reverse included: `mpc.timed_path`).
+        planner: `hybrid_astar` (the default: the SE(2) search over the footprints
+            themselves, `planning.hybrid_astar`, whose poses and directions the MPC then
+            tracks, reverse included: `mpc.timed_path`) or `theta_star` (on the inflated map,
+            as above: the paper's configuration). docs/benchmarks.md has the comparison.
         hybrid_astar: the SE(2) search's settings: its heuristic weighted 2 (fast, not
             optimal), and a clearance term strong enough that the path keeps off walls where
             it can, since the MPC tracks it with some error (docs/benchmarks.md).
         budget_s: wall-clock seconds the SE(2) search may take.
+        theta_star_fallback: when the arm takes several configurations on the way and the
+            start or goal pose is not clear for all of them (the SE(2) search checks every
+            pose with every footprint; a schedule may fold the arm only after the start),
+            plan with Theta* instead, sized for their lateral span.
     """
 
     inflation_m: float | None = None
     margin_m: float = 0.15
     centring: PathCentringConfig | None = field(default_factory=PathCentringConfig)
-    planner: str = "theta_star"
+    planner: str = "hybrid_astar"
     hybrid_astar: HybridAStarConfig = field(
         default_factory=lambda: HybridAStarConfig(
             heuristic_weight=2.0, clearance_weight=5.0, clearance_m=0.5
         )
     )
     budget_s: float = 10.0
+    theta_star_fallback: bool = True
 
     def __post_init__(self):
         if self.planner not in GLOBAL_PLANNERS:
@@ -97,7 +103,7 @@ def plan_global_path(
     """A path from `start_xy` to `goal_xy` for a robot whose arm takes `configurations (K, 6)`
     on the way: Theta* between the positions of `start_xy` and `goal_xy` (`(2,)`, or poses
     `(3,)` whose headings it ignores), or the SE(2) search between poses `(3,)`
-    (`config.planner`).
+    (`config.planner`; its path has `se2`, a Theta* fallback's does not).
 
     Raises:
         InputError: no path on the map inflated by `inflation_m` (the message gives it: a
@@ -105,7 +111,9 @@ def plan_global_path(
     """
     config = config or GlobalPathConfig()
     if config.planner == "hybrid_astar":
-        return _hybrid_astar_path(grid, robot, start_xy, goal_xy, configurations, config)
+        found = _hybrid_astar_path(grid, robot, start_xy, goal_xy, configurations, config)
+        if found is not None:
+            return found
     start_xy, goal_xy = np.asarray(start_xy, dtype=float)[:2], np.asarray(goal_xy, dtype=float)[:2]
     right, left = lateral_span(robot, configurations)
     inflation = config.inflation_m if config.inflation_m is not None else (left - right) / 2
@@ -127,7 +135,8 @@ def plan_global_path(
     return GlobalPath(np.asarray(path, dtype=float), float(inflation), float(offset))
 
 
-def _hybrid_astar_path(grid, robot, start, goal, configurations, config) -> GlobalPath:
+def _hybrid_astar_path(grid, robot, start, goal, configurations, config) -> GlobalPath | None:
+    """The SE(2) search's path; None where Theta* is to plan instead (`theta_star_fallback`)."""
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
     if start.shape != (3,) or goal.shape != (3,):
         raise InputError("the SE(2) planner needs start and goal poses x, y, theta")
@@ -138,6 +147,9 @@ def _hybrid_astar_path(grid, robot, start, goal, configurations, config) -> Glob
     ]
     checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
     path = HybridAStar(checker, config.hybrid_astar).plan(start, goal, budget_s=config.budget_s)
+    ends = ("start_in_collision", "goal_in_collision")
+    if path.outcome in ends and len(checkers) > 1 and config.theta_star_fallback:
+        return None
     if not path.found:
         raise InputError(
             f"no global path between start and goal for this footprint (SE(2) search: "

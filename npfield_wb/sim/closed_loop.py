@@ -1,4 +1,5 @@
-"""Closed-loop simulation: Theta* global path, MPC steps, a sliding window, an arm schedule."""
+"""Closed-loop simulation: a global path (SE(2) or Theta*), MPC steps, a sliding window, an arm
+schedule."""
 
 from __future__ import annotations
 
@@ -73,6 +74,10 @@ class LoopConfig:
             up `backup_m` straight (when the exact distance keeps the safety filter's clearance
             along it) and replan; and so on.
         backup_m: metres a back-up recovery reverses.
+        replan_period_s: plan the global path again from where the robot stands every this
+            many seconds of simulated time (Nav2's default behaviour tree does so at 1 Hz);
+            None: only on recoveries. (The path is planned for every arm configuration the
+            planner is told of, and the map does not change during a run.)
         safety_filter: the plan's states within braking distance are checked with the exact
             whole-body distance, with the planned arm, before the plan is sent (see
             `SafetyFilter`). None: the potential alone keeps the robot clear.
@@ -97,10 +102,13 @@ class LoopConfig:
     progress_window_s: float = 10.0
     max_recoveries: int = 3
     backup_m: float = 0.3
+    replan_period_s: float | None = None
 
     def __post_init__(self):
         names = ("speed", "time_limit_s", "goal_tolerance_m", "goal_tolerance_rad", "time_factor")
         require_positive(self, (*names, "progress_window_s", "backup_m"), "loop")
+        if self.replan_period_s is not None:
+            require_positive(self, ("replan_period_s",), "loop")
 
 
 @dataclass
@@ -108,7 +116,8 @@ class Run:
     """What a closed-loop run produced.
 
     `outcome` is `reached`, `stalled` (no progress after `max_recoveries` recoveries) or
-    `timeout`; `global_time_s` is the wall-clock time of all global planning.
+    `timeout`; `global_time_s` is the wall-clock time of all global planning; `replans`
+    counts the global plans after the first (recoveries and the replanning period).
     """
 
     times: np.ndarray
@@ -127,6 +136,7 @@ class Run:
     recoveries: int = 0
     backups: int = 0
     global_time_s: float = 0.0
+    replans: int = 0
 
     def metrics(self) -> dict:
         xy = self.states[:, :2]
@@ -147,6 +157,7 @@ class Run:
             "outcome": self.outcome,
             "recoveries": int(self.recoveries),
             "backups": int(self.backups),
+            "replans": int(self.replans),
             "global_time_s": float(self.global_time_s),
         }
 
@@ -164,7 +175,7 @@ def run_closed_loop(
 ) -> Run:
     """Drive from `start (x, y, theta)` to `goal` along the global path with the MPC.
 
-    With Theta* (`loop.global_path.planner`), the goal's position is what is reached (within
+    With Theta* (`loop.global_path.planner`, or its fallback), the goal's position is what is reached (within
     `loop.goal_tolerance_m`) and the reference's heading follows the path. With the SE(2)
     planner, the reference is the planned poses, timed (`mpc.timed_path`): headings, rotations
     in place and the goal's heading (within `loop.goal_tolerance_rad`) are tracked.
@@ -189,7 +200,7 @@ def run_closed_loop(
     loop = loop or LoopConfig()
     start = np.asarray(start, dtype=float)
     goal = np.asarray(goal, dtype=float)
-    se2 = loop.global_path.planner == "hybrid_astar"
+    se2 = False  # whether the current global path is the SE(2) planner's (with headings)
     dt, n = mpc_config.dt, mpc_config.horizon
 
     exact = WholeBodyDistance(robot, grid)
@@ -205,6 +216,8 @@ def run_closed_loop(
             planned.configurations,
             loop.global_path,
         )
+        nonlocal se2
+        se2 = planned_path.se2 is not None
         if se2:
             se2_path = planned_path.se2
             clearance = np.min(
@@ -224,7 +237,9 @@ def run_closed_loop(
     global_time_s = time.perf_counter() - began
 
     def replan(pose: np.ndarray) -> None:
-        nonlocal path, follower, global_time_s
+        nonlocal path, follower, global_time_s, replans, planned_at
+        replans += 1
+        planned_at = t
         began = time.perf_counter()
         try:
             path, follower, _ = plan_from(pose)
@@ -262,7 +277,8 @@ def run_closed_loop(
     hold_lead = False
     time_limit = max(loop.time_limit_s, loop.time_factor * travel_s)
     outcome = "timeout"
-    recoveries = backups = 0
+    recoveries = backups = replans = 0
+    planned_at = 0.0  # simulated time of the last global plan
     backing_up = None  # the pose a back-up in progress ends at
     progress_pose, progress_t = state[[0, 1, 3]].copy(), 0.0
     while t <= time_limit:
@@ -293,6 +309,12 @@ def run_closed_loop(
                 replan(pose)
         if backing_up is not None and np.hypot(*(pose[:2] - backing_up[:2])) <= 0.05:
             backing_up = None
+            replan(pose)
+        if (
+            loop.replan_period_s is not None
+            and backing_up is None
+            and t - planned_at >= loop.replan_period_s - 1e-9
+        ):
             replan(pose)
         started = time.perf_counter()
         stage_times = np.round(t + dt * np.arange(n), 9) if loop.preview_arm else np.full(n, t)
@@ -347,6 +369,7 @@ def run_closed_loop(
         recoveries=recoveries,
         backups=backups,
         global_time_s=global_time_s,
+        replans=replans,
     )
     run.clearance_m = whole_body_clearance(robot, grid, run.states, run.arm).distance
     return run
