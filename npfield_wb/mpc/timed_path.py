@@ -101,13 +101,18 @@ class TimedPath:
 
     def pose_at(self, t: float) -> np.ndarray:
         """`(3,)` the scheduled pose at time `t` (clamped to the path)."""
-        t = float(np.clip(t, 0.0, self.times[-1]))
-        k = int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2))
+        return self.poses_at(np.array([t]))[0]
+
+    def poses_at(self, times: np.ndarray) -> np.ndarray:
+        """`(M, 3)` the scheduled poses at `times (M,)` (clamped to the path)."""
+        times = np.clip(np.asarray(times, dtype=float), 0.0, self.times[-1])
         if len(self.times) < 2:
-            return self.poses[0].copy()
+            return np.repeat(self.poses[:1], len(times), axis=0)
+        k = np.clip(np.searchsorted(self.times, times, side="right") - 1, 0, len(self.times) - 2)
         span = self.times[k + 1] - self.times[k]
-        u = 0.0 if span <= 0 else (t - self.times[k]) / span
-        return self.poses[k] + u * (self.poses[k + 1] - self.poses[k])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = np.where(span > 0, (times - self.times[k]) / span, 0.0)
+        return self.poses[k] + u[:, None] * (self.poses[k + 1] - self.poses[k])
 
     def progress(self, state: np.ndarray, previous: float) -> float:
         """The schedule time of the robot's place on the path, looked for from `previous`."""
@@ -138,18 +143,15 @@ class TimedPath:
 
     def reference(self, t0: float, dt: float, horizon: int) -> np.ndarray:
         """`(horizon + 1, 4)` states `(x, y, v, theta)` from schedule time `t0`, `dt` apart."""
-        out = np.empty((horizon + 1, 4))
-        t = float(t0)
-        for k in range(horizon + 1):
-            pose = self.pose_at(t)
-            if len(self._velocity) and t < self.times[-1]:
-                seg = np.searchsorted(self.times, t, side="right") - 1
-                v = self._velocity[int(np.clip(seg, 0, len(self._velocity) - 1))]
-            else:
-                v = 0.0
-            out[k] = [pose[0], pose[1], v, pose[2]]
-            t = min(self.times[-1], t + dt)
-        return out
+        t = np.minimum(self.times[-1], float(t0) + dt * np.arange(horizon + 1))
+        poses = self.poses_at(t)
+        v = np.zeros(horizon + 1)
+        if len(self._velocity):
+            seg = np.clip(
+                np.searchsorted(self.times, t, side="right") - 1, 0, len(self._velocity) - 1
+            )
+            v = np.where(t < self.times[-1], self._velocity[seg], 0.0)
+        return np.column_stack([poses[:, :2], v, poses[:, 2]])
 
 
 class TimedPathReference:

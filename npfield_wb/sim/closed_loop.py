@@ -175,10 +175,11 @@ def run_closed_loop(
 ) -> Run:
     """Drive from `start (x, y, theta)` to `goal` along the global path with the MPC.
 
-    With Theta* (`loop.global_path.planner`, or its fallback), the goal's position is what is reached (within
-    `loop.goal_tolerance_m`) and the reference's heading follows the path. With the SE(2)
-    planner, the reference is the planned poses, timed (`mpc.timed_path`): headings, rotations
-    in place and the goal's heading (within `loop.goal_tolerance_rad`) are tracked.
+    With Theta* (`loop.global_path.planner`, or its fallback), the goal's position is what is
+    reached (within `loop.goal_tolerance_m`) and the reference's heading follows the path.
+    With the SE(2) planner, the reference is the planned poses, timed (`mpc.timed_path`):
+    headings, rotations in place and the goal's heading (within `loop.goal_tolerance_rad`)
+    are tracked.
 
     The robot's arm follows `schedule`; the planner is told `planned_schedule` (default: the
     same), so a run planned with one footprint and driven with another shows what the
