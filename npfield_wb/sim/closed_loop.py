@@ -45,7 +45,10 @@ class LoopConfig:
             linearly, down to `goal_relax_min` at the goal. The potential's tail still pushes
             about 0.5 m away from walls; unrelaxed, a goal near one can not be reached to
             `goal_tolerance_m`, while J_o's steep rise close to contact is kept.
-        goal_relax_min: the potential weight's factor at the goal.
+        goal_relax_min: the potential weight's factor at the goal. On an SE(2) path, once the
+            robot is within `goal_tolerance_m` of the goal's position, the weight is 0: what
+            is left is the plan's last rotation in place to the goal's heading, checked by
+            the planner and by the safety filter.
         tight_clearance_m: with the SE(2) planner, a stage whose reference pose has less than
             this exact clearance on the checked plan gets a lower potential weight, linearly
             down to `tight_weight` at no clearance: where the plan passes a gap with
@@ -327,6 +330,11 @@ def run_closed_loop(
         if loop.tight_clearance_m > 0 and isinstance(follower, TimedPathReference):
             room = np.clip(follower.clearance()[1:] / loop.tight_clearance_m, 0.0, 1.0)
             relax = relax * (loop.tight_weight + (1.0 - loop.tight_weight) * room)
+        if se2 and np.linalg.norm(state[:2] - goal[:2]) <= loop.goal_tolerance_m:
+            # Only the goal's heading is left: the plan's last rotation in place, which its
+            # check and the safety filter keep clear; a potential that rises as the arm turns
+            # (a learned one, wrong by centimetres) would hold the robot short of it.
+            relax = np.zeros_like(relax)
         check = None
         if safety is not None:
             # State k has stage k's arm (the last state the last stage's), as in the solver.
