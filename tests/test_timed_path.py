@@ -48,27 +48,6 @@ def test_progress_never_runs_backwards_and_the_lead_is_bounded():
     assert max(firsts) <= 0.2 + 0.5 + 1e-9
 
 
-def test_the_reference_waits_at_a_rotation_in_place_the_robot_has_not_done():
-    # Turn a quarter in place, then drive 1 m along +y. A robot that does not turn keeps its
-    # reference at the turn: leading on along +y would ask it for a sideways step.
-    turn = np.column_stack([np.zeros(9), np.zeros(9), np.linspace(0, math.pi / 2, 9)])
-    drive = np.column_stack([np.zeros(10), np.linspace(0.1, 1.0, 10), np.full(10, math.pi / 2)])
-    poses = np.vstack([turn, drive])
-    direction = np.r_[0, np.zeros(8), np.ones(10)]
-    path = TimedPath(poses, direction, TimedPathConfig(speed=0.5, lead_s=2.5))
-    follower = TimedPathReference(path, 0.1, 5)
-    standing = np.array([0.0, 0.0, 0.0, 0.0])
-    for _ in range(60):
-        reference = follower.next(standing)
-    # It starts at the turn's end, not 2.5 s (lead_s) on along the drive.
-    np.testing.assert_allclose(reference[0, [0, 1, 3]], [0.0, 0.0, math.pi / 2], atol=1e-9)
-    # Once the robot has turned, the reference leads on along the drive.
-    turned = np.array([0.0, 0.0, 0.0, math.pi / 2])
-    for _ in range(10):
-        reference = follower.next(turned)
-    assert reference[0, 1] > 0.3
-
-
 def test_the_stage_clearance_is_the_smaller_of_the_poses_around_it():
     poses = np.column_stack([np.linspace(0, 1, 11), np.zeros(11), np.zeros(11)])
     clearance = np.linspace(1.0, 0.0, 11)  # closing in on something at x = 1

@@ -94,13 +94,6 @@ class TimedPath:
         self.times = np.r_[0.0, np.cumsum(duration)]
         with np.errstate(invalid="ignore", divide="ignore"):
             self._velocity = np.where(duration > 0, sign * dist / duration, 0.0)
-        # Per segment, the end time of the rotation in place it belongs to (inf: it drives).
-        rotating = (sign == 0) & (turn > 0)
-        self._rotation_end = np.full(len(dist), np.inf)
-        for k in range(len(dist) - 1, -1, -1):
-            if rotating[k]:
-                later = k + 1 < len(dist) and rotating[k + 1]
-                self._rotation_end[k] = self._rotation_end[k + 1] if later else self.times[k + 1]
 
     @property
     def duration_s(self) -> float:
@@ -135,21 +128,8 @@ class TimedPath:
         return float(max(previous, self.times[rows[int(np.argmin(gap))]]))
 
     def lead(self, previous: float, here: float, dt: float) -> float:
-        """Where the next reference starts: `previous + dt`, within `[here, here + lead_s]`,
-        and not past the end of a rotation in place the robot's place `here` lies in (a
-        reference that runs on along the next segment asks a diff-drive base, standing
-        across it, for a sideways step it cannot take)."""
-        upper = here + self.config.lead_s
-        if len(self._rotation_end):
-            seg = int(
-                np.clip(
-                    np.searchsorted(self.times, here, side="right") - 1,
-                    0,
-                    len(self._rotation_end) - 1,
-                )
-            )
-            upper = min(upper, max(here, float(self._rotation_end[seg])))
-        return float(np.clip(previous + dt, here, upper))
+        """Where the next reference starts: `previous + dt`, within `[here, here + lead_s]`."""
+        return float(np.clip(previous + dt, here, here + self.config.lead_s))
 
     def clearance_at(self, times: np.ndarray) -> np.ndarray:
         """`(M,)` metres: the smaller clearance of the two poses around each schedule time
