@@ -342,10 +342,8 @@ class MPC:
             # from a wall within braking distance is not taken at a speed that braking
             # straight on would carry into it.
             then = driven[1]
-            committed = np.vstack(
-                [plan.controls[:1], self._braking(then)[: self._braking_stages(then)]]
-            )
-            unsafe = safety_check(driven) or safety_check(simulate(vehicle, state, committed, dt))
+            stop = simulate(vehicle, then, self._braking(then)[: self._braking_stages(then)], dt)
+            unsafe = safety_check(driven) or safety_check(np.vstack([driven[:1], stop]))
         if unsafe:
             braking = self._simulated(state, self._braking(state))
             plan = dataclasses.replace(plan, **braking, braked=True)

@@ -199,9 +199,10 @@ class HybridAStar:
         self._counts = np.array([len(p.samples) for p in self.primitives])
         self._motion_of = np.repeat(np.arange(len(self.primitives)), self._counts)
         self._starts = np.concatenate([[0], np.cumsum(self._counts)[:-1]])
-        # Built at the first plan, then reused: the relaxed problem and where poses may be clear.
+        # Built at the first plan, then reused: the relaxed problem, and the cells where some
+        # heading may be clear (the 2D estimate's).
         self._relaxed: RelaxedCostToGo | None = None
-        self._possible: np.ndarray | None = None
+        self._some_heading: np.ndarray | None = None
 
     # ------------------------------------------------------------------ helpers
     def _cell(self, pose) -> tuple[int, int]:
@@ -316,9 +317,10 @@ class HybridAStar:
         if not self.checker.valid(goal[None])[0]:
             return result("goal_in_collision")
         if self._relaxed is None:
-            self._possible, likely = self.checker.pose_masks()
+            possible, likely = self.checker.pose_masks()
+            self._some_heading = possible.any(axis=0)
             self._relaxed = RelaxedCostToGo(
-                self._possible,
+                possible,
                 likely,
                 self.checker.table_distances(),
                 self.checker.table.resolution,
@@ -339,7 +341,7 @@ class HybridAStar:
             relaxed = self._relaxed.field(goal_at[0]).ravel()
             if not np.isfinite(relaxed[start_at[0]]):
                 return result("no_path")
-        some_heading = self._possible.any(axis=0)
+        some_heading = self._some_heading.copy()
         some_heading.flat[goal_at[1]] = True
         field2d = cost_to_go_2d(some_heading, goal_at[1], self.checker.table.resolution)
         estimates = [(relaxed, 0, reach), (field2d.ravel(), 1, math.inf)]
@@ -409,14 +411,14 @@ class HybridAStar:
                 if arriving != ROTATE and arriving != prim.direction:
                     step += c.change_penalty_m
             step += self._clearance_cost(clearance[k], prim.length_m)
+            h = self._heuristics(end, goal, estimates)
+            if math.inf in h:
+                continue  # a relaxation has no path from there
             cost = g_node + step
             heading = prim.direction if prim.direction != ROTATE else arriving
             child = nodes.add(
                 node, samples, np.full(n, prim.direction), heading, samples[~settled[rows]]
             )
-            h = self._heuristics(end, goal, estimates)
-            if math.inf in h:
-                continue  # a relaxation has no path from there
             for heap, estimate in zip(heaps, h, strict=True):
                 heapq.heappush(heap, (cost + c.heuristic_weight * estimate, cost, child))
 
