@@ -52,6 +52,23 @@ def test_footprint_custom_q_and_png(tmp_path):
         (["footprint", "--resolution", "nan"], "positive resolution"),
         (["footprint", "--pose", "random", "--seed", "-1"], "non-negative integer"),
         (["footprint", "--png", "footprint.txt"], "a picture needs a file name ending in"),
+        (["plan", "--generated", "3", "--q=0,0,3.1,0,0,0"], "puts ur5_shoulder_link into"),
+        (["plan", "--generated", "3", "--q=0,0,0,0,0,9"], "ur5_wrist_3_joint = 9 rad"),
+        (["plan", "--generated", "3", "--q=1,2"], "expected 6"),
+        (["plan", "--generated", "3", "--stow", "folded"], "go with --allow-stow"),
+        (["plan", "--generated", "3", "--allow-stow", "--stow", "juggling"], "unknown arm pose"),
+        (
+            ["plan", "--generated", "3", "--allow-stow", "--stow-q=0,0,3.1,0,0,0"],
+            "puts ur5_shoulder_link into",
+        ),
+        (
+            ["plan", "--generated", "3", "--allow-stow", "--global", "theta_star"],
+            "needs the SE(2) planner",
+        ),
+        (
+            ["plan", "--generated", "3", "--allow-stow", "--joint-speed", "0"],
+            "must be positive numbers",
+        ),
     ],
 )
 def test_user_errors_are_one_line_with_exit_2(args, needle):

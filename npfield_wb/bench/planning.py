@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from npfield_wb.bench.planning_report import summarise, write_report
+from npfield_wb.bench.planning_report import summarise, summarise_stowing, write_report
 from npfield_wb.bench.planning_runs import evaluate_result, run_mpc, run_se2_search
 from npfield_wb.bench.records import append_record, read_records
 from npfield_wb.bench.sampling_planners import (
@@ -37,6 +37,7 @@ from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.load import load_map
 from npfield_wb.mpc.grid_provider import GridPotentialProvider, GridProviderConfig
 from npfield_wb.mpc.provider_factory import make_provider
+from npfield_wb.planning.arm_modes import StowConfig
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.npfield import NPField
 from npfield_wb.sim.arm_schedule import ArmSchedule
@@ -53,7 +54,12 @@ SAMPLING_PLANNERS = SE2_PLANNERS + REEDS_SHEPP_PLANNERS
 PLANNERS = MPC_PLANNERS + SE2_SEARCH + SAMPLING_PLANNERS
 SOLVABILITY = "solvability"
 """The record of the long SE(2) search that decides whether a problem is solvable."""
-ARM_CASES = ("folded", "outstretched", "side", "schedule")
+STOW_CASES = ("outstretched_stow", "side_stow")
+"""The carried pose with stowing allowed (`planning.arm_modes`): run by `STOW_ROWS` only, and
+summarised apart (`summary["stowing"]`)."""
+ARM_CASES = ("folded", "outstretched", "side", "schedule", *STOW_CASES)
+STOW_ROWS = SE2_SEARCH + SE2_MPC_PLANNERS
+"""The rows that can stow the arm: the SE(2) planner, alone and under the MPC stacks."""
 # Grid-potential variants, each run without the safety filter: the row and its provider.
 GRID_ABLATIONS = {
     "integral": (
@@ -76,7 +82,9 @@ class PlanningBenchConfig:
         first_seed: seed of the first generated problem.
         maps: real map files to crop problems from (MovingAI `.map`, map_server `.yaml`).
         crops_per_map: problems cropped from each real map.
-        arm_cases: `folded`, `outstretched`, `side`, `schedule` (folded, then side from 4 s).
+        arm_cases: `folded`, `outstretched`, `side`, `schedule` (folded, then side from 4 s),
+            and `outstretched_stow`, `side_stow` (that carried pose, stowing allowed; the
+            rows of `STOW_ROWS` only).
         planners: names from `PLANNERS`.
         sampling_time_s: time the optimising planners (RRT*, Informed RRT*) get; the others
             stop at their first solution or at this limit.
@@ -148,7 +156,8 @@ class PlanningBenchConfig:
 
 
 def arm_schedule(case: str) -> ArmSchedule:
-    """The arm of an arm case."""
+    """The arm of an arm case (a stowing case's: its carried pose)."""
+    case = case.removesuffix("_stow")
     if case == "schedule":
         return ArmSchedule(np.array([0.0, 4.0]), np.array([preset("folded"), preset("side")]))
     return ArmSchedule.constant(preset(case))
@@ -217,6 +226,7 @@ def run_benchmark(
         for k in range(len(problems))
         for case in config.arm_cases
         for planner in config.all_planners
+        if case not in STOW_CASES or planner in STOW_ROWS
     ]
     keys = [f"{problems[k].name}/{case}/{planner}" for k, case, planner in jobs]
     if progress:
@@ -226,19 +236,23 @@ def run_benchmark(
             continue
         problem = problems[k]
         schedule = arm_schedule(case)
+        stow = case in STOW_CASES
         if planner in SAMPLING_PLANNERS:
             checker = ExactChecker(robot, problem.grid, schedule.configurations)
             limit = config.sampling_time_s
             result = run_sampling(planner, problem, checker, limit, k)
         elif planner in SE2_SEARCH:
-            result = run_se2_search(problem, robot, schedule, config.se2_budget_s)
+            result = run_se2_search(problem, robot, schedule, config.se2_budget_s, stow)
         else:
             # MPC rows: the main two, their unfiltered twins, or a grid-potential ablation.
             base = planner.removesuffix("_unfiltered").removesuffix("_se2")
             if base == "npfield_mpc":
                 provider = make_provider("npfield", robot, problem.grid, None, npfield)
             elif base == "grid_mpc":
-                provider = make_provider("grid", robot, problem.grid, schedule.configurations)
+                arms = schedule.configurations
+                if stow:
+                    arms = np.vstack([arms, StowConfig().stow])
+                provider = make_provider("grid", robot, problem.grid, arms)
             else:
                 variant = dict(GRID_ABLATIONS.values())[planner]
                 provider = GridPotentialProvider(
@@ -247,7 +261,15 @@ def run_benchmark(
             filtered = planner in MPC_PLANNERS
             global_planner = "hybrid_astar" if planner in SE2_MPC_PLANNERS else "theta_star"
             result = run_mpc(
-                provider, problem, robot, schedule, config, compile_solver, filtered, global_planner
+                provider,
+                problem,
+                robot,
+                schedule,
+                config,
+                compile_solver,
+                filtered,
+                global_planner,
+                stow,
             )
         record = {
             "key": key,
@@ -262,9 +284,12 @@ def run_benchmark(
             progress(1)
     records = [done[key] for key in keys]
     solvable = _solvable_pairs(config, problems, records, done, folder, robot)
-    summary = summarise(records, solvable)
+    summary = summarise([r for r in records if r["arm_case"] not in STOW_CASES], solvable)
+    summary["stowing"] = summarise_stowing(
+        [r for r in records if r["arm_case"] in STOW_CASES], solvable
+    )
     summary["config"] = asdict(config)
-    summary["problems"] = len(problems) * len(config.arm_cases)
+    summary["problems"] = len(problems) * len([c for c in config.arm_cases if c not in STOW_CASES])
     summary["solvable"] = len(solvable)
     summary["problem_names"] = [p.name for p in problems]
     summary["files"] = write_report(summary, records, problems, folder)
@@ -280,8 +305,13 @@ def _solvable_pairs(config, problems, records, done, folder, robot) -> set[tuple
         if r["success"] and r["planner"] not in SE2_PLANNERS
     }
     out = set()
+    # A stowing case asks whether its carried pose, and the stowed (folded) one, can pass.
+    cases = [c for c in config.arm_cases if c not in STOW_CASES]
+    for case in config.arm_cases:
+        if case in STOW_CASES:
+            cases += [case.removesuffix("_stow"), "folded"]
     for problem in problems:
-        for case in config.arm_cases:
+        for case in dict.fromkeys(cases):
             pair = (problem.name, case)
             if pair in solved:
                 out.add(pair)

@@ -61,6 +61,63 @@ def summarise(records: list[dict], solvable: set[tuple[str, str]] | None = None)
     return {"planners": planners}
 
 
+def summarise_stowing(records: list[dict], solvable: set[tuple[str, str]]) -> dict:
+    """Per stowing arm case (`<carried>_stow`) and row: `runs`; `needs_stow`, the problems
+    whose carried pose has no path (not solvable) while the folded one has; `reached` of
+    those (a success: goal reached, no touch); `reached_all` over all its runs;
+    `collisions` over all runs; `reconfigured_unneeded`, runs that reconfigured where the
+    carried pose is solvable; and the reconfigurations' count and duration (median over the
+    runs that made any)."""
+    out: dict[str, dict] = {}
+    for case in dict.fromkeys(r["arm_case"] for r in records):
+        carried = case.removesuffix("_stow")
+        for name in dict.fromkeys(r["planner"] for r in records if r["arm_case"] == case):
+            mine = [r for r in records if r["arm_case"] == case and r["planner"] == name]
+            needs = [
+                r
+                for r in mine
+                if (r["problem"], carried) not in solvable and (r["problem"], "folded") in solvable
+            ]
+            made = [r for r in mine if r.get("reconfigurations")]
+            out.setdefault(case, {})[name] = {
+                "runs": len(mine),
+                "needs_stow": len(needs),
+                "reached": sum(bool(r["success"]) for r in needs),
+                "reached_all": sum(bool(r["success"]) for r in mine),
+                "collisions": sum(bool(r["collision"]) for r in mine),
+                "reconfigured_unneeded": sum(
+                    bool(r.get("reconfigurations"))
+                    for r in mine
+                    if (r["problem"], carried) in solvable
+                ),
+                "reconfigurations_median": _stat([r["reconfigurations"] for r in made], np.median),
+                "reconfiguration_s_median": _stat(
+                    [r.get("reconfiguration_s") for r in made], np.median
+                ),
+            }
+    return out
+
+
+def stowing_table(stowing: dict) -> str:
+    """The stowing cases as a markdown table."""
+    head = (
+        "| arm case | planner | runs | carried has no path, folded has | of those reached | "
+        "reached (all runs) | collisions | reconfigured where not needed | reconfigurations "
+        "(median) | their duration (s, median) |\n|---|---|---|---|---|---|---|---|---|---|\n"
+    )
+    rows = []
+    for case, rows_of in stowing.items():
+        for name, e in rows_of.items():
+            count, dur = e["reconfigurations_median"], e["reconfiguration_s_median"]
+            rows.append(
+                f"| {case} | {name} | {e['runs']} | {e['needs_stow']} | {e['reached']} | "
+                f"{e['reached_all']} | {e['collisions']} | {e['reconfigured_unneeded']} | "
+                f"{'-' if count is None else f'{count:.0f}'} | "
+                f"{'-' if dur is None else f'{dur:.1f}'} |"
+            )
+    return head + "\n".join(rows) + "\n"
+
+
 def markdown_table(summary: dict) -> str:
     """Planner x metric, each as mean / median over solved problems."""
     head = (
@@ -94,7 +151,10 @@ def write_report(summary: dict, records: list[dict], problems: list[Scenario], f
     from npfield_wb.viz.figures import plot_planner_paths, plot_safety_distribution
 
     folder = Path(folder)
-    (folder / "table.md").write_text(markdown_table(summary))
+    table = markdown_table(summary)
+    if summary.get("stowing"):
+        table += "\nStowing allowed (the SE(2) rows only):\n\n" + stowing_table(summary["stowing"])
+    (folder / "table.md").write_text(table)
     files = {"table": str(folder / "table.md")}
     by_name = {p.name: p for p in problems}
     shown = list(dict.fromkeys(r["problem"] for r in records))[:3]

@@ -13,6 +13,7 @@ from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.safety_filter import SafetyFilterConfig, densify_states
+from npfield_wb.planning.arm_modes import ArmModes, StowConfig
 from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.planning.hybrid_astar import HybridAStar
 from npfield_wb.planning.path_metrics import path_metrics, resample
@@ -32,10 +33,13 @@ def run_mpc(
     compile_solver: bool,
     safety_filter: bool = True,
     global_planner: str = "theta_star",
+    stow: bool = False,
 ) -> dict:
     """Global planner + MPC closed loop; its time is the median MPC step (encoding + solve).
 
-    The clearance is that of the executed motion, checked continuously (`executed_clearance`).
+    The clearance is that of the executed motion, checked continuously (`executed_clearance`),
+    and of each arm motion, measured by the loop along its joint path every 0.02 rad at the
+    base pose where it was made (`stow`: the SE(2) planner may stow the arm).
     """
     try:
         run = run_closed_loop(
@@ -50,7 +54,11 @@ def run_mpc(
                 speed=config.speed,
                 time_limit_s=config.time_limit_s,
                 safety_filter=SafetyFilterConfig() if safety_filter else None,
-                global_path=GlobalPathConfig(planner=global_planner, budget_s=config.se2_budget_s),
+                global_path=GlobalPathConfig(
+                    planner=global_planner,
+                    budget_s=config.se2_budget_s,
+                    stow=StowConfig() if stow else None,
+                ),
             ),
         )
     except InputError as error:
@@ -61,10 +69,15 @@ def run_mpc(
         "reached": bool(run.success),
         "time_s": float(np.median(run.step_ms) / 1e3) if len(run.step_ms) else None,
         "poses": run.states[:, [0, 1, 3]],
-        "clearance": executed_clearance(robot, problem.grid, run.states, run.arm),
+        "clearance": np.r_[
+            executed_clearance(robot, problem.grid, run.states, run.arm),
+            [r["min_clearance_m"] for r in run.reconfigurations],
+        ],
         "outcome": run.outcome,
         "global_time_s": run.global_time_s,
         "recoveries": run.recoveries,
+        "reconfigurations": len(run.reconfigurations),
+        "reconfiguration_s": sum(r["duration_s"] for r in run.reconfigurations),
     }
 
 
@@ -79,29 +92,60 @@ def executed_clearance(
 
 
 def run_se2_search(
-    problem: Scenario, robot: WholeBodyRobot, schedule: ArmSchedule, budget_s: float
+    problem: Scenario,
+    robot: WholeBodyRobot,
+    schedule: ArmSchedule,
+    budget_s: float,
+    stow: bool = False,
 ) -> dict:
-    """The SE(2) planner alone on one problem, for every arm configuration of the schedule."""
+    """The SE(2) planner alone on one problem, for every arm configuration of the schedule
+    (`stow`: its one configuration carried, the arm stowed where that does not fit; the
+    path is then measured leg by leg with the arm each leg has, and each arm motion along
+    its joint path every 0.02 rad). Its time is the search's, the pose tables built before."""
     boxes = ObstacleBoxes(problem.grid)
     checkers = [
         FootprintCollisionChecker(robot, problem.grid, q, boxes=boxes)
         for q in np.unique(schedule.configurations, axis=0)
     ]
     checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
+    modes = None
+    if stow:
+        carried = schedule.configurations[0]
+        modes = ArmModes(robot, problem.grid, carried, carried_checker=checker, boxes=boxes)
     began = time.perf_counter()
-    path = HybridAStar(checker, GlobalPathConfig().hybrid_astar).plan(
+    path = HybridAStar(checker, GlobalPathConfig().hybrid_astar, modes).plan(
         problem.start, problem.goal, budget_s
     )
     elapsed = time.perf_counter() - began
     if not path.found:
         return {"reached": False, "time_s": elapsed, "outcome": "no_path", "global_time_s": elapsed}
-    return {
+    out = {
         "reached": True,
         "time_s": elapsed,
         "poses": path.poses,
         "outcome": "reached",
         "global_time_s": elapsed,
+        "reconfigurations": len(path.reconfigurations),
+        "reconfiguration_s": sum(r.motion.duration_s for r in path.reconfigurations),
     }
+    if stow:
+        out["clearance"] = planned_clearance(robot, problem.grid, path, schedule.configurations[0])
+    return out
+
+
+def planned_clearance(robot, grid, path, carried: np.ndarray) -> np.ndarray:
+    """Exact distance along an SE(2) path with arm motions: each leg's poses every 2 cm /
+    0.02 rad with its arm, and each arm motion every 0.02 rad at its pose."""
+    exact = WholeBodyDistance(robot, grid)
+    rcs = path.reconfigurations
+    bounds = [0, *[rc.index + 1 for rc in rcs], len(path.poses)]
+    parts = []
+    for k in range(len(bounds) - 1):
+        q = carried if k == 0 else rcs[k - 1].motion.end
+        parts.append(exact.distance(densify(path.poses[bounds[k] : bounds[k + 1]]), q).distance)
+    for rc in rcs:
+        parts.append(exact.moving(rc.pose, rc.motion.samples(0.02)))
+    return np.concatenate(parts)
 
 
 def evaluate_result(result: dict, problem: Scenario, robot, schedule: ArmSchedule) -> dict:
@@ -117,6 +161,9 @@ def evaluate_result(result: dict, problem: Scenario, robot, schedule: ArmSchedul
         "outcome": outcome,
         "global_time_s": result.get("global_time_s", result.get("time_s")),
     }
+    if "reconfigurations" in result:
+        base["reconfigurations"] = result["reconfigurations"]
+        base["reconfiguration_s"] = float(result["reconfiguration_s"])
     if "poses" not in result:
         return {"success": False, "collision": False, **base}
     poses = np.asarray(result["poses"])

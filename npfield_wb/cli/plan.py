@@ -10,6 +10,7 @@ import numpy as np
 
 from npfield_wb.cli.common import (
     add_json,
+    config_changes,
     config_from_args,
     config_option,
     emit,
@@ -41,6 +42,19 @@ def add(sub) -> None:
     arm = p.add_mutually_exclusive_group()
     arm.add_argument("--arm", default="folded", help="folded | outstretched | side (folded)")
     arm.add_argument("--arm-schedule", type=Path, help="CSV t,q1,...,q6 (t in seconds from 0)")
+    arm.add_argument("--q", help="the carried arm configuration q1,...,q6 (radians)")
+    p.add_argument(
+        "--allow-stow",
+        action="store_true",
+        help="let the SE(2) planner stow the arm (base standing) where the carried "
+        "configuration does not fit, and take it back after",
+    )
+    stow = p.add_mutually_exclusive_group()
+    stow.add_argument("--stow", help="preset to stow the arm in (default: folded)")
+    stow.add_argument("--stow-q", help="configuration q1,...,q6 to stow the arm in (radians)")
+    from npfield_wb.planning.arm_motion import ArmMotionConfig
+
+    config_option(p, ArmMotionConfig, "joint_speed_rad_s", "--joint-speed")
     p.add_argument("--model", type=Path, help="NPField checkpoint (default: the shipped model)")
     p.add_argument(
         "--potential",
@@ -115,11 +129,32 @@ def _schedule(args, robot):
     if args.arm_schedule is not None:
         schedule = read_arm_schedule(args.arm_schedule)
         for q in schedule.configurations:
-            robot.validate_q(q)
+            robot.require_valid(q)
         return schedule
+    if args.q is not None:
+        return ArmSchedule.constant(robot.require_valid(floats(args.q, "--q")))
     if args.arm not in ARM_PRESETS:
         raise NPFieldError(f"unknown arm pose '{args.arm}' (known: {', '.join(ARM_PRESETS)})")
     return ArmSchedule.constant(preset(args.arm))
+
+
+def _stow(args):
+    """The stowing settings of `--allow-stow`, `--stow`/`--stow-q` and `--joint-speed`, or None."""
+    from npfield_wb.footprint import preset
+    from npfield_wb.planning.arm_modes import StowConfig
+    from npfield_wb.planning.arm_motion import ArmMotionConfig
+
+    if not args.allow_stow:
+        motion_set = config_changes(args, ArmMotionConfig)
+        if args.stow is not None or args.stow_q is not None or motion_set:
+            raise NPFieldError("--stow, --stow-q and --joint-speed go with --allow-stow")
+        return None
+    if args.stow_q is not None:
+        stow = floats(args.stow_q, "--stow-q")
+    else:
+        stow = preset(args.stow or "folded")
+    motion = config_from_args(args, ArmMotionConfig)
+    return StowConfig(stow=tuple(float(v) for v in stow), motion=motion)
 
 
 def run(args) -> None:
@@ -133,7 +168,9 @@ def run(args) -> None:
     robot = WholeBodyRobot()
     grid, start, goal, map_ref = _problem(args)
     schedule = _schedule(args, robot)
-    loop = config_from_args(args, LoopConfig, global_path=config_from_args(args, GlobalPathConfig))
+    loop = config_from_args(
+        args, LoopConfig, global_path=config_from_args(args, GlobalPathConfig, stow=_stow(args))
+    )
     if args.no_safety_filter:
         loop = dataclasses.replace(loop, safety_filter=None)
     mpc_config = config_from_args(args, MPCConfig, compile=not args.no_compile)
@@ -143,7 +180,10 @@ def run(args) -> None:
         )
     if args.model is not None and args.potential != "npfield":
         raise NPFieldError("--model goes with --potential npfield")
-    provider = make_provider(args.potential, robot, grid, schedule.configurations, args.model)
+    configurations = schedule.configurations
+    if loop.global_path.stow is not None:
+        configurations = np.vstack([configurations, loop.global_path.stow.stow])
+    provider = make_provider(args.potential, robot, grid, configurations, args.model)
     run = run_closed_loop(grid, robot, provider, start, goal, schedule, mpc_config, loop)
     meta = {
         "map": map_ref,
@@ -155,7 +195,9 @@ def run(args) -> None:
         "loop": dataclasses.asdict(loop),
     }
     meta = json.loads(json.dumps(meta, default=list))
-    title = f"{grid.name or 'map'}, {args.potential} potential, {args.arm_schedule or args.arm} arm"
+    arm = args.arm_schedule or ("q=" + args.q if args.q is not None else args.arm)
+    stowing = ", stowing allowed" if args.allow_stow else ""
+    title = f"{grid.name or 'map'}, {args.potential} potential, {arm} arm{stowing}"
     written = write_run_outputs(args.out, run, meta, robot, grid, title)
     result = {**run.metrics(), **written}
     clearance = result["min_clearance_m"]

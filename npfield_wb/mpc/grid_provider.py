@@ -176,7 +176,9 @@ class GridPotentialProvider(PotentialProvider):
         if grid is not self.grid:
             raise InputError("the grid provider was built for another map")
         arm = np.atleast_2d(np.asarray(arm, dtype=float))
-        match = np.all(arm[:, None, :] == self.configurations[None], axis=2)
+        # Configurations that differ by whole turns of a joint are the same arm pose.
+        turns = arm[:, None, :] - self.configurations[None]
+        match = np.all(np.abs((turns + np.pi) % (2 * np.pi) - np.pi) <= 1e-9, axis=2)
         missing = ~match.any(axis=1)
         if missing.any():
             raise InputError(

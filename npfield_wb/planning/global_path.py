@@ -9,6 +9,7 @@ import numpy as np
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.planning.arm_modes import ArmModes, StowConfig
 from npfield_wb.planning.hybrid_astar import HybridAStar, HybridAStarConfig, SE2Path
 from npfield_wb.planning.path_centring import PathCentringConfig, centre_path, shift_sideways
 from npfield_wb.planning.se2_collision import AllOfCheckers, FootprintCollisionChecker
@@ -45,6 +46,9 @@ class GlobalPathConfig:
             start or goal pose is not clear for all of them (the SE(2) search checks every
             pose with every footprint; a schedule may fold the arm only after the start),
             plan with Theta* instead, sized for their lateral span.
+        stow: let the SE(2) search stow the arm to pass where the carried configuration does
+            not fit, and take it back after (`planning.arm_modes`); None (default): the arm
+            keeps the configurations it is given.
     """
 
     inflation_m: float | None = None
@@ -58,8 +62,11 @@ class GlobalPathConfig:
     )
     budget_s: float = 10.0
     theta_star_fallback: bool = True
+    stow: StowConfig | None = None
 
     def __post_init__(self):
+        if self.stow is not None and self.planner != "hybrid_astar":
+            raise InputError("stowing the arm needs the SE(2) planner (hybrid_astar)")
         if self.planner not in GLOBAL_PLANNERS:
             raise InputError(
                 f"unknown global planner '{self.planner}' (known: {', '.join(GLOBAL_PLANNERS)})"
@@ -99,11 +106,16 @@ def plan_global_path(
     goal_xy,
     configurations: np.ndarray,
     config: GlobalPathConfig | None = None,
+    start_arm=None,
 ) -> GlobalPath:
     """A path from `start_xy` to `goal_xy` for a robot whose arm takes `configurations (K, 6)`
     on the way: Theta* between the positions of `start_xy` and `goal_xy` (`(2,)`, or poses
     `(3,)` whose headings it ignores), or the SE(2) search between poses `(3,)`
     (`config.planner`; its path has `se2`, a Theta* fallback's does not).
+
+    With `config.stow`, `configurations` is the one carried configuration, and the search may
+    stow the arm on the way (the path's `se2.reconfigurations`); `start_arm` is the arm's
+    configuration at the start, carried (default) or stowed.
 
     Raises:
         InputError: no path on the map inflated by `inflation_m` (the message gives it: a
@@ -111,7 +123,9 @@ def plan_global_path(
     """
     config = config or GlobalPathConfig()
     if config.planner == "hybrid_astar":
-        found = _hybrid_astar_path(grid, robot, start_xy, goal_xy, configurations, config)
+        found = _hybrid_astar_path(
+            grid, robot, start_xy, goal_xy, configurations, config, start_arm
+        )
         if found is not None:
             return found
     start_xy, goal_xy = np.asarray(start_xy, dtype=float)[:2], np.asarray(goal_xy, dtype=float)[:2]
@@ -135,18 +149,27 @@ def plan_global_path(
     return GlobalPath(np.asarray(path, dtype=float), float(inflation), float(offset))
 
 
-def _hybrid_astar_path(grid, robot, start, goal, configurations, config) -> GlobalPath | None:
+def _hybrid_astar_path(
+    grid, robot, start, goal, configurations, config, start_arm
+) -> GlobalPath | None:
     """The SE(2) search's path; None where Theta* is to plan instead (`theta_star_fallback`)."""
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
     if start.shape != (3,) or goal.shape != (3,):
         raise InputError("the SE(2) planner needs start and goal poses x, y, theta")
     boxes = ObstacleBoxes(grid)
-    checkers = [
-        FootprintCollisionChecker(robot, grid, q, boxes=boxes)
-        for q in np.unique(np.atleast_2d(configurations), axis=0)
-    ]
+    unique = np.unique(np.atleast_2d(configurations), axis=0)
+    if config.stow is not None and len(unique) != 1:
+        raise InputError(
+            "stowing the arm needs one carried arm configuration, not an arm schedule of "
+            f"{len(unique)}"
+        )
+    checkers = [FootprintCollisionChecker(robot, grid, q, boxes=boxes) for q in unique]
     checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
-    path = HybridAStar(checker, config.hybrid_astar).plan(start, goal, budget_s=config.budget_s)
+    modes = None
+    if config.stow is not None:
+        modes = ArmModes(robot, grid, unique[0], config.stow, carried_checker=checker, boxes=boxes)
+    search = HybridAStar(checker, config.hybrid_astar, modes)
+    path = search.plan(start, goal, budget_s=config.budget_s, start_arm=start_arm)
     ends = ("start_in_collision", "goal_in_collision")
     if path.outcome in ends and len(checkers) > 1 and config.theta_star_fallback:
         return None

@@ -34,8 +34,16 @@ the costs, the heuristic and the search.
 - Analytic expansion: rotate, drive straight (forward or in reverse), rotate to the goal
   heading, tried as the search goes; the goal pose is then reached exactly.
 
+Arm modes (optional, `planning.arm_modes`): the search state then also holds the arm's mode,
+carried or stowed. Each mode has its own checker and heuristics; a switch is a node at the
+same base pose in the other mode, reached by an arm motion planned and checked there when the
+search pops it. A pose's estimate is the least over the modes of that mode's estimate plus the
+cheapest switches it needs to end carried (these unweighted, so that a weighted search does
+not gain by switching early). The goal is reached only in the carried mode.
+
 The result lists poses with headings and the direction of travel of the motion that reached
-each pose, so cusps and rotations in place are explicit.
+each pose, so cusps and rotations in place are explicit, and with arm modes the mode of each
+pose and the reconfigurations.
 """
 
 from __future__ import annotations
@@ -48,6 +56,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from npfield_wb.errors import InputError, require_positive
+from npfield_wb.planning.arm_modes import CARRIED, ArmModes, Reconfiguration
 from npfield_wb.planning.heuristic import RelaxedCostToGo, cost_to_go_2d
 from npfield_wb.planning.motion_primitives import (
     FORWARD,
@@ -150,6 +159,9 @@ class SE2Path:
         cost: the path's cost (metres).
         expansions: nodes expanded.
         planning_s: wall-clock seconds of the search (the checker's tables excluded).
+        modes: `(K,)` the arm mode at each pose (`arm_modes.CARRIED` throughout without
+            arm modes).
+        reconfigurations: the arm motions along the path, in order.
     """
 
     outcome: str
@@ -158,6 +170,8 @@ class SE2Path:
     cost: float = math.inf
     expansions: int = 0
     planning_s: float = 0.0
+    modes: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
+    reconfigurations: tuple[Reconfiguration, ...] = ()
 
     @property
     def found(self) -> bool:
@@ -176,14 +190,21 @@ class HybridAStar:
     Args:
         checker: the conservative pose check (and its pose table).
         config: search settings.
+        modes: arm modes the search may switch between (their carried checker is `checker`);
+            None: the arm keeps its configuration.
     """
 
     def __init__(
         self,
         checker: FootprintCollisionChecker | AllOfCheckers,
         config: HybridAStarConfig | None = None,
+        modes: ArmModes | None = None,
     ):
+        if modes is not None and modes.checkers[0] is not checker:
+            raise InputError("the arm modes' carried checker must be the search's checker")
         self.checker = checker
+        self.modes = modes
+        self.checkers = [checker] if modes is None else list(modes.checkers)
         self.config = config or HybridAStarConfig()
         c, cc = self.config, checker.config
         self.primitives = diff_drive_primitives(
@@ -199,10 +220,10 @@ class HybridAStar:
         self._counts = np.array([len(p.samples) for p in self.primitives])
         self._motion_of = np.repeat(np.arange(len(self.primitives)), self._counts)
         self._starts = np.concatenate([[0], np.cumsum(self._counts)[:-1]])
-        # Built at the first plan, then reused: the relaxed problem, and the cells where some
-        # heading may be clear (the 2D estimate's).
-        self._relaxed: RelaxedCostToGo | None = None
-        self._some_heading: np.ndarray | None = None
+        # Built at the first plan, then reused, per mode: the relaxed problem, and the cells
+        # where some heading may be clear (the 2D estimate's).
+        self._relaxed: list[RelaxedCostToGo] = []
+        self._some_heading: list[np.ndarray] = []
 
     # ------------------------------------------------------------------ helpers
     def _cell(self, pose) -> tuple[int, int]:
@@ -235,10 +256,22 @@ class HybridAStar:
         if not (0 <= row < h and 0 <= col < w):
             return None
         k = round((float(wrap_angle(pose[2])) + math.pi) / (2 * math.pi / a))
-        return self._relaxed.node(k, row, col), row * w + col
+        group = (k % a) * self.config.heuristic_headings // a  # as RelaxedCostToGo.node
+        return (group * h + row) * w + col, row * w + col
 
-    def _heuristics(self, pose, goal, estimates) -> list[float]:
-        """The pose's estimate of each `(field, which index, reach)` of `estimates`."""
+    def _switches(self, mode: int, other: int) -> float:
+        """Least cost of the switches from `mode` to driving in `other`, then carried."""
+        if self.modes is None:
+            return 0.0
+        if mode == CARRIED:
+            count = 0 if other == CARRIED else 2
+        else:
+            count = 1 if other in (CARRIED, mode) else 2
+        return count * self._least_switch
+
+    def _heuristics(self, pose, mode, goal, estimates) -> list[float]:
+        """The pose's weighted estimate in `mode` of each queue of `estimates` (per queue,
+        per mode `(field, which index, reach)`)."""
         where = self._nodes_of(pose)
         dist = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
         if dist < self.config.goal_tolerance_m:
@@ -247,9 +280,14 @@ class HybridAStar:
         else:
             euclid = dist
         out = []
-        for values, which, reach in estimates:
-            value = math.inf if where is None else values[where[which]]
-            out.append(max(reach if value == math.inf else float(value), euclid))
+        weight = self.config.heuristic_weight
+        for per_mode in estimates:
+            best = math.inf
+            for other, (values, which, reach) in enumerate(per_mode):
+                value = math.inf if where is None else values[where[which]]
+                value = max(reach if value == math.inf else float(value), euclid)
+                best = min(best, weight * value + self._switches(mode, other))
+            out.append(best)
         return out
 
     def _analytic(self, pose, goal) -> tuple[np.ndarray, np.ndarray, float] | None:
@@ -297,10 +335,50 @@ class HybridAStar:
         return best
 
     # ------------------------------------------------------------------ search
-    def plan(self, start, goal, budget_s: float | None = None) -> SE2Path:
+    def _estimates(self, start_at, goal_at, start, goal) -> list[list[tuple]] | None:
+        """Per queue, per mode, `(field, which node index, reach)`; None where no mode's
+        relaxation connects the start to the goal (no path)."""
+        c = self.config
+        while len(self._relaxed) < len(self.checkers):
+            checker = self.checkers[len(self._relaxed)]
+            possible, likely = checker.pose_masks()
+            self._some_heading.append(possible.any(axis=0))
+            self._relaxed.append(
+                RelaxedCostToGo(
+                    possible,
+                    likely,
+                    checker.table_distances(),
+                    checker.table.resolution,
+                    c.heuristic_headings,
+                    c.rotation_cost_m,
+                    c.uncertain_factor,
+                    c.clearance_m,
+                    c.clearance_weight,
+                    c.lateral_factor,
+                )
+            )
+        relaxed, flat = [], []
+        for mode, problem in enumerate(self._relaxed):
+            reach = c.heuristic_reach * math.hypot(*(goal[:2] - start[:2])) + 2.0
+            values = problem.field(goal_at[0], reach).ravel()
+            if not np.isfinite(values[start_at[0]]):
+                reach = math.inf
+                values = problem.field(goal_at[0]).ravel()
+            some_heading = self._some_heading[mode].copy()
+            some_heading.flat[goal_at[1]] = True
+            field2d = cost_to_go_2d(some_heading, goal_at[1], self.checker.table.resolution)
+            relaxed.append((values, 0, reach))
+            flat.append((field2d.ravel(), 1, math.inf))
+        if not any(np.isfinite(values[start_at[0]]) for values, _, _ in relaxed):
+            return None
+        return [relaxed, flat]
+
+    def plan(self, start, goal, budget_s: float | None = None, start_arm=None) -> SE2Path:
         """A path from `start (3,)` to `goal (3,)` (world `x, y` metres, `theta` radians).
 
         `budget_s`: wall-clock seconds after which the search gives up (outcome `budget`).
+        `start_arm`: with arm modes, the arm's configuration `(6,)` at the start (default the
+        carried one); the path ends carried.
         """
         began = time.perf_counter()
         c = self.config
@@ -308,64 +386,62 @@ class HybridAStar:
         goal = np.asarray(goal, dtype=float)
         if start.shape != (3,) or goal.shape != (3,) or not np.all(np.isfinite([*start, *goal])):
             raise InputError("start and goal must be three finite numbers x, y, theta")
+        start_mode, arm = CARRIED, None
+        if self.modes is not None:
+            arm = self.modes.configurations[CARRIED] if start_arm is None else start_arm
+            arm = np.asarray(arm, dtype=float)
+            start_mode = self.modes.mode_of(arm)
+            self._least_switch = self.modes.least_cost()
+            self.modes.planned_motions = 0
 
         def result(outcome, **kw):
             return SE2Path(outcome, planning_s=time.perf_counter() - began, **kw)
 
-        if not self.checker.valid(start[None])[0]:
+        if not self.checkers[start_mode].valid(start[None])[0]:
             return result("start_in_collision")
         if not self.checker.valid(goal[None])[0]:
             return result("goal_in_collision")
-        if self._relaxed is None:
-            possible, likely = self.checker.pose_masks()
-            self._some_heading = possible.any(axis=0)
-            self._relaxed = RelaxedCostToGo(
-                possible,
-                likely,
-                self.checker.table_distances(),
-                self.checker.table.resolution,
-                c.heuristic_headings,
-                c.rotation_cost_m,
-                c.uncertain_factor,
-                c.clearance_m,
-                c.clearance_weight,
-                c.lateral_factor,
-            )
         goal_at, start_at = self._nodes_of(goal), self._nodes_of(start)
         if goal_at is None or start_at is None:
             return result("no_path")
-        reach = c.heuristic_reach * math.hypot(*(goal[:2] - start[:2])) + 2.0
-        relaxed = self._relaxed.field(goal_at[0], reach).ravel()
-        if not np.isfinite(relaxed[start_at[0]]):
-            reach = math.inf
-            relaxed = self._relaxed.field(goal_at[0]).ravel()
-            if not np.isfinite(relaxed[start_at[0]]):
-                return result("no_path")
-        some_heading = self._some_heading.copy()
-        some_heading.flat[goal_at[1]] = True
-        field2d = cost_to_go_2d(some_heading, goal_at[1], self.checker.table.resolution)
-        estimates = [(relaxed, 0, reach), (field2d.ravel(), 1, math.inf)]
+        estimates = self._estimates(start_at, goal_at, start, goal)
+        if estimates is None:
+            return result("no_path")
 
-        nodes = _Nodes(start)
-        closed: set[tuple[int, int, int]] = set()
+        nodes = _Nodes(start, start_mode, arm)
+        closed: set[tuple[int, int, int, int]] = set()
         # One queue per estimate, popped in turn, sharing the tree and the visited set (a
         # multi-heuristic search): where one estimate misleads, the other keeps the search going.
-        heaps = [[(h, 0.0, 0)] for h in self._heuristics(start, goal, estimates)]
+        # The start first in each queue (popped at once; the second pop finds it closed).
+        heaps = [[(0.0, 0.0, 0)] for _ in estimates]
         expansions = turn = 0
         while any(heaps):
             heap = heaps[turn % len(heaps)]
             turn += 1
             if not heap:
                 continue
-            _, g_node, node = heapq.heappop(heap)
-            pose = nodes.poses[node]
-            key = self._bin(pose)
+            _, _, node = heapq.heappop(heap)
+            g_node = nodes.costs[node]  # raised where a switch's motion took longer
+            pose, mode = nodes.poses[node], nodes.modes[node]
+            key = (*self._bin(pose), mode)
             if key in closed:
                 continue
             pending = nodes.pending[node]
             # Lazy: the exact part of a motion's check runs only for motions the search pops.
-            if len(pending) and not self.checker.confirm(pending):
+            if len(pending) and not self.checkers[mode].confirm(pending):
                 continue
+            if nodes.switch_pending[node]:
+                extra = self._confirm_switch(node, nodes)
+                if extra is None:
+                    continue
+                if extra > 1e-9:
+                    # The motion takes longer than the straight one the node was queued with.
+                    nodes.costs[node] = g_node + extra
+                    for heap_k, h in zip(
+                        heaps, self._heuristics(pose, mode, goal, estimates), strict=True
+                    ):
+                        heapq.heappush(heap_k, (g_node + extra + h, g_node + extra, node))
+                    continue
             closed.add(key)
             expansions += 1
             if expansions > c.max_expansions or (
@@ -373,25 +449,46 @@ class HybridAStar:
             ):
                 return result("budget", expansions=expansions)
             near = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
-            if near <= c.goal_tolerance_m and (
-                abs(float(wrap_angle(goal[2] - pose[2]))) <= c.goal_tolerance_rad
-            ):
-                return self._path(node, nodes, g_node, expansions, began)
-            if expansions % c.analytic_every == 0 or near <= c.analytic_radius_m:
-                shot = self._analytic(pose, goal)
-                if shot is not None:
-                    samples, dirs, cost = shot
-                    last = nodes.add(node, samples, dirs, int(dirs[-1]), np.empty((0, 3)))
-                    return self._path(last, nodes, g_node + cost, expansions, began)
-            self._expand(node, pose, g_node, goal, estimates, closed, heaps, nodes)
+            if mode == CARRIED:
+                if near <= c.goal_tolerance_m and (
+                    abs(float(wrap_angle(goal[2] - pose[2]))) <= c.goal_tolerance_rad
+                ):
+                    return self._path(node, nodes, g_node, expansions, began)
+                if expansions % c.analytic_every == 0 or near <= c.analytic_radius_m:
+                    shot = self._analytic(pose, goal)
+                    if shot is not None:
+                        samples, dirs, cost = shot
+                        last = nodes.add(
+                            node, samples, dirs, int(dirs[-1]), np.empty((0, 3)), mode, 0.0
+                        )
+                        return self._path(last, nodes, g_node + cost, expansions, began)
+            self._expand(node, pose, mode, g_node, goal, estimates, closed, heaps, nodes)
         return result("no_path", expansions=expansions)
 
-    def _expand(self, node, pose, g_node, goal, estimates, closed, heaps, nodes) -> None:
+    def _confirm_switch(self, node, nodes) -> float | None:
+        """Plan the arm motion of a switch node the search popped: None where the pose is not
+        clear in the new mode or no motion is; else the cost beyond the one it was queued
+        with."""
+        nodes.switch_pending[node] = False
+        pose, mode = nodes.poses[node], nodes.modes[node]
+        if not self.checkers[mode].valid(pose[None])[0]:
+            return None
+        parent = nodes.parents[node]
+        motion = self.modes.motion(pose, nodes.arm[parent], mode)
+        if motion is None:
+            return None
+        nodes.motions[node] = motion
+        nodes.arm[node] = motion.end
+        return self.modes.cost(motion) - self._least_switch
+
+    def _expand(self, node, pose, mode, g_node, goal, estimates, closed, heaps, nodes) -> None:
         c = self.config
+        checker = self.checkers[mode]
         arriving = nodes.arriving[node]
         world = _compose(pose, self._relative)
-        refused, settled, distance = self.checker.screen(world, self._motion_of)
+        refused, settled, distance = checker.screen(world, self._motion_of)
         clearance = np.add.reduceat(self._shortfall(distance), self._starts) / self._counts
+        factor_mode = 1.0 if mode == CARRIED else self.modes.config.stowed_factor
         offset = 0
         for k, (prim, bad) in enumerate(zip(self.primitives, refused, strict=True)):
             n = len(prim.samples)
@@ -401,7 +498,7 @@ class HybridAStar:
                 continue
             samples = world[rows]
             end = samples[-1]
-            if self._bin(end) in closed:
+            if (*self._bin(end), mode) in closed:
                 continue
             if prim.direction == ROTATE:
                 step = c.rotation_cost_m * abs(prim.turn_rad)
@@ -411,52 +508,102 @@ class HybridAStar:
                 if arriving != ROTATE and arriving != prim.direction:
                     step += c.change_penalty_m
             step += self._clearance_cost(clearance[k], prim.length_m)
-            h = self._heuristics(end, goal, estimates)
+            h = self._heuristics(end, mode, goal, estimates)
             if math.inf in h:
                 continue  # a relaxation has no path from there
-            cost = g_node + step
+            cost = g_node + step * factor_mode
             heading = prim.direction if prim.direction != ROTATE else arriving
             child = nodes.add(
-                node, samples, np.full(n, prim.direction), heading, samples[~settled[rows]]
+                node,
+                samples,
+                np.full(n, prim.direction),
+                heading,
+                samples[~settled[rows]],
+                mode,
+                cost,
             )
             for heap, estimate in zip(heaps, h, strict=True):
-                heapq.heappush(heap, (cost + c.heuristic_weight * estimate, cost, child))
+                heapq.heappush(heap, (cost + estimate, cost, child))
+        if self.modes is None or nodes.motions[node] is not None:
+            return  # no arm modes, or the arm has just moved here
+        for other in range(len(self.checkers)):
+            if other == mode or (*self._bin(pose), other) in closed:
+                continue
+            h = self._heuristics(pose, other, goal, estimates)
+            if math.inf in h:
+                continue
+            cost = g_node + self._least_switch
+            child = nodes.add(
+                node, pose[None], np.zeros(1, np.int64), arriving, np.empty((0, 3)), other, cost
+            )
+            nodes.switch_pending[child] = True
+            for heap, estimate in zip(heaps, h, strict=True):
+                heapq.heappush(heap, (cost + estimate, cost, child))
 
     def _path(self, node, nodes, cost, expansions, began) -> SE2Path:
         chain = []
         while node != -1:
-            chain.append((nodes.samples[node], nodes.directions[node]))
+            chain.append(node)
             node = nodes.parents[node]
         chain.reverse()
+        reconfigurations, index = [], 0
+        for k in chain:
+            if nodes.motions[k] is not None:
+                parent = nodes.parents[k]
+                reconfigurations.append(
+                    Reconfiguration(
+                        index - 1,
+                        nodes.poses[k].copy(),
+                        nodes.modes[parent],
+                        nodes.modes[k],
+                        nodes.motions[k],
+                    )
+                )
+            index += len(nodes.samples[k])
         return SE2Path(
             "found",
-            poses=np.vstack([s for s, _ in chain]),
-            direction=np.concatenate([d for _, d in chain]).astype(np.int64),
+            poses=np.vstack([nodes.samples[k] for k in chain]),
+            direction=np.concatenate([nodes.directions[k] for k in chain]).astype(np.int64),
             cost=float(cost),
             expansions=expansions,
             planning_s=time.perf_counter() - began,
+            modes=np.concatenate(
+                [np.full(len(nodes.samples[k]), nodes.modes[k]) for k in chain]
+            ).astype(np.int64),
+            reconfigurations=tuple(reconfigurations),
         )
 
 
 class _Nodes:
     """The search tree: per node its parent, the motion that reached it, and what of that
-    motion's check is still to be done when it is popped."""
+    motion's check is still to be done when it is popped; with arm modes also its mode, its
+    arm configuration and the arm motion that reached it (None: the base moved)."""
 
-    def __init__(self, start: np.ndarray):
+    def __init__(self, start: np.ndarray, mode: int = CARRIED, arm=None):
         self.poses = [start]
         self.parents = [-1]
         self.samples = [start[None]]
         self.directions = [np.zeros(1, np.int64)]
         self.arriving = [ROTATE]
         self.pending = [np.empty((0, 3))]
+        self.modes = [mode]
+        self.arm = [arm]
+        self.motions = [None]
+        self.switch_pending = [False]
+        self.costs = [0.0]
 
-    def add(self, parent, samples, directions, arriving, pending) -> int:
+    def add(self, parent, samples, directions, arriving, pending, mode, cost) -> int:
         self.poses.append(samples[-1])
         self.parents.append(parent)
         self.samples.append(samples)
         self.directions.append(directions)
         self.arriving.append(arriving)
         self.pending.append(pending)
+        self.modes.append(mode)
+        self.arm.append(self.arm[parent])
+        self.motions.append(None)
+        self.switch_pending.append(False)
+        self.costs.append(cost)
         return len(self.poses) - 1
 
 

@@ -217,6 +217,32 @@ class WholeBodyDistance:
                 getattr(out, name)[rows] = getattr(part, name)
         return out
 
+    def moving(self, pose, configurations: np.ndarray) -> np.ndarray:
+        """`(M,)` exact signed distances (metres) at one base pose `(3,)` for arm
+        configurations `(M, 6)` each seen once, as along an arm motion: the pieces are posed
+        without the pruning of covered pieces (which pays off only for a configuration used
+        at many poses) and are not kept."""
+        x, y, theta = (float(v) for v in np.asarray(pose, dtype=float))
+        out = np.empty(len(configurations))
+        for k, q in enumerate(np.atleast_2d(configurations)):
+            rotations, translations = self.robot.placements(q)
+            keep = self._subset
+            shadows = [
+                (self.robot.pieces[i].vertices @ rotations[i].T + translations[i])[:, :2]
+                for i in keep
+            ]
+            flat = np.concatenate(shadows)
+            posed = _PosedPieces(
+                keep=keep,
+                rotations=rotations[keep],
+                translations=translations[keep],
+                points=flat,
+                starts=np.cumsum([0] + [len(p) for p in shadows[:-1]]),
+                reach=float(np.hypot(flat[:, 0], flat[:, 1]).max()),
+            )
+            out[k] = self._pose_distance(posed, x, y, theta)[0]
+        return out
+
     def _pose_distance(self, posed: _PosedPieces, x: float, y: float, theta: float):
         rot2 = rotation(theta)
         world = posed.points @ rot2.T

@@ -18,6 +18,8 @@ from npfield_wb.mpc.providers import PotentialProvider
 from npfield_wb.mpc.reference import PolylineReference
 from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig
 from npfield_wb.mpc.timed_path import TimedPath, TimedPathConfig, TimedPathReference
+from npfield_wb.planning.arm_modes import Reconfiguration
+from npfield_wb.planning.arm_motion import ArmMotion, ArmMotionPlanner
 from npfield_wb.planning.global_path import GlobalPathConfig, plan_global_path
 from npfield_wb.planning.path_metrics import path_length, path_metrics
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
@@ -81,6 +83,12 @@ class LoopConfig:
             many seconds of simulated time (Nav2's default behaviour tree does so at 1 Hz);
             None: only on recoveries. (The path is planned for every arm configuration the
             planner is told of, and the map does not change during a run.)
+        reconfigure_within_m: with stowing, a leg that ends in an arm motion is done once the
+            robot stands (below 0.05 m/s) within this distance of its end, or reaches it to
+            the goal tolerances: the potential, which knows nothing of the coming motion,
+            can hold the carried arm short of the place the plan stows it (a learned one
+            held it 0.1-0.13 m short in front of a corridor). The motion is planned and
+            checked where the robot stands.
         safety_filter: the plan's states within braking distance are checked with the exact
             whole-body distance, with the planned arm, before the plan is sent (see
             `SafetyFilter`). None: the potential alone keeps the robot clear.
@@ -106,6 +114,7 @@ class LoopConfig:
     max_recoveries: int = 3
     backup_m: float = 0.3
     replan_period_s: float | None = None
+    reconfigure_within_m: float = 0.3
 
     def __post_init__(self):
         names = ("speed", "time_limit_s", "goal_tolerance_m", "goal_tolerance_rad", "time_factor")
@@ -121,6 +130,9 @@ class Run:
     `outcome` is `reached`, `stalled` (no progress after `max_recoveries` recoveries) or
     `timeout`; `global_time_s` is the wall-clock time of all global planning; `replans`
     counts the global plans after the first (recoveries and the replanning period).
+    `reconfigurations` lists the arm motions made while the base stood still (stowing):
+    their start time, base pose, configurations from and to, duration, and the exact
+    clearance along the motion (sampled every 0.02 rad of every joint).
     """
 
     times: np.ndarray
@@ -140,6 +152,7 @@ class Run:
     backups: int = 0
     global_time_s: float = 0.0
     replans: int = 0
+    reconfigurations: list[dict] = field(default_factory=list)
 
     def metrics(self) -> dict:
         xy = self.states[:, :2]
@@ -162,6 +175,13 @@ class Run:
             "backups": int(self.backups),
             "replans": int(self.replans),
             "global_time_s": float(self.global_time_s),
+            "reconfigurations": len(self.reconfigurations),
+            "reconfiguration_s": float(sum(r["duration_s"] for r in self.reconfigurations)),
+            "arm_motion_clearance_m": (
+                min(r["min_clearance_m"] for r in self.reconfigurations)
+                if self.reconfigurations
+                else None
+            ),
         }
 
 
@@ -188,15 +208,26 @@ def run_closed_loop(
     same), so a run planned with one footprint and driven with another shows what the
     footprint is worth.
 
+    With stowing (`loop.global_path.stow`; `schedule` then holds the one carried
+    configuration), the plan's arm motions are executed where the plan makes them: the robot
+    tracks the path up to the motion's base pose (to `goal_tolerance_m` and
+    `goal_tolerance_rad`), stops, and the arm follows the timed joint path, planned again and
+    checked at the pose the robot stands at (where no motion is clear there, the path is
+    planned again from that pose). Each MPC stage has the footprint of the arm the robot has.
+
     The simulated robot applies the first control of each plan. Every step, the provider
     computes its parameters from the window around the current pose (what lies outside the
     window is unknown to the potential, which treats it as free: the window is placed ahead of
     the robot so that the horizon and the arm's reach lie inside it).
 
     Raises:
-        InputError: an arm configuration in self-collision or under the ground margin, or no
-            global path between start and goal for the robot's footprints.
+        InputError: an arm configuration in self-collision or under the ground margin, no
+            global path between start and goal for the robot's footprints, or stowing with an
+            arm schedule.
     """
+    stow = loop.global_path.stow if loop is not None else None
+    if stow is not None and (len(schedule.times) > 1 or planned_schedule is not None):
+        raise InputError("stowing the arm needs one carried arm configuration, not an arm schedule")
     planned = planned_schedule or schedule
     for q in np.unique(np.vstack([schedule.configurations, planned.configurations]), axis=0):
         robot.require_valid(q)
@@ -208,9 +239,11 @@ def run_closed_loop(
     dt, n = mpc_config.dt, mpc_config.horizon
 
     exact = WholeBodyDistance(robot, grid)
+    arm_q = schedule.configurations[0].copy()  # the arm's configuration now, with stowing
+    arm_planner = None if stow is None else ArmMotionPlanner(robot, exact.obstacles, stow.motion)
 
     def plan_from(pose: np.ndarray):
-        """The global path from `pose (3,)`, its follower and its travel time."""
+        """The global path from `pose (3,)`, its legs and its travel time."""
         # Sized for the footprints the planner is told of, like the potential.
         planned_path = plan_global_path(
             grid,
@@ -219,34 +252,31 @@ def run_closed_loop(
             goal,
             planned.configurations,
             loop.global_path,
+            start_arm=arm_q if stow is not None else None,
         )
         nonlocal se2
         se2 = planned_path.se2 is not None
         if se2:
-            se2_path = planned_path.se2
-            clearance = np.min(
-                [exact.distance(se2_path.poses, q).distance for q in planned.configurations],
-                axis=0,
+            return planned_path.points, *_se2_legs(
+                planned_path.se2, exact, planned.configurations, arm_q, loop.speed, dt, n
             )
-            timed = TimedPath(
-                se2_path.poses, se2_path.direction, TimedPathConfig(speed=loop.speed), clearance
-            )
-            return planned_path.points, TimedPathReference(timed, dt, n), timed.duration_s
         points = planned_path.points
         follower = PolylineReference(points, loop.speed, dt, n, loop.lead_m)
-        return points, follower, path_length(points) / loop.speed
+        return points, [_Leg(follower, goal)], path_length(points) / loop.speed
 
     began = time.perf_counter()
-    path, follower, travel_s = plan_from(start)
+    path, legs, travel_s = plan_from(start)
+    follower = legs[0].follower
     global_time_s = time.perf_counter() - began
 
     def replan(pose: np.ndarray) -> None:
-        nonlocal path, follower, global_time_s, replans, planned_at
+        nonlocal path, legs, follower, global_time_s, replans, planned_at
         replans += 1
         planned_at = t
         began = time.perf_counter()
         try:
-            path, follower, _ = plan_from(pose)
+            path, legs, _ = plan_from(pose)
+            follower = legs[0].follower
             mpc.reset()
         except InputError:
             pass  # no path from here: keep the old one, the next stall counts too
@@ -265,6 +295,10 @@ def run_closed_loop(
             return None
         directions = np.r_[0, np.full(steps - 1, -1)]
         return TimedPath(poses, directions, TimedPathConfig(speed=min(loop.speed, 0.3)))
+
+    def arm_now(at: float) -> np.ndarray:
+        """The arm's configuration at simulated time `at` (outside arm motions)."""
+        return arm_q if stow is not None else schedule.at(at)
 
     mpc = MPC(provider, mpc_config)
     safety = None if loop.safety_filter is None else SafetyFilter(robot, grid, loop.safety_filter)
@@ -285,14 +319,72 @@ def run_closed_loop(
     planned_at = 0.0  # simulated time of the last global plan
     backing_up = None  # the pose a back-up in progress ends at
     progress_pose, progress_t = state[[0, 1, 3]].copy(), 0.0
+    reconfigurations: list[dict] = []
+    moving: tuple[ArmMotion, float] | None = None  # the arm motion under way, since when
+
+    def arrived(at: np.ndarray, heading: bool) -> bool:
+        return bool(
+            np.linalg.norm(state[:2] - at[:2]) <= loop.goal_tolerance_m
+            and (not heading or abs(float(wrap_angle(state[3] - at[2]))) <= loop.goal_tolerance_rad)
+        )
+
     while t <= time_limit:
-        if np.linalg.norm(state[:2] - goal[:2]) <= loop.goal_tolerance_m and (
-            not se2 or abs(float(wrap_angle(state[3] - goal[2]))) <= loop.goal_tolerance_rad
-        ):
+        pose = state[[0, 1, 3]]
+        if moving is not None:
+            motion, since = moving
+            if t - since < motion.duration_s - 1e-9:
+                # The base holds still while the arm moves.
+                a_max = mpc_config.a_max
+                hold = np.array([float(np.clip(-state[2] / dt, -a_max, a_max)), 0.0])
+                times.append(t)
+                states.append(state.copy())
+                controls.append(hold)
+                arms.append(motion.at(t - since))
+                state = simulate(vehicle, state, hold[None], dt)[-1]
+                step += 1
+                t = round(step * dt, 9)
+                continue
+            arm_q, moving = motion.end.copy(), None
+            legs.pop(0)
+            follower = legs[0].follower
+            mpc.reset()
+            progress_pose, progress_t = pose.copy(), t
+        leg = legs[0]
+        if leg.reconfiguration is None and arrived(goal, se2):
             success = True
             outcome = "reached"
             break
-        pose = state[[0, 1, 3]]
+        standing = abs(state[2]) <= 0.05
+        if (
+            leg.reconfiguration is not None
+            and standing
+            and (
+                arrived(leg.end, True)
+                or np.linalg.norm(state[:2] - leg.end[:2]) <= loop.reconfigure_within_m
+            )
+        ):
+            target = leg.reconfiguration.motion.end
+            motion = arm_planner.plan(pose, arm_q, target)
+            if motion is not None:
+                moving = (motion, t)
+                reconfigurations.append(
+                    {
+                        "time_s": t,
+                        "pose": pose.tolist(),
+                        "from": arm_q.tolist(),
+                        "to": motion.end.tolist(),
+                        "duration_s": motion.duration_s,
+                        "min_clearance_m": float(exact.moving(pose, motion.samples(0.02)).min()),
+                    }
+                )
+                continue
+            # No clear arm motion where the robot stands: a recovery, planned from here.
+            if recoveries >= loop.max_recoveries:
+                outcome = "stalled"
+                break
+            recoveries += 1
+            replan(pose)
+            progress_pose, progress_t = pose.copy(), t
         moved = np.hypot(*(pose[:2] - progress_pose[:2]))
         turned = abs(float(wrap_angle(pose[2] - progress_pose[2])))
         if moved >= loop.progress_m or turned >= loop.progress_rad:
@@ -304,7 +396,7 @@ def run_closed_loop(
             recoveries += 1
             progress_pose, progress_t = pose.copy(), t
             # As Nav2's recovery sequence: replan first; on the next stall, back up, then replan.
-            backup = backup_path(pose, schedule.at(t)) if recoveries % 2 == 0 else None
+            backup = backup_path(pose, arm_now(t)) if recoveries % 2 == 0 else None
             if backup is not None:
                 backups += 1
                 follower, backing_up = TimedPathReference(backup, dt, n), backup.poses[-1]
@@ -321,16 +413,21 @@ def run_closed_loop(
         ):
             replan(pose)
         started = time.perf_counter()
-        stage_times = np.round(t + dt * np.arange(n), 9) if loop.preview_arm else np.full(n, t)
-        stage_arm = np.stack([planned.at(s) for s in stage_times])
+        if stow is not None:
+            stage_arm = np.repeat(arm_q[None], n, axis=0)
+        else:
+            stage_times = np.round(t + dt * np.arange(n), 9) if loop.preview_arm else np.full(n, t)
+            stage_arm = np.stack([planned.at(s) for s in stage_times])
         params = provider.step_parameters(grid, state[[0, 1, 3]], stage_arm)
         reference = follower.next(state, hold_lead)
-        to_goal = np.linalg.norm(reference[1:, :2] - goal[:2], axis=1)
+        # The leg's end: the goal, or the pose where the arm is to move.
+        end = goal if legs[0].reconfiguration is None else legs[0].end
+        to_goal = np.linalg.norm(reference[1:, :2] - end[:2], axis=1)
         relax = np.clip(to_goal / max(loop.goal_relax_m, 1e-9), loop.goal_relax_min, 1.0)
         if loop.tight_clearance_m > 0 and isinstance(follower, TimedPathReference):
             room = np.clip(follower.clearance()[1:] / loop.tight_clearance_m, 0.0, 1.0)
             relax = relax * (loop.tight_weight + (1.0 - loop.tight_weight) * room)
-        if se2 and np.linalg.norm(state[:2] - goal[:2]) <= loop.goal_tolerance_m:
+        if se2 and np.linalg.norm(state[:2] - end[:2]) <= loop.goal_tolerance_m:
             # Only the goal's heading is left: the plan's last rotation in place, which its
             # check and the safety filter keep clear; a potential that rises as the arm turns
             # (a learned one, wrong by centimetres) would hold the robot short of it.
@@ -354,14 +451,14 @@ def run_closed_loop(
         times.append(t)
         states.append(state.copy())
         controls.append(plan.controls[0].copy())
-        arms.append(schedule.at(t).copy())
+        arms.append(arm_now(t).copy())
         state = simulate(vehicle, state, plan.controls[:1], dt)[-1]
         step += 1
         t = round(step * dt, 9)  # no drift from summing dt
     times.append(t)
     states.append(state.copy())
     controls.append(np.zeros(2))
-    arms.append(schedule.at(t).copy())
+    arms.append(arm_now(t).copy() if moving is None else moving[0].at(t - moving[1]))
     run = Run(
         times=np.array(times),
         states=np.array(states),
@@ -379,6 +476,39 @@ def run_closed_loop(
         backups=backups,
         global_time_s=global_time_s,
         replans=replans,
+        reconfigurations=reconfigurations,
     )
     run.clearance_m = whole_body_clearance(robot, grid, run.states, run.arm).distance
     return run
+
+
+@dataclass(frozen=True)
+class _Leg:
+    """A part of the global path driven with one arm configuration: its follower, the pose it
+    ends at, and the arm motion made there (None: the last leg, ending at the goal)."""
+
+    follower: TimedPathReference | PolylineReference
+    end: np.ndarray
+    reconfiguration: Reconfiguration | None = None
+
+
+def _se2_legs(se2_path, exact, configurations, arm_q, speed, dt, n):
+    """The SE(2) path's legs, split at its arm motions, and its travel time (arm motions
+    included). Each pose's clearance is the exact one with the arm its leg has (without arm
+    motions: the least over `configurations`)."""
+    rcs = se2_path.reconfigurations
+    bounds = [0, *[rc.index + 1 for rc in rcs], len(se2_path.poses)]
+    legs, travel = [], 0.0
+    for k in range(len(bounds) - 1):
+        rows = slice(bounds[k], bounds[k + 1])
+        poses, directions = se2_path.poses[rows], se2_path.direction[rows]
+        if rcs:
+            q = arm_q if k == 0 else rcs[k - 1].motion.end
+            clearance = exact.distance(poses, q).distance
+        else:
+            clearance = np.min([exact.distance(poses, q).distance for q in configurations], axis=0)
+        timed = TimedPath(poses, directions, TimedPathConfig(speed=speed), clearance)
+        rc = rcs[k] if k < len(rcs) else None
+        legs.append(_Leg(TimedPathReference(timed, dt, n), poses[-1], rc))
+        travel += timed.duration_s + (rc.motion.duration_s if rc is not None else 0.0)
+    return legs, travel

@@ -31,7 +31,8 @@ TRAJECTORY_COLUMNS = (
 
 
 def write_run(folder: str | Path, run, meta: dict) -> Path:
-    """Write a run: `trajectory.csv` (one row per control step) and `run.json`."""
+    """Write a run: `trajectory.csv` (one row per control step) and `run.json` (with the
+    run's arm motions, `reconfigurations`)."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     with (folder / "trajectory.csv").open("w", newline="") as handle:
@@ -45,7 +46,10 @@ def write_run(folder: str | Path, run, meta: dict) -> Path:
         folder / "global_path.csv", run.global_path, delimiter=",", header="x,y", comments=""
     )
     (folder / "run.json").write_text(
-        json.dumps({**meta, "metrics": run.metrics()}, indent=2) + "\n"
+        json.dumps(
+            {**meta, "metrics": run.metrics(), "reconfigurations": run.reconfigurations}, indent=2
+        )
+        + "\n"
     )
     return folder
 

@@ -14,6 +14,7 @@ from matplotlib.patches import Polygon as PolygonPatch
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.configurations import PerConfiguration
 from npfield_wb.footprint.footprint import Footprint
+from npfield_wb.planning.arm_modes import same_arm_pose
 
 
 def _save(fig, path) -> Path:
@@ -155,8 +156,10 @@ def plot_run(
     path: Path,
     every: int = 10,
     title: str = "",
+    reconfigurations: list[dict] | None = None,
 ) -> Path:
-    """The run plot: map, global path, trajectory, and footprints along it.
+    """The run plot: map, global path, trajectory, footprints along it, and where the arm
+    was stowed and taken back (`reconfigurations`, as `Run.reconfigurations`).
 
     Args:
         grid: the map.
@@ -165,6 +168,8 @@ def plot_run(
         robot: the whole-body model (footprints drawn from each step's arm configuration).
         path: PNG file to write.
         every: draw the footprint every this many steps.
+        reconfigurations: arm motions of the run: each `pose` is marked, a triangle down
+            where the arm left its starting configuration, up where it went back to it.
     """
     x0, y0, x1, y1 = grid.extent
     fig, ax = plt.subplots(figsize=(7, 7 * (y1 - y0) / max(x1 - x0, 1e-9) + 0.5), dpi=110)
@@ -185,9 +190,22 @@ def plot_run(
         "--",
         color="tab:blue",
         lw=1.2,
-        label="global path (Theta*, centred)",
+        label="global path",
     )
     ax.plot(trajectory["x"], trajectory["y"], color="tab:red", lw=1.5, label="trajectory")
+    labelled = set()
+    for r in reconfigurations or ():
+        back = same_arm_pose(r["to"], q[0])
+        label = "arm back to its pose" if back else "arm stowed"
+        ax.plot(
+            r["pose"][0],
+            r["pose"][1],
+            "^" if back else "v",
+            color="tab:purple",
+            ms=9,
+            label=None if label in labelled else label,
+        )
+        labelled.add(label)
     ax.plot(*global_path[0], "go", ms=6, label="start")
     ax.plot(*global_path[-1], "r*", ms=10, label="goal")
     ax.set_aspect("equal")

@@ -26,7 +26,15 @@ def write_run_outputs(
     folder = Path(folder)
     write_run(folder, run, meta)
     trajectory = read_trajectory(folder)
-    picture = plot_run(grid, trajectory, run.global_path, robot, folder / "run.png", title=title)
+    picture = plot_run(
+        grid,
+        trajectory,
+        run.global_path,
+        robot,
+        folder / "run.png",
+        title=title,
+        reconfigurations=run.reconfigurations,
+    )
     report = clearance_report(robot, grid, trajectory)
     (folder / "clearance.json").write_text(json.dumps(report) + "\n")
     chart = plot_clearance(report, folder / "clearance.png")

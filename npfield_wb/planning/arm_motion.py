@@ -1,0 +1,334 @@
+"""Arm motions while the base stands still: joint-space paths, timed by joint speed, checked
+continuously against self-collision, the ground and the map.
+
+The check is exact in the sense of a bound, not of samples. Along a straight joint-space
+segment `q(s) = q_a + s (q_b - q_a)`, `s` in [0, 1], a point `p` of the link after joint `k`
+moves at `|dp/ds| <= sum_j |dq_j| |p - o_j|` over the joints `j <= k` (`o_j` a point on joint
+`j`'s axis). `|p - o_j|` is bounded for every configuration by the chain of fixed distances
+between successive joint origins from `j` to `k` plus `|p - o_k|`, which is rigid: that gives
+per joint a reach `r_j` (metres per radian). So, with `L = sum_j r_j |dq_j|`:
+
+- the distance to the map (1-Lipschitz in the robot's points) changes by at most `L ds`;
+- the lowest point's height changes by at most `L ds`;
+- the distance of a self-collision pair changes only through the joints between its two
+  bodies, by at most `L_pair ds` (the same sum over those joints, with the distal body's
+  reach).
+
+From a configuration whose slacks (distance less margin) are all positive, the segment is
+therefore clear for `ds = min(slack / L)`; the check steps by that much (sphere tracing) and
+measures again, until the segment's end. It fails where a slack is negative, or where the
+steps shrink below `min_step` (a motion that grazes its margin). Measuring: Coal's signed
+distance between the posed convex pieces and the map's boxes (`WholeBodyDistance.moving`),
+and Pinocchio's pairwise distances for self-collision.
+
+A motion is first tried as the straight segment between the two configurations (each
+revolute joint turning the shorter way round where its limits allow); where that is not
+clear, OMPL's RRT-Connect searches the joint space near them with the same checks, and the
+simplified path is checked again segment by segment.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from npfield_wb.errors import InputError, require_positive
+from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
+
+
+@dataclass(frozen=True)
+class ArmMotionConfig:
+    """How arm motions are planned, checked and timed.
+
+    Attributes:
+        joint_speed_rad_s: every joint's speed limit; a segment takes its largest joint
+            change over this (the joints move together and arrive together).
+        margin_m: the whole robot keeps at least this exact distance off the map during a
+            motion.
+        self_margin_m: two bodies of a self-collision pair keep at least this distance.
+        min_step: the continuous check gives up (not clear) where its steps along a segment
+            fall below this fraction of it.
+        planner_budget_s: seconds OMPL's RRT-Connect may search when the straight segment is
+            not clear (0: straight segments only).
+        planner_window_rad: OMPL searches each joint within this much beyond the range
+            spanned by the two configurations (and within its limits).
+        seed: OMPL's random seed, so a plan is repeatable.
+    """
+
+    joint_speed_rad_s: float = 1.0
+    margin_m: float = 0.05
+    self_margin_m: float = 0.001
+    min_step: float = 1e-4
+    planner_budget_s: float = 0.3
+    planner_window_rad: float = 1.0
+    seed: int = 0
+
+    def __post_init__(self):
+        require_positive(self, ("joint_speed_rad_s", "min_step"), "arm motion")
+        for name in ("margin_m", "self_margin_m", "planner_budget_s", "planner_window_rad"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise InputError(f"arm motion setting {name} must be a number >= 0, got {value}")
+
+
+@dataclass(frozen=True)
+class ArmMotion:
+    """A timed joint-space path: straight segments between waypoints.
+
+    Attributes:
+        configurations: `(M, 6)` radians, the waypoints, first the start.
+        times: `(M,)` seconds from the motion's start, the first 0.
+    """
+
+    configurations: np.ndarray
+    times: np.ndarray
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.times[-1])
+
+    @property
+    def start(self) -> np.ndarray:
+        return self.configurations[0]
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.configurations[-1]
+
+    def at(self, t) -> np.ndarray:
+        """`(6,)` radians at `t` seconds from the start (held before and after); `(N, 6)`
+        for `t (N,)`."""
+        t = np.asarray(t, dtype=float)
+        out = np.stack(
+            [np.interp(t, self.times, self.configurations[:, j]) for j in range(6)], axis=-1
+        )
+        return out
+
+    def samples(self, step_rad: float) -> np.ndarray:
+        """`(S, 6)` configurations along the path, no joint moving more than `step_rad`
+        between neighbours, the waypoints included."""
+        out = [self.configurations[:1]]
+        for a, b in itertools.pairwise(self.configurations):
+            n = max(1, math.ceil(np.abs(b - a).max() / step_rad))
+            out.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
+        return np.vstack(out)
+
+
+def timed(configurations: np.ndarray, joint_speed_rad_s: float) -> ArmMotion:
+    """The waypoints `(M, 6)` timed at `joint_speed_rad_s` (the slowest joint sets each
+    segment's time)."""
+    qs = np.atleast_2d(np.asarray(configurations, dtype=float))
+    steps = np.abs(np.diff(qs, axis=0)).max(axis=1) / joint_speed_rad_s
+    return ArmMotion(qs, np.r_[0.0, np.cumsum(steps)])
+
+
+class ArmMotionPlanner:
+    """Plans and checks arm motions of one robot on one map, at given base poses.
+
+    Args:
+        robot: the whole-body model.
+        grid: the map, or prebuilt `ObstacleBoxes`.
+        config: settings.
+    """
+
+    def __init__(
+        self,
+        robot: WholeBodyRobot,
+        grid: OccupancyGrid | ObstacleBoxes,
+        config: ArmMotionConfig | None = None,
+    ):
+        self.robot = robot
+        self.config = config or ArmMotionConfig()
+        self.exact = WholeBodyDistance(robot, grid)
+        self._reach, self._pair_reach = _joint_reaches(robot)
+        self._data = robot.collision_model.createData()
+        self.checks = 0  # configurations measured
+
+    # ------------------------------------------------------------------ checks
+    def _slacks(self, pose, q) -> tuple[float, np.ndarray, float]:
+        """Map, self-collision `(P,)` and ground slacks (metres above their margins) at `q`."""
+        self.checks += 1
+        c, robot = self.config, self.robot
+        d_map = float(self.exact.moving(pose, q[None])[0])
+        pin.computeDistances(robot.model, robot.data, robot.collision_model, self._data, q)
+        d_pairs = np.array([r.min_distance for r in self._data.distanceResults])
+        ground = robot.ground_clearance(q)
+        return d_map - c.margin_m, d_pairs - c.self_margin_m, ground - robot.ground_margin
+
+    def segment_clear(self, pose, q_a, q_b) -> bool:
+        """Whether the straight joint-space segment `q_a -> q_b` (`(6,)` radians) is clear at
+        base pose `pose (3,)` for every configuration along it (module docstring)."""
+        q_a, q_b = np.asarray(q_a, dtype=float), np.asarray(q_b, dtype=float)
+        if not (self._within_limits(q_a) and self._within_limits(q_b)):
+            return False
+        dq = np.abs(q_b - q_a)
+        rate = float(self._reach @ dq)
+        pair_rate = self._pair_reach @ dq
+        s = 0.0
+        while True:
+            q = q_a + s * (q_b - q_a)
+            slack_map, slack_pairs, slack_ground = self._slacks(pose, q)
+            if slack_map < 0 or slack_ground < 0 or np.any(slack_pairs < 0):
+                return False
+            if s >= 1.0:
+                return True
+            moving = pair_rate > 0
+            step = min(
+                slack_map / rate if rate > 0 else np.inf,
+                slack_ground / rate if rate > 0 else np.inf,
+                float(np.min(slack_pairs[moving] / pair_rate[moving])) if moving.any() else np.inf,
+            )
+            if step < self.config.min_step:
+                return False
+            s = min(1.0, s + step)
+
+    def path_clear(self, pose, configurations: np.ndarray) -> bool:
+        """Whether every segment of the joint-space path `(M, 6)` is clear at `pose`."""
+        qs = np.atleast_2d(configurations)
+        return all(self.segment_clear(pose, a, b) for a, b in itertools.pairwise(qs))
+
+    def _within_limits(self, q: np.ndarray) -> bool:
+        return bool(np.all(q >= self.robot.lower) and np.all(q <= self.robot.upper))
+
+    # ------------------------------------------------------------------ planning
+    def nearest_equivalent(self, q_from, q_to) -> np.ndarray:
+        """`q_to` with each joint moved by whole turns to lie nearest `q_from` within its
+        limits: the same arm pose, reached by the shorter turn."""
+        q_from, q_to = np.asarray(q_from, dtype=float), np.asarray(q_to, dtype=float)
+        turns = np.round((q_from - q_to) / (2 * math.pi))
+        out = q_to.copy()
+        for k in (turns, turns - np.sign(turns), np.zeros(6)):
+            moved = q_to + 2 * math.pi * k
+            ok = (moved >= self.robot.lower) & (moved <= self.robot.upper)
+            better = ok & (np.abs(moved - q_from) < np.abs(out - q_from))
+            out[better] = moved[better]
+        return out
+
+    def plan(self, pose, q_from, q_to) -> ArmMotion | None:
+        """A checked, timed motion from `q_from` to `q_to` (the pose `q_to` names, reached
+        by the shorter turn of each joint) at base pose `pose (3,)`: the straight segment
+        where it is clear, else OMPL's path (`searched`); None where neither is."""
+        return self.straight(pose, q_from, q_to) or self.searched(pose, q_from, q_to)
+
+    def straight(self, pose, q_from, q_to) -> ArmMotion | None:
+        """The straight segment (see `plan`) where it is clear, else None."""
+        pose = np.asarray(pose, dtype=float)
+        q_from = self.robot.validate_q(q_from)
+        q_to = self.robot.validate_q(q_to)
+        for target in _unique_rows([self.nearest_equivalent(q_from, q_to), q_to]):
+            if self.segment_clear(pose, q_from, target):
+                return timed(np.vstack([q_from, target]), self.config.joint_speed_rad_s)
+        return None
+
+    def searched(self, pose, q_from, q_to) -> ArmMotion | None:
+        """OMPL's RRT-Connect path (see `plan`), checked segment by segment; None where it
+        finds none within `planner_budget_s` or its path is not clear."""
+        if self.config.planner_budget_s <= 0:
+            return None
+        pose = np.asarray(pose, dtype=float)
+        q_from = self.robot.validate_q(q_from)
+        q_to = self.nearest_equivalent(q_from, self.robot.validate_q(q_to))
+        path = self._ompl(pose, q_from, q_to)
+        if path is None or not self.path_clear(pose, path):
+            return None
+        return timed(path, self.config.joint_speed_rad_s)
+
+    def _ompl(self, pose, q_from, q_to) -> np.ndarray | None:
+        from ompl import base as ob
+        from ompl import geometric as og
+        from ompl import util as ou
+
+        c = self.config
+        ou.setLogLevel(ou.LOG_NONE)
+        ou.RNG.setSeed(c.seed + 1)
+        space = ob.RealVectorStateSpace(6)
+        bounds = ob.RealVectorBounds(6)
+        lo = np.maximum(np.minimum(q_from, q_to) - c.planner_window_rad, self.robot.lower)
+        hi = np.minimum(np.maximum(q_from, q_to) + c.planner_window_rad, self.robot.upper)
+        for j in range(6):
+            bounds.setLow(j, float(lo[j]))
+            bounds.setHigh(j, float(hi[j]))
+        space.setBounds(bounds)
+        setup = og.SimpleSetup(space)
+
+        def valid(state) -> bool:
+            q = np.array([state[j] for j in range(6)])
+            slack_map, slack_pairs, slack_ground = self._slacks(pose, q)
+            return bool(slack_map >= 0 and slack_ground >= 0 and np.all(slack_pairs >= 0))
+
+        setup.setStateValidityChecker(valid)
+        start, goal = space.allocState(), space.allocState()
+        for j in range(6):
+            start[j], goal[j] = float(q_from[j]), float(q_to[j])
+        setup.setStartAndGoalStates(start, goal)
+        si = setup.getSpaceInformation()
+        si.setStateValidityCheckingResolution(0.02 / space.getMaximumExtent())
+        setup.setPlanner(og.RRTConnect(si))
+        if not setup.solve(c.planner_budget_s) or not setup.haveExactSolutionPath():
+            return None
+        setup.simplifySolution(c.planner_budget_s / 2)
+        path = setup.getSolutionPath()
+        states = [path.getState(i) for i in range(path.getStateCount())]
+        return np.array([[state[j] for j in range(6)] for state in states])
+
+
+def _unique_rows(rows) -> list[np.ndarray]:
+    out: list[np.ndarray] = []
+    for r in rows:
+        if not any(np.array_equal(r, o) for o in out):
+            out.append(r)
+    return out
+
+
+def _joint_reaches(robot: WholeBodyRobot) -> tuple[np.ndarray, np.ndarray]:
+    """`(6,)` metres per radian, a bound for every configuration on how fast a robot point
+    moves when each joint turns; and `(P, 6)` the same for each self-collision pair's relative
+    motion (module docstring)."""
+    model, data = robot.model, robot.model.createData()
+    q0 = pin.neutral(model)
+    pin.forwardKinematics(model, data, q0)
+    origins = np.array([data.oMi[j].translation for j in range(model.njoints)])
+    parents = np.array(model.parents)
+    # chain[j, k]: a bound on |o_k - o_j| for k after j on the chain (fixed link lengths).
+    n = model.njoints
+    chain = np.full((n, n), np.inf)
+    for k in range(n):
+        chain[k, k] = 0.0
+        j, total = k, 0.0
+        while j > 0:
+            total += float(np.linalg.norm(origins[j] - origins[parents[j]]))
+            j = parents[j]
+            chain[j, k] = total
+    vertices = robot.posed_vertices(q0)
+    joints = [obj.parentJoint for obj in robot.collision_model.geometryObjects]
+    # reach[i, j]: piece i's points are within this of joint j's origin (inf: j does not move it).
+    reach = np.zeros((len(joints), n))
+    for i, (k, v) in enumerate(zip(joints, vertices, strict=True)):
+        own = float(np.linalg.norm(v - origins[k], axis=1).max())
+        for j in range(1, n):
+            if np.isfinite(chain[j, k]):
+                reach[i, j] = chain[j, k] + own
+    joint_reach = reach[:, 1:].max(axis=0)
+    pairs = robot.collision_model.collisionPairs
+    pair_reach = np.zeros((len(pairs), n - 1))
+    for p, pair in enumerate(pairs):
+        a, b = pair.first, pair.second
+        ka, kb = joints[a], joints[b]
+        if ka == kb:
+            continue
+        distal, near = (b, ka) if np.isfinite(chain[ka, kb]) else (a, kb)
+        if not np.isfinite(chain[near, joints[distal]]):
+            # Bodies on different branches: both may move, each by its own joints.
+            pair_reach[p] = reach[a, 1:] + reach[b, 1:]
+            continue
+        # Only the joints after the nearer body's turn the distal body relative to it.
+        for j in range(near + 1, joints[distal] + 1):
+            if np.isfinite(chain[j, joints[distal]]):
+                pair_reach[p, j - 1] = reach[distal, j]
+    return joint_reach, pair_reach
