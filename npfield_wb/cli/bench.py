@@ -8,11 +8,11 @@ from pathlib import Path
 from npfield_wb.cli.common import (
     Parser,
     add_json,
+    config_changes,
     config_from_args,
     config_option,
     emit,
     floats,
-    option_value,
     parameter_option,
     write_result,
 )
@@ -91,6 +91,8 @@ def add(sub) -> None:
     )
     config_option(plan, PlanningBenchConfig, "crops_per_map")
     config_option(plan, PlanningBenchConfig, "sampling_time_s", "--sampling-time")
+    config_option(plan, PlanningBenchConfig, "planners", text="comma-separated rows to run")
+    config_option(plan, PlanningBenchConfig, "arm_cases", text="comma-separated arm cases")
     plan.add_argument(
         "--ablation",
         choices=ABLATIONS,
@@ -243,8 +245,7 @@ def _run_bench_planning(args) -> None:
 
     if args.quick:
         config = PlanningBenchConfig.quick(
-            first_seed=option_value(args, PlanningBenchConfig, "first_seed"),
-            ablation=args.ablation,
+            **config_changes(args, PlanningBenchConfig), ablation=args.ablation
         )
     else:
         config = config_from_args(
@@ -267,6 +268,12 @@ def _run_bench_planning(args) -> None:
             f"{name}: success {e['success_rate']:.2f} ({solvable} of the solvable), "
             f"collisions {e['collisions']}"
         )
+    for case, rows in result.get("stowing", {}).items():
+        for name, e in rows.items():
+            lines.append(
+                f"{case} {name}: {e['reached']} of {e['needs_stow']} that need stowing reached, "
+                f"collisions {e['collisions']}"
+            )
     lines.append(f"table: {result['files']['table']}")
     emit(result, args.json, "\n".join(lines))
 

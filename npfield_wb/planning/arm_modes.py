@@ -39,6 +39,8 @@ class StowConfig:
         stowed_factor: cost factor on driving with the arm stowed, so the carried pose is
             taken back as soon as it fits (at least the search's heuristic weight, else the
             weighted search sees no gain in unstowing early).
+        carried_first_s: seconds (at most half the search's budget) a search that starts
+            carried first spends without switches; where that finds a path, it is the plan.
         max_planned_motions: per search, at most this many switches may call the joint-space
             planner (OMPL) where the straight motion is not clear; the rest are dropped.
     """
@@ -47,7 +49,8 @@ class StowConfig:
     motion: ArmMotionConfig = field(default_factory=ArmMotionConfig)
     penalty_m: float = 1.0
     time_cost_m_per_s: float = 0.6
-    stowed_factor: float = 2.0
+    stowed_factor: float = 1.5
+    carried_first_s: float = 1.0
     max_planned_motions: int = 4
 
     def __post_init__(self):
@@ -56,6 +59,8 @@ class StowConfig:
             raise InputError("the stowed arm configuration must be six finite angles")
         if not self.stowed_factor >= 1:
             raise InputError("stowing setting stowed_factor must be at least 1")
+        if not (math.isfinite(self.carried_first_s) and self.carried_first_s >= 0):
+            raise InputError("stowing setting carried_first_s must be a number >= 0")
         if self.max_planned_motions < 0:
             raise InputError("stowing setting max_planned_motions must be >= 0")
 

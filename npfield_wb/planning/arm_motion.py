@@ -148,14 +148,16 @@ class ArmMotionPlanner:
         self.exact = WholeBodyDistance(robot, grid)
         self._reach, self._pair_reach = _joint_reaches(robot)
         self._data = robot.collision_model.createData()
+        self._own: dict[bytes, bool] = {}  # segment -> clear of self-collision and ground
         self.checks = 0  # configurations measured
 
     # ------------------------------------------------------------------ checks
     def _slacks(self, pose, q) -> tuple[float, np.ndarray, float]:
-        """Map, self-collision `(P,)` and ground slacks (metres above their margins) at `q`."""
+        """Map, self-collision `(P,)` and ground slacks (metres above their margins) at `q`
+        (the map's only where `pose` is given)."""
         self.checks += 1
         c, robot = self.config, self.robot
-        d_map = float(self.exact.moving(pose, q[None])[0])
+        d_map = np.inf if pose is None else float(self.exact.moving(pose, q[None])[0])
         pin.computeDistances(robot.model, robot.data, robot.collision_model, self._data, q)
         d_pairs = np.array([r.min_distance for r in self._data.distanceResults])
         ground = robot.ground_clearance(q)
@@ -163,27 +165,43 @@ class ArmMotionPlanner:
 
     def segment_clear(self, pose, q_a, q_b) -> bool:
         """Whether the straight joint-space segment `q_a -> q_b` (`(6,)` radians) is clear at
-        base pose `pose (3,)` for every configuration along it (module docstring)."""
+        base pose `pose (3,)` for every configuration along it (module docstring).
+
+        Self-collision and the ground depend on the configurations alone: their part of the
+        check is made once per segment and kept, so the same motion at another base pose
+        costs only the map's part."""
         q_a, q_b = np.asarray(q_a, dtype=float), np.asarray(q_b, dtype=float)
         if not (self._within_limits(q_a) and self._within_limits(q_b)):
             return False
+        key = q_a.tobytes() + q_b.tobytes()
+        if key not in self._own:
+            self._own[key] = self._traced(None, q_a, q_b)
+        return self._own[key] and self._traced(np.asarray(pose, dtype=float), q_a, q_b)
+
+    def _traced(self, pose, q_a, q_b) -> bool:
+        """Sphere tracing along the segment: against the map at `pose`, or (`pose` None)
+        against self-collision and the ground."""
         dq = np.abs(q_b - q_a)
         rate = float(self._reach @ dq)
         pair_rate = self._pair_reach @ dq
+        moving = pair_rate > 0
         s = 0.0
         while True:
             q = q_a + s * (q_b - q_a)
-            slack_map, slack_pairs, slack_ground = self._slacks(pose, q)
-            if slack_map < 0 or slack_ground < 0 or np.any(slack_pairs < 0):
-                return False
+            if pose is None:
+                _, slack_pairs, slack_ground = self._slacks(None, q)
+                if slack_ground < 0 or np.any(slack_pairs < 0):
+                    return False
+                pairs = np.min(slack_pairs[moving] / pair_rate[moving]) if moving.any() else np.inf
+                step = min(slack_ground / rate if rate > 0 else np.inf, float(pairs))
+            else:
+                self.checks += 1
+                slack = float(self.exact.moving(pose, q[None])[0]) - self.config.margin_m
+                if slack < 0:
+                    return False
+                step = slack / rate if rate > 0 else np.inf
             if s >= 1.0:
                 return True
-            moving = pair_rate > 0
-            step = min(
-                slack_map / rate if rate > 0 else np.inf,
-                slack_ground / rate if rate > 0 else np.inf,
-                float(np.min(slack_pairs[moving] / pair_rate[moving])) if moving.any() else np.inf,
-            )
             if step < self.config.min_step:
                 return False
             s = min(1.0, s + step)
@@ -272,10 +290,21 @@ class ArmMotionPlanner:
         setup.setPlanner(og.RRTConnect(si))
         if not setup.solve(c.planner_budget_s) or not setup.haveExactSolutionPath():
             return None
-        setup.simplifySolution(c.planner_budget_s / 2)
         path = setup.getSolutionPath()
         states = [path.getState(i) for i in range(path.getStateCount())]
-        return np.array([[state[j] for j in range(6)] for state in states])
+        return self._shortcut(pose, np.array([[state[j] for j in range(6)] for state in states]))
+
+    def _shortcut(self, pose, path: np.ndarray) -> np.ndarray:
+        """`path (M, 6)` with each waypoint joined to the farthest later one its straight
+        segment reaches clear (OMPL's own simplifier overruns its time limit by seconds here)."""
+        out, i = [path[0]], 0
+        while i < len(path) - 1:
+            j = len(path) - 1
+            while j > i + 1 and not self.segment_clear(pose, path[i], path[j]):
+                j -= 1
+            out.append(path[j])
+            i = j
+        return np.array(out)
 
 
 def _unique_rows(rows) -> list[np.ndarray]:

@@ -39,7 +39,9 @@ carried or stowed. Each mode has its own checker and heuristics; a switch is a n
 same base pose in the other mode, reached by an arm motion planned and checked there when the
 search pops it. A pose's estimate is the least over the modes of that mode's estimate plus the
 cheapest switches it needs to end carried (these unweighted, so that a weighted search does
-not gain by switching early). The goal is reached only in the carried mode.
+not gain by switching early). The goal is reached only in the carried mode. A search that
+starts carried first searches without switches for `StowConfig.carried_first_s`: where the
+carried pose finds a way, the plan is the one the arm would have without stowing.
 
 The result lists poses with headings and the direction of travel of the motion that reached
 each pose, so cusps and rotations in place are explicit, and with arm modes the mode of each
@@ -224,6 +226,8 @@ class HybridAStar:
         # where some heading may be clear (the 2D estimate's).
         self._relaxed: list[RelaxedCostToGo] = []
         self._some_heading: list[np.ndarray] = []
+        self._in_use = len(self.checkers)  # the arm modes the current search may use
+        self._fields: dict[int, tuple] = {}  # per mode, the current goal's estimates
 
     # ------------------------------------------------------------------ helpers
     def _cell(self, pose) -> tuple[int, int]:
@@ -261,7 +265,7 @@ class HybridAStar:
 
     def _switches(self, mode: int, other: int) -> float:
         """Least cost of the switches from `mode` to driving in `other`, then carried."""
-        if self.modes is None:
+        if self._in_use == 1:
             return 0.0
         if mode == CARRIED:
             count = 0 if other == CARRIED else 2
@@ -269,9 +273,10 @@ class HybridAStar:
             count = 1 if other in (CARRIED, mode) else 2
         return count * self._least_switch
 
-    def _heuristics(self, pose, mode, goal, estimates) -> list[float]:
-        """The pose's weighted estimate in `mode` of each queue of `estimates` (per queue,
-        per mode `(field, which index, reach)`)."""
+    def _mode_values(self, pose, goal, per_mode) -> list[float]:
+        """The pose's unweighted estimate in each mode from one queue's `per_mode` fields
+        (each `(field, which index, reach)`): the field's value (or its reach beyond it),
+        at least the straight-line estimate."""
         where = self._nodes_of(pose)
         dist = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
         if dist < self.config.goal_tolerance_m:
@@ -280,14 +285,21 @@ class HybridAStar:
         else:
             euclid = dist
         out = []
+        for values, which, reach in per_mode:
+            value = math.inf if where is None else values[where[which]]
+            out.append(max(reach if value == math.inf else float(value), euclid))
+        return out
+
+    def _heuristics(self, pose, mode, goal, estimates) -> list[float]:
+        """The pose's weighted estimate in `mode` of each queue of `estimates` (per queue,
+        per mode `(field, which index, reach)`)."""
         weight = self.config.heuristic_weight
+        out = []
         for per_mode in estimates:
-            best = math.inf
-            for other, (values, which, reach) in enumerate(per_mode):
-                value = math.inf if where is None else values[where[which]]
-                value = max(reach if value == math.inf else float(value), euclid)
-                best = min(best, weight * value + self._switches(mode, other))
-            out.append(best)
+            values = self._mode_values(pose, goal, per_mode)
+            out.append(
+                min(weight * v + self._switches(mode, other) for other, v in enumerate(values))
+            )
         return out
 
     def _analytic(self, pose, goal) -> tuple[np.ndarray, np.ndarray, float] | None:
@@ -339,7 +351,7 @@ class HybridAStar:
         """Per queue, per mode, `(field, which node index, reach)`; None where no mode's
         relaxation connects the start to the goal (no path)."""
         c = self.config
-        while len(self._relaxed) < len(self.checkers):
+        while len(self._relaxed) < self._in_use:
             checker = self.checkers[len(self._relaxed)]
             possible, likely = checker.pose_masks()
             self._some_heading.append(possible.any(axis=0))
@@ -358,17 +370,19 @@ class HybridAStar:
                 )
             )
         relaxed, flat = [], []
-        for mode, problem in enumerate(self._relaxed):
-            reach = c.heuristic_reach * math.hypot(*(goal[:2] - start[:2])) + 2.0
-            values = problem.field(goal_at[0], reach).ravel()
-            if not np.isfinite(values[start_at[0]]):
-                reach = math.inf
-                values = problem.field(goal_at[0]).ravel()
-            some_heading = self._some_heading[mode].copy()
-            some_heading.flat[goal_at[1]] = True
-            field2d = cost_to_go_2d(some_heading, goal_at[1], self.checker.table.resolution)
-            relaxed.append((values, 0, reach))
-            flat.append((field2d.ravel(), 1, math.inf))
+        for mode, problem in enumerate(self._relaxed[: self._in_use]):
+            if mode not in self._fields:
+                reach = c.heuristic_reach * math.hypot(*(goal[:2] - start[:2])) + 2.0
+                values = problem.field(goal_at[0], reach).ravel()
+                if not np.isfinite(values[start_at[0]]):
+                    reach = math.inf
+                    values = problem.field(goal_at[0]).ravel()
+                some_heading = self._some_heading[mode].copy()
+                some_heading.flat[goal_at[1]] = True
+                field2d = cost_to_go_2d(some_heading, goal_at[1], self.checker.table.resolution)
+                self._fields[mode] = ((values, 0, reach), (field2d.ravel(), 1, math.inf))
+            relaxed.append(self._fields[mode][0])
+            flat.append(self._fields[mode][1])
         if not any(np.isfinite(values[start_at[0]]) for values, _, _ in relaxed):
             return None
         return [relaxed, flat]
@@ -381,7 +395,6 @@ class HybridAStar:
         carried one); the path ends carried.
         """
         began = time.perf_counter()
-        c = self.config
         start = np.asarray(start, dtype=float)
         goal = np.asarray(goal, dtype=float)
         if start.shape != (3,) or goal.shape != (3,) or not np.all(np.isfinite([*start, *goal])):
@@ -404,6 +417,31 @@ class HybridAStar:
         goal_at, start_at = self._nodes_of(goal), self._nodes_of(start)
         if goal_at is None or start_at is None:
             return result("no_path")
+        self._fields = {}
+        first = 0
+        if self.modes is not None and start_mode == CARRIED:
+            # The carried pose alone first: where it finds a way, the arm is not moved.
+            first = self.modes.config.carried_first_s
+            if budget_s is not None:
+                first = min(first, budget_s / 2)
+        if first > 0:
+            self._in_use = 1
+            path = self._search(start, goal, start_at, goal_at, CARRIED, arm, began, first)
+            if path.found:
+                return path
+            first = path.expansions
+        self._in_use = len(self.checkers)
+        path = self._search(start, goal, start_at, goal_at, start_mode, arm, began, budget_s)
+        path.expansions += first
+        return path
+
+    def _search(self, start, goal, start_at, goal_at, start_mode, arm, began, budget_s) -> SE2Path:
+        """The search over the first `self._in_use` arm modes (see `plan`)."""
+        c = self.config
+
+        def result(outcome, **kw):
+            return SE2Path(outcome, planning_s=time.perf_counter() - began, **kw)
+
         estimates = self._estimates(start_at, goal_at, start, goal)
         if estimates is None:
             return result("no_path")
@@ -524,10 +562,21 @@ class HybridAStar:
             )
             for heap, estimate in zip(heaps, h, strict=True):
                 heapq.heappush(heap, (cost + estimate, cost, child))
-        if self.modes is None or nodes.motions[node] is not None:
-            return  # no arm modes, or the arm has just moved here
-        for other in range(len(self.checkers)):
+        if nodes.motions[node] is not None or self._in_use == 1:
+            return  # the arm has just moved here, or the search keeps the carried pose
+        # Switch only where the relaxed estimate says it pays: stow where the stowed way on,
+        # with both switches, looks cheaper than the carried one; take the carried pose back
+        # wherever it has a way on.
+        values = self._mode_values(pose, goal, estimates[0])
+        weight = self.config.heuristic_weight
+        for other in range(self._in_use):
             if other == mode or (*self._bin(pose), other) in closed:
+                continue
+            if other != CARRIED and not (
+                weight * values[other] + 2 * self._least_switch < weight * values[CARRIED]
+            ):
+                continue
+            if other == CARRIED and not math.isfinite(values[CARRIED]):
                 continue
             h = self._heuristics(pose, other, goal, estimates)
             if math.inf in h:
