@@ -31,7 +31,7 @@ from npfield_wb.bench.sampling_planners import (
     run_sampling,
 )
 from npfield_wb.errors import InputError, NPFieldError
-from npfield_wb.footprint.arm_poses import preset
+from npfield_wb.footprint.arm_poses import preset, sample_arm_configurations
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.load import load_map
@@ -40,6 +40,7 @@ from npfield_wb.mpc.provider_factory import make_provider
 from npfield_wb.planning.arm_modes import StowConfig
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.npfield import NPField
+from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.scenarios import Scenario, generated_scenario, scenario_on_map
 
@@ -54,10 +55,12 @@ SAMPLING_PLANNERS = SE2_PLANNERS + REEDS_SHEPP_PLANNERS
 PLANNERS = MPC_PLANNERS + SE2_SEARCH + SAMPLING_PLANNERS
 SOLVABILITY = "solvability"
 """The record of the long SE(2) search that decides whether a problem is solvable."""
-STOW_CASES = ("outstretched_stow", "side_stow")
+STOW_CASES = ("outstretched_stow", "side_stow", "random_stow")
 """The carried pose with stowing allowed (`planning.arm_modes`): run by `STOW_ROWS` only, and
 summarised apart (`summary["stowing"]`)."""
-ARM_CASES = ("folded", "outstretched", "side", "schedule", *STOW_CASES)
+DEFAULT_ARM_CASES = ("folded", "outstretched", "side", "schedule", *STOW_CASES)
+ARM_CASES = (*DEFAULT_ARM_CASES, "random")
+"""`random`: a random valid configuration per problem (`arm_schedule`), not run by default."""
 STOW_ROWS = SE2_SEARCH + SE2_MPC_PLANNERS
 """The rows that can stow the arm: the SE(2) planner, alone and under the MPC stacks."""
 # Grid-potential variants, each run without the safety filter: the row and its provider.
@@ -83,8 +86,9 @@ class PlanningBenchConfig:
         maps: real map files to crop problems from (MovingAI `.map`, map_server `.yaml`).
         crops_per_map: problems cropped from each real map.
         arm_cases: `folded`, `outstretched`, `side`, `schedule` (folded, then side from 4 s),
-            and `outstretched_stow`, `side_stow` (that carried pose, stowing allowed; the
-            rows of `STOW_ROWS` only).
+            `random` (a random valid configuration per problem), and `outstretched_stow`,
+            `side_stow`, `random_stow` (that carried pose, stowing allowed; the rows of
+            `STOW_ROWS` only).
         planners: names from `PLANNERS`.
         sampling_time_s: time the optimising planners (RRT*, Informed RRT*) get; the others
             stop at their first solution or at this limit.
@@ -106,7 +110,7 @@ class PlanningBenchConfig:
     first_seed: int = 0
     maps: tuple[str, ...] = ()
     crops_per_map: int = 1
-    arm_cases: tuple[str, ...] = ARM_CASES
+    arm_cases: tuple[str, ...] = DEFAULT_ARM_CASES
     planners: tuple[str, ...] = PLANNERS
     sampling_time_s: float = 2.0
     se2_budget_s: float = 10.0
@@ -155,12 +159,38 @@ class PlanningBenchConfig:
         return self.planners + (row,)
 
 
-def arm_schedule(case: str) -> ArmSchedule:
-    """The arm of an arm case (a stowing case's: its carried pose)."""
+def arm_schedule(
+    case: str, problem: Scenario | None = None, robot: WholeBodyRobot | None = None
+) -> ArmSchedule:
+    """The arm of an arm case (a stowing case's: its carried pose). `random` (which needs the
+    problem and the robot): the first of the configurations drawn with the problem name's
+    CRC-32 as seed whose whole-body distance at the start and at the goal is at least
+    0.1 m."""
     case = case.removesuffix("_stow")
     if case == "schedule":
         return ArmSchedule(np.array([0.0, 4.0]), np.array([preset("folded"), preset("side")]))
+    if case == "random":
+        if problem is None or robot is None:
+            raise InputError("the random arm case needs its problem and the robot")
+        return ArmSchedule.constant(_random_arm(problem, robot))
     return ArmSchedule.constant(preset(case))
+
+
+_RANDOM_ARMS: dict[str, np.ndarray] = {}
+
+
+def _random_arm(problem: Scenario, robot: WholeBodyRobot) -> np.ndarray:
+    if problem.name not in _RANDOM_ARMS:
+        rng = np.random.default_rng(zlib.crc32(problem.name.encode()))
+        exact = WholeBodyDistance(robot, problem.grid)
+        ends = np.stack([problem.start, problem.goal])
+        for q in sample_arm_configurations(robot, 200, rng):
+            if exact.distance(ends, q).distance.min() >= 0.1:
+                _RANDOM_ARMS[problem.name] = q
+                break
+        else:
+            raise NPFieldError(f"{problem.name}: no random arm configuration fits start and goal")
+    return _RANDOM_ARMS[problem.name]
 
 
 def benchmark_problems(
@@ -172,7 +202,8 @@ def benchmark_problems(
     """
     footprints = []
     if robot is not None:
-        arms = np.vstack([arm_schedule(case).configurations for case in config.arm_cases])
+        fixed = [c for c in config.arm_cases if c.removesuffix("_stow") != "random"]
+        arms = np.vstack([arm_schedule(case).configurations for case in fixed])
         footprints = [robot.footprint(q) for q in np.unique(arms, axis=0)]
     problems = [
         generated_scenario(config.first_seed + k, footprints=footprints)
@@ -235,7 +266,7 @@ def run_benchmark(
         if key in done:
             continue
         problem = problems[k]
-        schedule = arm_schedule(case)
+        schedule = arm_schedule(case, problem, robot)
         stow = case in STOW_CASES
         if planner in SAMPLING_PLANNERS:
             checker = ExactChecker(robot, problem.grid, schedule.configurations)
@@ -278,6 +309,8 @@ def run_benchmark(
             "planner": planner,
             **evaluate_result(result, problem, robot, schedule),
         }
+        if case.removesuffix("_stow") == "random":
+            record["q"] = np.round(schedule.configurations[0], 6).tolist()
         append_record(folder, record)
         done[key] = record
         if progress:
@@ -290,7 +323,8 @@ def run_benchmark(
     )
     summary["config"] = asdict(config)
     summary["problems"] = len(problems) * len([c for c in config.arm_cases if c not in STOW_CASES])
-    summary["solvable"] = len(solvable)
+    main = {(p.name, c) for p in problems for c in config.arm_cases if c not in STOW_CASES}
+    summary["solvable"] = len(solvable & main)
     summary["problem_names"] = [p.name for p in problems]
     summary["files"] = write_report(summary, records, problems, folder)
     return summary
@@ -318,7 +352,7 @@ def _solvable_pairs(config, problems, records, done, folder, robot) -> set[tuple
                 continue
             key = f"{problem.name}/{case}/{SOLVABILITY}"
             if key not in done:
-                schedule = arm_schedule(case)
+                schedule = arm_schedule(case, problem, robot)
                 result = run_se2_search(problem, robot, schedule, config.solvable_time_s)
                 record = {
                     "key": key,

@@ -260,7 +260,9 @@ def _run_bench_planning(args) -> None:
 
         result = run_benchmark(config, args.out, args.model, progress, not args.no_compile)
     write_result(result, args.out / "summary.json")
-    lines = [f"{result['solvable']} of {result['problems']} problems solvable"]
+    lines = []
+    if result["problems"]:
+        lines.append(f"{result['solvable']} of {result['problems']} problems solvable")
     for name, e in result["planners"].items():
         solvable = e["success_rate_solvable"]
         solvable = "-" if solvable is None else f"{solvable:.2f}"

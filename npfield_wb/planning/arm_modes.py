@@ -50,7 +50,7 @@ class StowConfig:
     penalty_m: float = 1.0
     time_cost_m_per_s: float = 0.6
     stowed_factor: float = 1.5
-    carried_first_s: float = 1.0
+    carried_first_s: float = 2.0
     max_planned_motions: int = 4
 
     def __post_init__(self):
