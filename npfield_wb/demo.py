@@ -14,6 +14,7 @@ from npfield_wb.maps.sdf import sample_free_near_obstacles
 from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.grid_provider import GridPotentialProvider
 from npfield_wb.mpc.npfield_provider import NPFieldProvider
+from npfield_wb.planning.arm_modes import StowConfig
 from npfield_wb.planning.global_path import GLOBAL_PLANNERS, GlobalPathConfig
 from npfield_wb.potential.npfield import NPField
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
@@ -29,12 +30,16 @@ DEMO_SCENARIO = 3
 PASSAGE_SCENARIO = 1
 """Generated scenario of the global planners' comparison: a passage past a block's corner that
 the robot, its arm held to the side from 4 s on, has to enter turning."""
+STOW_SCENARIO = 9
+"""Generated scenario of the stow-to-pass run: no passage to the goal admits the arm held to
+the side, the folded arm passes."""
 
 
 def run_demo(out: Path, seed: int = 0, model: Path | None = None) -> dict:
     """Write footprint pictures, learned-vs-exact potential fields on a generated map, a
     planned run (NPField MPC, the arm changing pose midway) with its pictures and 3D page, and
-    the two global planners' runs through a passage (`compare_global_planners`).
+    the two global planners' runs through a passage (`compare_global_planners`), and a run
+    that stows the arm to pass (`stow_to_pass`).
 
     Args:
         out: folder for the pictures and `summary.json`.
@@ -85,6 +90,7 @@ def run_demo(out: Path, seed: int = 0, model: Path | None = None) -> dict:
         summary["potential_fields"][name] = str(picture)
     summary["run"] = plan_demo_run(out / "run", robot, npfield)
     summary["global_planners"] = compare_global_planners(out / "global_planners", robot)
+    summary["stow_to_pass"] = stow_to_pass(out / "stow_to_pass", robot, npfield)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
@@ -149,3 +155,42 @@ def compare_global_planners(out: Path, robot: WholeBodyRobot) -> dict:
         written = write_run_outputs(out / planner, run, meta, robot, scenario.grid, title)
         results[planner] = {**run.metrics(), **written}
     return results
+
+
+def stow_to_pass(out: Path, robot: WholeBodyRobot, npfield: NPField) -> dict:
+    """Drive `STOW_SCENARIO` carrying the arm to the side, with the NPField MPC and stowing
+    allowed: the planner folds the arm in front of the passage and unfolds it after. Writes
+    the run, its plot (the reconfigurations marked) and its Meshcat page, and returns its
+    metrics and reconfigurations."""
+    carried = preset("side")
+    footprints = [robot.footprint(q) for q in (carried, preset("folded"))]
+    scenario = generated_scenario(STOW_SCENARIO, footprints=footprints)
+    loop = LoopConfig(global_path=GlobalPathConfig(stow=StowConfig()))
+    run = run_closed_loop(
+        scenario.grid,
+        robot,
+        NPFieldProvider(npfield, robot),
+        scenario.start,
+        scenario.goal,
+        ArmSchedule.constant(carried),
+        MPCConfig(compile=True),
+        loop,
+    )
+    meta = {
+        "map": {"generated": STOW_SCENARIO, "name": scenario.grid.name},
+        "start": scenario.start.tolist(),
+        "goal": scenario.goal.tolist(),
+        "potential": "npfield",
+        "model": str(npfield.path),
+        "carried": carried.tolist(),
+        "stow": list(StowConfig().stow),
+    }
+    title = f"{scenario.name}: arm to the side, stowing allowed ({run.outcome})"
+    written = write_run_outputs(out, run, meta, robot, scenario.grid, title)
+    html = export_html(out, out / "scene.html", robot)
+    return {
+        **run.metrics(),
+        **written,
+        "html": str(html),
+        "reconfigurations_list": run.reconfigurations,
+    }

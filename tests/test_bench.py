@@ -158,3 +158,28 @@ def test_a_touch_between_control_steps_and_on_an_unreached_run_is_counted(robot)
     result = {"reached": False, "poses": states[:, [0, 1, 3]], "clearance": along}
     record = evaluate_result(result, problem, robot, ArmSchedule.constant(q))
     assert record["collision"] and not record["success"]
+
+
+def test_the_stowing_case_counts_the_problems_that_need_it(tmp_path):
+    # Generated problem 9: no passage to the goal admits the arm held to the side, the folded
+    # arm passes (a 5 s search each decides, as the 30 s one does in the full benchmark).
+    config = PlanningBenchConfig(
+        scenarios=1,
+        first_seed=9,
+        arm_cases=("side_stow",),
+        planners=("hybrid_astar",),
+        solvable_time_s=5.0,
+    )
+    summary = run_benchmark(config, tmp_path)
+    entry = summary["stowing"]["side_stow"]["hybrid_astar"]
+    assert entry["runs"] == 1 and entry["needs_stow"] == 1
+    assert entry["reached"] == 1 and entry["collisions"] == 0
+    assert entry["reconfigurations_median"] == 2
+    (record,) = [
+        json.loads(line)
+        for line in (tmp_path / RUNS_FILE).read_text().splitlines()
+        if json.loads(line)["planner"] == "hybrid_astar"
+    ]
+    # Measured with the arm each leg has and along each arm motion, by Coal.
+    assert record["success"] and record["safety_m"] >= 0.05
+    assert "Stowing allowed" in (tmp_path / "table.md").read_text()

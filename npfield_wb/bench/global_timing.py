@@ -9,6 +9,7 @@ import numpy as np
 
 from npfield_wb.footprint.arm_poses import preset
 from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.planning.arm_modes import ArmModes
 from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.planning.hybrid_astar import HybridAStar, HybridAStarConfig
 from npfield_wb.planning.se2_collision import FootprintCollisionChecker
@@ -23,12 +24,16 @@ def bench_global(
     budget_s: float = 10.0,
     config: HybridAStarConfig | None = None,
     progress: Callable[[int], None] | None = None,
+    stow: bool = False,
 ) -> dict:
     """Plan each generated problem (14 m at 10 cm) for each arm preset, from scratch.
 
     Returns per run the pose-table build (`table_s`), the search (`search_s`), its outcome,
     expansions and exact (Coal) calls, and the exact clearance of the found path's poses;
-    medians and 95th percentiles over all runs, the table time given apart.
+    medians and 95th percentiles over all runs, the table time given apart. `stow`: the arm
+    preset is carried with stowing allowed (`planning.arm_modes`, the folded arm); the
+    stowed pose's table counts in `table_s`, and each run says how many arm motions its path
+    makes.
     """
     config = config or GlobalPathConfig().hybrid_astar  # what the closed loop plans with
     runs = []
@@ -37,8 +42,12 @@ def bench_global(
         for arm in arms:
             began = time.perf_counter()
             checker = FootprintCollisionChecker(robot, problem.grid, preset(arm))
+            modes = None
+            if stow:
+                modes = ArmModes(robot, problem.grid, preset(arm), carried_checker=checker)
             table_s = time.perf_counter() - began
-            path = HybridAStar(checker, config).plan(problem.start, problem.goal, budget_s)
+            search = HybridAStar(checker, config, modes)
+            path = search.plan(problem.start, problem.goal, budget_s)
             runs.append(
                 {
                     "seed": first_seed + k,
@@ -49,6 +58,7 @@ def bench_global(
                     "expansions": path.expansions,
                     "exact_calls": checker.exact_calls,
                     "cusps": path.cusps if path.found else None,
+                    "reconfigurations": len(path.reconfigurations),
                     "min_clearance_m": (
                         float(checker.clearance(path.poses).min()) if path.found else None
                     ),
@@ -66,4 +76,5 @@ def bench_global(
         "search_s_p95": float(np.percentile(search, 95)),
         "table_s_median": float(np.median(table)),
         "budget_s": budget_s,
+        "stow": stow,
     }

@@ -111,6 +111,9 @@ def add(sub) -> None:
     parameter_option(glob, bench_global, "first_seed", text="seed of the first problem")
     parameter_option(glob, bench_global, "arms", text="comma-separated arm presets")
     parameter_option(glob, bench_global, "budget_s", "--budget", text="seconds per search")
+    glob.add_argument(
+        "--stow", action="store_true", help="carry each arm with stowing (folded) allowed"
+    )
     _add_output(glob)
     glob.set_defaults(run=_run_bench_global)
     scene = bench.add_parser("scene", help="Meshcat scene build time for a large map")
@@ -307,7 +310,14 @@ def _run_bench_global(args) -> None:
         raise NPFieldError("--scenarios and --budget must be positive")
     with tqdm(total=args.scenarios * len(arms), desc="plans", file=sys.stderr, disable=None) as bar:
         result = bench_global(
-            WholeBodyRobot(), args.scenarios, args.first_seed, arms, args.budget, None, bar.update
+            WholeBodyRobot(),
+            args.scenarios,
+            args.first_seed,
+            arms,
+            args.budget,
+            None,
+            bar.update,
+            stow=args.stow,
         )
     write_result(result, args.out)
     emit(

@@ -22,6 +22,7 @@ def _run_demo(args) -> None:
 
     summary = run_demo(args.out)
     run = summary["run"]
+    stow = summary["stow_to_pass"]
     planners = ", ".join(
         f"{name} {result['outcome']} (min clearance {result['min_clearance_m']:.3f} m)"
         for name, result in summary["global_planners"].items()
@@ -33,5 +34,7 @@ def _run_demo(args) -> None:
         f"({'reached the goal' if run['success'] else 'did not reach the goal'}, min clearance "
         f"{run['min_clearance_m']:.3f} m, median step {run['step_ms_median']:.1f} ms) with "
         f"{run['png']}, {run['clearance_png']} and the 3D page {run['html']}; through a "
-        f"passage with the arm to the side, grid MPC on each global path: {planners}",
+        f"passage with the arm to the side, grid MPC on each global path: {planners}; "
+        f"stowing to pass ({stow['outcome']}, {stow['reconfigurations']} reconfigurations, "
+        f"min clearance {stow['min_clearance_m']:.3f} m): {stow['png']} and {stow['html']}",
     )

@@ -418,21 +418,21 @@ class HybridAStar:
         if goal_at is None or start_at is None:
             return result("no_path")
         self._fields = {}
-        first = 0
+        carried_s, spent = 0.0, 0
         if self.modes is not None and start_mode == CARRIED:
             # The carried pose alone first: where it finds a way, the arm is not moved.
-            first = self.modes.config.carried_first_s
+            carried_s = self.modes.config.carried_first_s
             if budget_s is not None:
-                first = min(first, budget_s / 2)
-        if first > 0:
+                carried_s = min(carried_s, budget_s / 2)
+        if carried_s > 0:
             self._in_use = 1
-            path = self._search(start, goal, start_at, goal_at, CARRIED, arm, began, first)
+            path = self._search(start, goal, start_at, goal_at, CARRIED, arm, began, carried_s)
             if path.found:
                 return path
-            first = path.expansions
+            spent = path.expansions
         self._in_use = len(self.checkers)
         path = self._search(start, goal, start_at, goal_at, start_mode, arm, began, budget_s)
-        path.expansions += first
+        path.expansions += spent
         return path
 
     def _search(self, start, goal, start_at, goal_at, start_mode, arm, began, budget_s) -> SE2Path:

@@ -211,9 +211,10 @@ def run_closed_loop(
     With stowing (`loop.global_path.stow`; `schedule` then holds the one carried
     configuration), the plan's arm motions are executed where the plan makes them: the robot
     tracks the path up to the motion's base pose (to `goal_tolerance_m` and
-    `goal_tolerance_rad`), stops, and the arm follows the timed joint path, planned again and
-    checked at the pose the robot stands at (where no motion is clear there, the path is
-    planned again from that pose). Each MPC stage has the footprint of the arm the robot has.
+    `goal_tolerance_rad`, or standing within `reconfigure_within_m` of it), stops, and the arm
+    follows the timed joint path, planned again and checked at the pose the robot stands at
+    (where no motion is clear there, that is a recovery: the path is planned again from that
+    pose). Each MPC stage has the footprint of the arm the robot has.
 
     The simulated robot applies the first control of each plan. Every step, the provider
     computes its parameters from the window around the current pose (what lies outside the
