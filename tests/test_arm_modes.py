@@ -126,6 +126,27 @@ def test_an_arm_motion_that_would_sweep_through_an_obstacle_is_not_planned(robot
     assert exact.moving(pose, motion.samples(0.01)).min() >= planner.config.margin_m - 1e-3
 
 
+def test_where_no_straight_motion_is_clear_the_joint_space_planner_finds_one(robot):
+    # A second pillar in front of the robot blocks the other way round (the pan joint turning
+    # the long way sweeps the arm across the front): only a motion that first draws the arm
+    # in passes between them.
+    grid, pose = sweep_pillar_map()
+    occ = grid.blocked.copy()
+    occ[30, 38] = True  # the cell [3.8, 3.9] x [3.0, 3.1] m
+    grid = OccupancyGrid(occ, 0.1, name="two pillars")
+    exact = WholeBodyDistance(robot, grid)
+    side, folded = preset("side"), preset("folded")
+    planner = ArmMotionPlanner(robot, grid, ArmMotionConfig(planner_budget_s=3.0))
+    assert planner.straight(pose, side, folded) is None
+    motion = planner.plan(pose, side, folded)
+    assert motion is not None and len(motion.configurations) > 2
+    assert same_arm_pose(motion.end, folded)
+    assert exact.moving(pose, motion.samples(0.01)).min() >= planner.config.margin_m - 1e-3
+    # Timed by the slowest joint of each segment.
+    steps = np.abs(np.diff(motion.configurations, axis=0)).max(axis=1)
+    assert np.allclose(np.diff(motion.times), steps / planner.config.joint_speed_rad_s)
+
+
 def test_the_continuous_check_never_passes_a_segment_that_touches(robot):
     # Random segments between valid configurations beside a wall: whatever the check passes
     # is clear at 0.005 rad samples; and some it refuses do touch (the test can tell).
