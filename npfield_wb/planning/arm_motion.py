@@ -52,6 +52,10 @@ class ArmMotionConfig:
         margin_m: the whole robot keeps at least this exact distance off the map during a
             motion.
         self_margin_m: two bodies of a self-collision pair keep at least this distance.
+        map_slack_m: a configuration the check measures must have this much more than
+            `margin_m` to the map, so its steps never shrink below `map_slack_m / L` (a
+            motion that grazes its margin is refused rather than traced in ever smaller
+            steps).
         min_step: the continuous check gives up (not clear) where its steps along a segment
             fall below this fraction of it.
         planner_budget_s: seconds OMPL's RRT-Connect may search when the straight segment is
@@ -64,6 +68,7 @@ class ArmMotionConfig:
     joint_speed_rad_s: float = 1.0
     margin_m: float = 0.05
     self_margin_m: float = 0.001
+    map_slack_m: float = 0.005
     min_step: float = 1e-4
     planner_budget_s: float = 0.3
     planner_window_rad: float = 1.0
@@ -71,7 +76,8 @@ class ArmMotionConfig:
 
     def __post_init__(self):
         require_positive(self, ("joint_speed_rad_s", "min_step"), "arm motion")
-        for name in ("margin_m", "self_margin_m", "planner_budget_s", "planner_window_rad"):
+        names = ("margin_m", "self_margin_m", "map_slack_m", "planner_budget_s")
+        for name in (*names, "planner_window_rad"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise InputError(f"arm motion setting {name} must be a number >= 0, got {value}")
@@ -197,7 +203,7 @@ class ArmMotionPlanner:
             else:
                 self.checks += 1
                 slack = float(self.exact.moving(pose, q[None])[0]) - self.config.margin_m
-                if slack < 0:
+                if slack < self.config.map_slack_m:
                     return False
                 step = slack / rate if rate > 0 else np.inf
             if s >= 1.0:
