@@ -22,9 +22,10 @@ distance between the posed convex pieces and the map's boxes (`WholeBodyDistance
 and Pinocchio's pairwise distances for self-collision.
 
 A motion is first tried as the straight segment between the two configurations (each
-revolute joint turning the shorter way round where its limits allow); where that is not
-clear, OMPL's RRT-Connect searches the joint space near them with the same checks, and the
-simplified path is checked again segment by segment.
+revolute joint turning the shorter way round where its limits allow, then the other way);
+where neither is clear, OMPL's RRT-Connect searches the joint space near them, its states
+checked as above, and its path is shortcut and checked again segment by segment with this
+check (OMPL's checks between states are sampled, this one is not).
 """
 
 from __future__ import annotations
@@ -111,10 +112,10 @@ class ArmMotion:
         """`(6,)` radians at `t` seconds from the start (held before and after); `(N, 6)`
         for `t (N,)`."""
         t = np.asarray(t, dtype=float)
-        out = np.stack(
-            [np.interp(t, self.times, self.configurations[:, j]) for j in range(6)], axis=-1
+        joints = range(self.configurations.shape[1])
+        return np.stack(
+            [np.interp(t, self.times, self.configurations[:, j]) for j in joints], axis=-1
         )
-        return out
 
     def samples(self, step_rad: float) -> np.ndarray:
         """`(S, 6)` configurations along the path, no joint moving more than `step_rad`
