@@ -26,6 +26,16 @@ def add(sub) -> None:
     config_option(p, PotentialConfig, "window_size", "--size", text="image cells per side")
     p.add_argument("--max-height", type=float, default=None, help="ignore geometry above (m)")
     p.add_argument("--png", type=Path, help="write a picture of the footprint")
+    p.add_argument(
+        "--nav2",
+        action="store_true",
+        help="print the outline in Nav2's footprint parameter syntax ([[x, y], ...], metres)",
+    )
+    p.add_argument("--padding", type=float, default=0.0, help="--nav2: grow the outline (m)")
+    p.add_argument("--vertices", type=int, help="--nav2: at most this many (a covering hull)")
+    p.add_argument(
+        "--concave", action="store_true", help="--nav2: the union of the pieces, not its hull"
+    )
     add_json(p)
     p.set_defaults(run=run)
 
@@ -67,6 +77,16 @@ def run(args) -> None:
         "polygon": footprint.rings(),
         "cells": np.argwhere(image).tolist(),
     }
+    nav2_only = args.padding != 0.0 or args.vertices is not None or args.concave
+    if nav2_only and not args.nav2:
+        raise NPFieldError("--padding, --vertices and --concave go with --nav2")
+    if args.nav2:
+        from npfield_wb.ros.footprint_polygon import footprint_points, nav2_footprint
+
+        points = footprint_points(robot, q, args.padding, args.vertices, not args.concave)
+        result["nav2_footprint"] = nav2_footprint(points)
+        emit(result, args.json, result["nav2_footprint"])
+        return
     if args.png:
         from npfield_wb.viz.figures import plot_footprint
 
