@@ -16,6 +16,7 @@ from npfield_wb.cli import (
     dataset,
     demo,
     evaluate,
+    export,
     footprint,
     maps,
     plan,
@@ -26,7 +27,7 @@ from npfield_wb.cli import (
 from npfield_wb.cli.common import PROG, Parser, UsageError, one_line
 from npfield_wb.errors import NPFieldError
 
-COMMAND_GROUPS = (footprint, maps, query, dataset, train, evaluate, plan, demo, view, bench)
+COMMAND_GROUPS = (footprint, maps, query, dataset, train, evaluate, export, plan, demo, view, bench)
 
 
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:

@@ -95,7 +95,7 @@ class ImageEncoder(nn.Module):
     def forward(self, image):
         if self.use_coords:
             image = torch.cat(
-                [image, self.coords.expand(len(image), -1, -1, -1).to(image.dtype)], 1
+                [image, self.coords.expand(image.shape[0], -1, -1, -1).to(image.dtype)], 1
             )
         features = self.stages(image)
         if self.attention is not None:
