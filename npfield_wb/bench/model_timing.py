@@ -64,6 +64,7 @@ def bench_model(npfield: NPField, repeats: int = 200, compiled: bool = True) -> 
             native_figures["compiled"] = f"not measured: {exc}"
     horizon = poses[:, :30].T.copy()
     horizon_us = _median_us(lambda: npfield.potential_local(horizon, bias), repeats)
+    onnx_figures = _onnx_timings(npfield, window, footprint, bias, horizon, repeats)
     return {
         "benchmark": "model",
         "model": str(npfield.path),
@@ -73,4 +74,43 @@ def bench_model(npfield: NPField, repeats: int = 200, compiled: bool = True) -> 
         "npfunction_grad_python_call_us": call_us,
         **native_figures,
         "numpy_head_30_poses_us": horizon_us,
+        **onnx_figures,
+    }
+
+
+def _onnx_timings(npfield, window, footprint, bias, horizon, repeats) -> dict:
+    """ONNX Runtime (CPU): encoders and scene bias for one window (ms), and the head with its
+    gradient for 30 poses (microseconds); not measured without onnxruntime."""
+    try:
+        import onnxruntime
+    except ImportError:
+        return {"onnx": "not measured: onnxruntime is not installed (npfield-wb[export])"}
+    from npfield_wb.potential.field_export import export_onnx
+
+    with tempfile.TemporaryDirectory() as folder:
+        files = export_onnx(npfield, folder)
+        options = onnxruntime.SessionOptions()
+        session = {
+            role: onnxruntime.InferenceSession(
+                str(path), options, providers=["CPUExecutionProvider"]
+            )
+            for role, path in files.items()
+        }
+    image = {"map": window[None, None].astype(np.float32)}
+    shape = {"footprint": footprint[None, None].astype(np.float32)}
+
+    def encode():
+        (m,) = session["map_encoder"].run(None, image)
+        (f,) = session["footprint_encoder"].run(None, shape)
+        return session["scene_bias"].run(None, {"m": m, "f": f})[0]
+
+    head_in = {
+        "pose": horizon.astype(np.float32),
+        "bias": np.tile(bias.astype(np.float32), (len(horizon), 1)),
+    }
+    for _ in range(5):
+        encode()
+    return {
+        "onnx_encode_ms": _median_us(encode, repeats) / 1e3,
+        "onnx_head_30_poses_us": _median_us(lambda: session["head"].run(None, head_in), repeats),
     }

@@ -106,7 +106,7 @@ def export_field(npfield: NPField, out: str | Path, onnx: bool = True) -> dict[s
     files["build"].write_text(_BUILD_SH)
     files["build"].chmod(0o755)
     if onnx:
-        files.update(_export_onnx(npfield, out))
+        files.update(export_onnx(npfield, out))
     files["json"] = out / "field.json"
     files["json"].write_text(json.dumps(_description(npfield, function, files), indent=2) + "\n")
     return {role: str(path) for role, path in files.items()}
@@ -145,7 +145,9 @@ def _description(npfield: NPField, function: ca.Function, files: dict[str, Path]
     }
 
 
-def _export_onnx(npfield: NPField, out: Path) -> dict[str, Path]:
+def export_onnx(npfield: NPField, out: str | Path) -> dict[str, Path]:
+    """The four ONNX models of the module docstring in `out`; returns their paths by role."""
+    out = Path(out)
     try:
         import onnx  # noqa: F401
     except ImportError:
