@@ -130,6 +130,30 @@ def test_arm_schedule_reaches_the_trajectory_and_the_stages(robot):
     np.testing.assert_array_equal(first[10:], np.tile(preset("side"), (len(first) - 10, 1)))
 
 
+def test_a_scheduled_arm_change_waits_until_the_arm_fits_where_the_robot_is(robot):
+    # The robot starts with its centre 0.8 m from a wall; the arm held to the side (it
+    # reaches 0.86 m left) is scheduled from 0.3 s, when the robot has not got away yet.
+    blocked = np.zeros((50, 100), dtype=bool)
+    blocked[[0, -1], :] = blocked[:, [0, -1]] = True
+    grid = OccupancyGrid(blocked, 0.1)
+    schedule = ArmSchedule(np.array([0.0, 0.3]), np.array([preset("folded"), preset("side")]))
+    run = run_closed_loop(
+        grid,
+        robot,
+        ZeroPotential(),
+        (2.0, 4.1, 0.0),
+        (8.0, 2.0, 0.0),
+        schedule,
+        loop=LoopConfig(time_limit_s=30),
+    )
+    assert run.arm_holds > 0
+    side = np.all(run.arm == preset("side"), axis=1)
+    first = np.flatnonzero(side)[0]
+    assert run.times[first] > 0.3  # held, then made
+    assert run.clearance_m.min() > 0.04  # at no step the arm was put into the wall
+    assert run.outcome == "reached"
+
+
 def test_plan_command_writes_a_run(tmp_path):
     import json
     import subprocess

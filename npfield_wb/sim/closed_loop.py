@@ -130,6 +130,8 @@ class Run:
     `outcome` is `reached`, `stalled` (no progress after `max_recoveries` recoveries) or
     `timeout`; `global_time_s` is the wall-clock time of all global planning; `replans`
     counts the global plans after the first (recoveries and the replanning period).
+    `arm_holds` counts the steps a scheduled arm change waited because the new arm would
+    have come closer than the safety filter's clearance where the robot stood.
     `reconfigurations` lists the arm motions made while the base stood still (stowing):
     their start time, base pose, configurations from and to, duration, and the exact
     clearance along the motion (sampled every 0.02 rad of every joint).
@@ -153,6 +155,7 @@ class Run:
     global_time_s: float = 0.0
     replans: int = 0
     reconfigurations: list[dict] = field(default_factory=list)
+    arm_holds: int = 0
 
     def metrics(self) -> dict:
         xy = self.states[:, :2]
@@ -175,6 +178,7 @@ class Run:
             "backups": int(self.backups),
             "replans": int(self.replans),
             "global_time_s": float(self.global_time_s),
+            "arm_holds": int(self.arm_holds),
             "reconfigurations": len(self.reconfigurations),
             "reconfiguration_s": float(sum(r["duration_s"] for r in self.reconfigurations)),
             "arm_motion_clearance_m": (
@@ -240,7 +244,7 @@ def run_closed_loop(
     dt, n = mpc_config.dt, mpc_config.horizon
 
     exact = WholeBodyDistance(robot, grid)
-    arm_q = schedule.configurations[0].copy()  # the arm's configuration now, with stowing
+    arm_q = schedule.at(0.0).copy()  # the arm's configuration now
     arm_planner = None if stow is None else ArmMotionPlanner(robot, exact.obstacles, stow.motion)
 
     def plan_from(pose: np.ndarray):
@@ -298,8 +302,8 @@ def run_closed_loop(
         return TimedPath(poses, directions, TimedPathConfig(speed=min(loop.speed, 0.3)))
 
     def arm_now(at: float) -> np.ndarray:
-        """The arm's configuration at simulated time `at` (outside arm motions)."""
-        return arm_q if stow is not None else schedule.at(at)
+        """The arm's configuration now (outside arm motions)."""
+        return arm_q
 
     mpc = MPC(provider, mpc_config)
     safety = None if loop.safety_filter is None else SafetyFilter(robot, grid, loop.safety_filter)
@@ -322,6 +326,7 @@ def run_closed_loop(
     progress_pose, progress_t = state[[0, 1, 3]].copy(), 0.0
     reconfigurations: list[dict] = []
     moving: tuple[ArmMotion, float] | None = None  # the arm motion under way, since when
+    arm_holds = 0  # steps a scheduled arm change was held for want of clearance
 
     def arrived(at: np.ndarray, heading: bool) -> bool:
         return bool(
@@ -350,6 +355,18 @@ def run_closed_loop(
             follower = legs[0].follower
             mpc.reset()
             progress_pose, progress_t = pose.copy(), t
+        if stow is None and safety is not None:
+            # A scheduled arm change is made only where the new arm keeps the safety filter's
+            # clearance at the pose the robot has then (the robot may stand off the plan);
+            # until then the arm holds.
+            wanted = schedule.at(t)
+            if not np.array_equal(wanted, arm_q):
+                if exact.distance(pose[None], wanted).distance[0] >= safety.config.clearance_m:
+                    arm_q = wanted.copy()
+                else:
+                    arm_holds += 1
+        elif stow is None:
+            arm_q = schedule.at(t).copy()
         leg = legs[0]
         if leg.reconfiguration is None and arrived(goal, se2):
             success = True
@@ -419,6 +436,10 @@ def run_closed_loop(
         else:
             stage_times = np.round(t + dt * np.arange(n), 9) if loop.preview_arm else np.full(n, t)
             stage_arm = np.stack([planned.at(s) for s in stage_times])
+            if not np.array_equal(arm_q, schedule.at(t)):
+                # A held change: the robot drives on with the arm it has, to where the new
+                # one fits (previewing the new arm there would hold it where it stands).
+                stage_arm[:] = arm_q
         params = provider.step_parameters(grid, state[[0, 1, 3]], stage_arm)
         reference = follower.next(state, hold_lead)
         # The leg's end: the goal, or the pose where the arm is to move.
@@ -478,6 +499,7 @@ def run_closed_loop(
         global_time_s=global_time_s,
         replans=replans,
         reconfigurations=reconfigurations,
+        arm_holds=arm_holds,
     )
     run.clearance_m = whole_body_clearance(robot, grid, run.states, run.arm).distance
     return run
