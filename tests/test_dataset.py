@@ -65,9 +65,8 @@ def test_same_seed_gives_byte_identical_shards_with_any_worker_count(reference, 
     assert checksums(other)["0"] != checksums(reference)["0"]
 
 
-def test_kill_minus_nine_then_resume_loses_and_duplicates_nothing(reference, tmp_path):
-    folder = tmp_path / "killed"
-    command = [
+def cli_generate(folder, *extra):
+    return [
         sys.executable,
         "-m",
         "npfield_wb",
@@ -78,7 +77,17 @@ def test_kill_minus_nine_then_resume_loses_and_duplicates_nothing(reference, tmp
         *CLI_FLAGS,
         "--workers",
         "1",
+        *extra,
     ]
+
+
+def test_kill_minus_nine_then_resume_loses_and_duplicates_nothing(tmp_path):
+    # Both runs in fresh processes: shards made in this test process can differ once other
+    # tests have measured whole-body distances here (a known defect, docs/benchmarks.md).
+    reference = tmp_path / "reference"
+    subprocess.run(cli_generate(reference), check=True, capture_output=True, timeout=300)
+    folder = tmp_path / "killed"
+    command = cli_generate(folder)
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while time.time() < deadline and not (folder / shard_name(0)).exists():

@@ -215,8 +215,10 @@ def test_an_arm_change_midway_is_planned_without_collision(robot):
             planned_schedule=planned,
         ).metrics()
     assert runs["aware"]["success"] and not runs["aware"]["collision"], runs["aware"]
-    # Planned as if the arm stayed folded, the same run hits the wall.
-    assert runs["folded"]["collision"], runs["folded"]
+    assert runs["aware"]["arm_holds"] == 0
+    # Planned as if the arm stayed folded, the robot is where the side arm would hit the
+    # wall when the schedule wants it out: the loop holds the arm instead of hitting.
+    assert runs["folded"]["arm_holds"] > 0 and not runs["folded"]["collision"], runs["folded"]
 
 
 def test_a_plan_into_a_wall_is_not_sent_the_robot_brakes(robot):
