@@ -138,11 +138,10 @@ def planned_clearance(robot, grid, path, carried: np.ndarray) -> np.ndarray:
     0.02 rad with its arm, and each arm motion every 0.02 rad at its pose."""
     exact = WholeBodyDistance(robot, grid)
     rcs = path.reconfigurations
-    bounds = [0, *[rc.index + 1 for rc in rcs], len(path.poses)]
     parts = []
-    for k in range(len(bounds) - 1):
+    for k, rows in enumerate(path.legs()):
         q = carried if k == 0 else rcs[k - 1].motion.end
-        parts.append(exact.distance(densify(path.poses[bounds[k] : bounds[k + 1]]), q).distance)
+        parts.append(exact.distance(densify(path.poses[rows]), q).distance)
     for rc in rcs:
         parts.append(exact.moving(rc.pose, rc.motion.samples(0.02)))
     return np.concatenate(parts)

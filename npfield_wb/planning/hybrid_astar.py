@@ -51,6 +51,7 @@ pose and the reconfigurations.
 from __future__ import annotations
 
 import heapq
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -178,6 +179,13 @@ class SE2Path:
     @property
     def found(self) -> bool:
         return self.outcome == "found"
+
+    def legs(self) -> list[slice]:
+        """The path's poses driven with one arm configuration each, split at the
+        reconfigurations (one slice without): a leg ends at a motion's pose, and the next
+        starts at the same base pose."""
+        bounds = [0, *[rc.index + 1 for rc in self.reconfigurations], len(self.poses)]
+        return [slice(a, b) for a, b in itertools.pairwise(bounds)]
 
     @property
     def cusps(self) -> int:

@@ -141,9 +141,32 @@ class WholeBodyDistance:
         self._geometries = [obj.geometry for obj in robot.collision_model.geometryObjects]
         self._posed = PerConfiguration(self._pose_pieces)
 
-    def _pose_pieces(self, q: np.ndarray) -> _PosedPieces:
+    def _placed_shadows(self, q) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """Placements of every piece for `q` (`robot.placements`) and each piece's hull
+        vertices projected on the floor, `(N_i, 2)` metres in the base frame."""
         rotations, translations = self.robot.placements(q)
-        shadows = [v[:, :2] for v in self.robot.posed_vertices(q)]
+        shadows = [
+            (piece.vertices @ r.T + t)[:, :2]
+            for piece, r, t in zip(self.robot.pieces, rotations, translations, strict=True)
+        ]
+        return rotations, translations, shadows
+
+    @staticmethod
+    def _kept_pieces(keep, rotations, translations, shadows) -> _PosedPieces:
+        """The pieces `keep` of one configuration, ready for the branch-and-bound."""
+        points = [shadows[i] for i in keep]
+        flat = np.concatenate(points)
+        return _PosedPieces(
+            keep=keep,
+            rotations=rotations[keep],
+            translations=translations[keep],
+            points=flat,
+            starts=np.cumsum([0] + [len(p) for p in points[:-1]]),
+            reach=float(np.hypot(flat[:, 0], flat[:, 1]).max()),
+        )
+
+    def _pose_pieces(self, q: np.ndarray) -> _PosedPieces:
+        rotations, translations, shadows = self._placed_shadows(q)
         boxes = np.array([np.r_[p.min(axis=0), p.max(axis=0)] for p in shadows])
         rings = convex_polygons_2d(shadows)
         rectangles = [i for i, ring in enumerate(rings) if is_axis_aligned_rectangle(ring)]
@@ -163,16 +186,7 @@ class WholeBodyDistance:
 
         subset = set(self._subset.tolist())
         keep = np.array([i for i in self._subset.tolist() if not covered(i)])
-        points = [shadows[i] for i in keep]
-        flat = np.concatenate(points)
-        return _PosedPieces(
-            keep=keep,
-            rotations=rotations[keep],
-            translations=translations[keep],
-            points=flat,
-            starts=np.cumsum([0] + [len(p) for p in points[:-1]]),
-            reach=float(np.hypot(flat[:, 0], flat[:, 1]).max()),
-        )
+        return self._kept_pieces(keep, rotations, translations, shadows)
 
     def distance(self, poses: np.ndarray, q) -> WholeBodyDistanceResult:
         """Exact signed distances for base poses with one arm configuration.
@@ -225,21 +239,7 @@ class WholeBodyDistance:
         x, y, theta = (float(v) for v in np.asarray(pose, dtype=float))
         out = np.empty(len(configurations))
         for k, q in enumerate(np.atleast_2d(configurations)):
-            rotations, translations = self.robot.placements(q)
-            keep = self._subset
-            shadows = [
-                (self.robot.pieces[i].vertices @ rotations[i].T + translations[i])[:, :2]
-                for i in keep
-            ]
-            flat = np.concatenate(shadows)
-            posed = _PosedPieces(
-                keep=keep,
-                rotations=rotations[keep],
-                translations=translations[keep],
-                points=flat,
-                starts=np.cumsum([0] + [len(p) for p in shadows[:-1]]),
-                reach=float(np.hypot(flat[:, 0], flat[:, 1]).max()),
-            )
+            posed = self._kept_pieces(self._subset, *self._placed_shadows(q))
             out[k] = self._pose_distance(posed, x, y, theta)[0]
         return out
 

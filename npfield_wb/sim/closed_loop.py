@@ -520,10 +520,8 @@ def _se2_legs(se2_path, exact, configurations, arm_q, speed, dt, n):
     included). Each pose's clearance is the exact one with the arm its leg has (without arm
     motions: the least over `configurations`)."""
     rcs = se2_path.reconfigurations
-    bounds = [0, *[rc.index + 1 for rc in rcs], len(se2_path.poses)]
     legs, travel = [], 0.0
-    for k in range(len(bounds) - 1):
-        rows = slice(bounds[k], bounds[k + 1])
+    for k, rows in enumerate(se2_path.legs()):
         poses, directions = se2_path.poses[rows], se2_path.direction[rows]
         if rcs:
             q = arm_q if k == 0 else rcs[k - 1].motion.end
