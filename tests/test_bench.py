@@ -135,11 +135,13 @@ def test_global_planner_bench_reports_tables_apart_from_the_search():
 def test_a_touch_between_control_steps_and_on_an_unreached_run_is_counted(robot):
     # The side arm turns 0.8 rad in place between two control steps; a post lies on the arc
     # the arm sweeps, clear of both steps' poses.
-    from npfield_wb.bench.planning_runs import evaluate_result, executed_clearance
+    from npfield_wb.bench.planning_runs import evaluate_result
     from npfield_wb.footprint import preset
     from npfield_wb.maps import OccupancyGrid
+    from npfield_wb.mpc.dynamics import DiffDrive, simulate
     from npfield_wb.potential.whole_body_distance import WholeBodyDistance
     from npfield_wb.sim.arm_schedule import ArmSchedule
+    from npfield_wb.sim.clearance import motion_clearance
     from npfield_wb.sim.scenarios import Scenario
 
     occ = np.zeros((60, 60), dtype=bool)
@@ -148,11 +150,12 @@ def test_a_touch_between_control_steps_and_on_an_unreached_run_is_counted(robot)
     occ[int(post[1] / 0.1), int(post[0] / 0.1)] = True
     grid = OccupancyGrid(occ, 0.1)
     q = preset("side")
-    states = np.array([[*base, 0.0, 0.0], [*base, 0.0, 0.8]])
+    controls = np.array([[0.0, 8.0], [0.0, 0.0]])  # 0.8 rad in one 0.1 s step
+    states = simulate(DiffDrive(), np.array([*base, 0.0, 0.0]), controls[:1], 0.1)
     arm = np.tile(q, (2, 1))
     at_steps = WholeBodyDistance(robot, grid).along(states[:, [0, 1, 3]], arm).distance
     assert at_steps.min() > 0.1  # the sampled steps alone see no touch
-    along = executed_clearance(robot, grid, states, arm)
+    along = motion_clearance(robot, grid, states, controls, arm, DiffDrive(), 0.1)
     assert along.min() < 0
     problem = Scenario(grid, states[0, [0, 1, 3]], np.array([5.0, 5.0, 0.0]), "post")
     result = {"reached": False, "poses": states[:, [0, 1, 3]], "clearance": along}

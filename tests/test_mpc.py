@@ -216,3 +216,44 @@ def test_the_reference_leads_a_stalled_robot_and_backs_off_a_barrier():
     assert s == pytest.approx(3.44)
     assert lead_arc_length(2.01, here, 0.06, 1.5, hold=True) == pytest.approx(here)
     assert lead_arc_length(1.0, here, 0.06, 0.0, hold=False) == pytest.approx(here)
+
+
+def test_the_line_search_rejects_a_step_that_does_not_decrease_the_merit():
+    from npfield_wb.mpc.controller import backtrack
+
+    def merit(w):
+        return float(np.sum((w - 1.0) ** 2)), None
+
+    w = np.zeros(3)
+    phi = merit(w)[0]
+    # Downhill: the full step is taken.
+    alpha, trial, _ = backtrack(merit, w, np.ones(3), phi)
+    assert alpha == 1.0 and np.allclose(trial, 1.0)
+    # Too long a step: halved until the merit falls.
+    alpha, trial, _ = backtrack(merit, w, np.full(3, 3.0), phi)
+    assert alpha == 0.5 and merit(trial)[0] < phi
+    # Uphill: every trial down to the smallest raises the merit, and the step is rejected
+    # (it used to take alpha = 0.125 regardless).
+    assert backtrack(merit, w, -np.ones(3), phi) is None
+
+
+def test_the_safety_check_sees_the_simulated_motion_not_the_planned_states():
+    # One SQP iteration from a cold start: the plan's states satisfy only the linearised
+    # dynamics. The check must be given the controls simulated from the state.
+    mpc = MPC(ZeroPotential(), MPCConfig(max_iter=1))
+    state = np.array([0.0, 0.0, 0.8, 0.0])
+    path = np.array([[0.0, 0.0], [1.0, 1.5], [4.0, 2.0]])
+    ref = reference_states(path, state[:2], 1.0, 0.1, 30)
+    params = ZeroPotential().step_parameters(None, None, np.zeros((30, 6)))
+    seen = []
+    plan = mpc.solve(state, ref, params, safety_check=lambda s, k: seen.append((s, k)) or False)
+    assert len(seen) == 2 and plan.success and not plan.braked
+    driven, stage = seen[0]
+    ends = np.flatnonzero(np.diff(np.r_[stage, -1]) != 0)  # the last sample of each stage
+    simulated = simulate(mpc.config.vehicle(), state, plan.controls[: len(ends)], 0.1)
+    assert np.array_equal(driven[ends], simulated[1:])
+    assert np.abs(plan.states[1 : len(ends) + 1] - simulated[1:]).max() > 1e-4
+    # Neighbouring samples are at most 2 cm and 0.02 rad apart.
+    gaps = np.diff(driven, axis=0)
+    assert np.all(np.hypot(gaps[:, 0], gaps[:, 1]) <= 0.02 + 1e-12)
+    assert np.all(np.abs(gaps[:, 3]) <= 0.02 + 1e-12)

@@ -8,10 +8,10 @@ from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.maps.generate import generate_map
 from npfield_wb.mpc.controller import MPC, MPCConfig
-from npfield_wb.mpc.dynamics import simulate
+from npfield_wb.mpc.dynamics import DiffDrive, motion_between, simulate
 from npfield_wb.mpc.providers import ZeroPotential
 from npfield_wb.mpc.reference import reference_states
-from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig, densify_states
+from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 
 
@@ -73,7 +73,7 @@ def test_a_blind_mpc_with_the_filter_stops_short_of_the_wall(robot, wall):
             params = ZeroPotential().step_parameters(wall, None, [q] * 30)
             check = None
             if safety is not None:
-                check = lambda s, f=safety: f.blocks(s, np.stack([q] * len(s)))  # noqa: E731
+                check = lambda s, k, f=safety: f.blocks(s, np.stack([q] * len(s)))  # noqa: E731
             plan = mpc.solve(state, reference, params, safety_check=check)
             braked += plan.braked
             state = simulate(mpc.config.vehicle(), state, plan.controls[:1], 0.1)[-1]
@@ -110,19 +110,23 @@ def test_the_grid_bound_never_exceeds_the_exact_clearance(robot):
         assert np.all(safety.lower_bound(states, arm)[near] <= exact[near])
 
 
-def test_the_motion_between_planned_states_is_checked():
-    from npfield_wb.mpc.safety_filter import densify_states
-
-    q1, q2 = np.zeros(6), np.full(6, 0.1)
-    states = np.array([[0.0, 0.0, 0.0, 0.0], [0.1, 0.0, 0.5, 0.0], [0.1, 0.0, 0.0, 1.0]])
-    dense, arm = densify_states(states, np.stack([q1, q1, q2]), 0.02, 0.02)
-    assert np.allclose(dense[0], states[0])
-    steps = np.diff(dense[:6], axis=0)
-    assert np.all(np.hypot(steps[:, 0], steps[:, 1]) <= 0.02 + 1e-12)
-    # The rotation in place between the arm change is there with both arms.
-    turning = dense[6:]
-    assert len(turning) == 2 * 50 and np.isclose(turning[:, 3].max(), 1.0)
-    assert {tuple(a) for a in arm[6:]} == {tuple(q1), tuple(q2)}
+def test_the_motion_between_control_steps_is_sampled_densely():
+    vehicle = DiffDrive()
+    controls = np.array([[3.0, 2.0], [0.0, -2.0], [-3.0, 0.5]])
+    states = simulate(vehicle, np.array([0.0, 0.0, 0.7, 0.3]), controls, 0.1)
+    sampled, step = motion_between(vehicle, states, controls, 0.1, 0.02, 0.02)
+    # Each step's samples start at its state and end at the next, exactly as simulated.
+    for k in range(3):
+        rows = sampled[step == k]
+        assert np.array_equal(rows[0], states[k]) and np.array_equal(rows[-1], states[k + 1])
+        gaps = np.diff(rows, axis=0)
+        assert np.all(np.hypot(gaps[:, 0], gaps[:, 1]) <= 0.02 + 1e-12)
+        assert np.all(np.abs(gaps[:, 3]) <= 0.02 + 1e-12)
+    # Finer sub-steps of the same ODE agree with the samples to well below a millimetre.
+    fine = simulate(vehicle, states[1], np.repeat(controls[1:2], 100, axis=0), 0.001)
+    rows = sampled[step == 1]
+    at = np.round(np.linspace(0, 100, len(rows))).astype(int)
+    assert np.abs(fine[at, :2] - rows[:, :2]).max() < 1e-4
 
 
 def test_the_robot_can_always_brake_clear_from_where_the_filter_lets_it_go(robot):
@@ -143,12 +147,145 @@ def test_the_robot_can_always_brake_clear_from_where_the_filter_lets_it_go(robot
     for _ in range(60):
         reference = reference_states(path, state[:2], 1.0, 0.1, 30)
         params = ZeroPotential().step_parameters(grid, None, [q] * 30)
-        check = lambda s: safety.blocks(s, np.stack([q] * len(s)))  # noqa: E731
+        check = lambda s, k: safety.blocks(s, np.stack([q] * len(s)))  # noqa: E731
         plan = mpc.solve(state, reference, params, safety_check=check)
         state = simulate(mpc.config.vehicle(), state, plan.controls[:1], 0.1)[-1]
-        stop = simulate(mpc.config.vehicle(), state, mpc._braking(state), 0.1)
-        dense, _ = densify_states(stop, np.stack([q] * len(stop)), 0.02, 0.02)
+        braking = mpc._braking(state)
+        stop = simulate(mpc.config.vehicle(), state, braking, 0.1)
+        dense, _ = motion_between(mpc.config.vehicle(), stop, braking, 0.1, 0.02, 0.02)
         worst = min(worst, exact.distance(dense[:, [0, 1, 3]], q).distance.min())
     # Checking the plan's own states only, braking straight on came to 0.033 m here.
     assert worst >= safety.config.clearance_m - safety.config.tolerance_m
     assert state[1] > 2.5  # it went round the corner, not stopped before it
+
+
+def _one_block():
+    """A 6 m x 6 m map with one blocked cell, [3.0, 3.1] x [3.0, 3.1]."""
+    blocked = np.zeros((60, 60), dtype=bool)
+    blocked[30, 30] = True
+    return OccupancyGrid(blocked, 0.1)
+
+
+def test_the_grid_bound_holds_where_a_search_makes_it_tightest(robot):
+    # An adversarial search, not random poses alone: from the 8 random poses (of 20,000
+    # around a one-cell block) where the grid bound comes closest to the exact distance,
+    # Nelder-Mead pushes the pose (sub-cell offsets, cell corners, grazing headings) to make
+    # the excess of the grid distance over the exact one as large as it can. The bound
+    # must hold at every pose the search visits.
+    from scipy.optimize import minimize
+
+    from npfield_wb.potential.grid_distance import GRID_BOUND_CELLS
+
+    grid = _one_block()
+    safety = SafetyFilter(robot, grid)
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for name in ("folded", "outstretched"):
+        q = preset(name)
+        visited = []
+
+        def excess(pose, q=q, visited=visited):
+            state = np.array([[pose[0], pose[1], 0.0, pose[2]]])
+            bound = safety.lower_bound(state, q[None])[0]
+            if bound <= 0:
+                return 0.0
+            exact = safety.clearance(state, q[None])[0]
+            visited.append((bound, exact))
+            return (bound - exact) / 0.1 + GRID_BOUND_CELLS
+
+        poses = np.column_stack(
+            [rng.uniform(1.5, 4.5, 20000), rng.uniform(1.5, 4.5, 20000), rng.uniform(-3, 3, 20000)]
+        )
+        states = np.column_stack([poses[:, :2], np.zeros(len(poses)), poses[:, 2]])
+        bound = safety.lower_bound(states, np.stack([q] * len(states)))
+        near = np.flatnonzero((bound > 0) & (bound < 0.2))
+        exact = safety.clearance(states[near], np.stack([q] * len(near)))
+        for i in near[np.argsort(exact - bound[near])[:8]]:
+            simplex = poses[i] + np.vstack([np.zeros(3), 0.01 * np.eye(3)])
+            options = {"initial_simplex": simplex, "xatol": 1e-5, "fatol": 1e-7, "maxiter": 300}
+            minimize(lambda p: -excess(p), poses[i], method="Nelder-Mead", options=options)
+        visited = np.array(visited)
+        assert len(visited) > 500
+        assert np.all(visited[:, 0] <= visited[:, 1])
+        worst = max(worst, float(((visited[:, 0] - visited[:, 1]) / 0.1).max()) + GRID_BOUND_CELLS)
+    # The search got within a third of a cell of the proven worst case (random poses alone
+    # stop near 0.7 cells).
+    assert 0.8 < worst < GRID_BOUND_CELLS
+
+
+def test_the_filter_decides_at_the_threshold_by_the_exact_distance(robot):
+    # Poses whose exact clearance lies 1 mm above and 1 mm below the threshold, at a blocked
+    # cell's corner (approached diagonally, where the grid bound is tightest) and grazing its
+    # side, with the outstretched arm's tip: the filter lets the one pass and stops the other.
+    grid = _one_block()
+    safety = SafetyFilter(robot, grid)
+    exact = WholeBodyDistance(robot, grid)
+    c = safety.config.clearance_m
+    for name, direction in (("folded", (1.0, 1.0)), ("outstretched", (1.0, 0.0))):
+        q = preset(name)
+        far = np.array([1.0, 1.0, 0.0, 0.0]) if name == "folded" else np.array([0.5, 3.05, 0, 0])
+        step = np.asarray(direction) / np.linalg.norm(direction)
+
+        def at(s, far=far, step=step, q=q):
+            pose = np.r_[far[:2] + s * step, 0.0]
+            return exact.distance(pose[None], q).distance[0]
+
+        # The distance along the approach falls monotonically: bisect for d = c +- 1 mm.
+        for target, blocked in ((c + 0.001, False), (c - 0.001, True)):
+            lo, hi = 0.0, 4.0
+            for _ in range(50):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if at(mid) > target else (lo, mid)
+            s = np.linspace(0.0, lo, int(lo / 0.02) + 2)
+            states = np.column_stack([far[:2] + s[:, None] * step, np.zeros((len(s), 2))])
+            assert abs(at(lo) - target) < 1e-4
+            assert safety.blocks(states, np.stack([q] * len(s))) is blocked
+
+
+def test_a_touch_between_two_control_steps_is_caught(robot):
+    # The outstretched arm swings at 2 rad/s for one control step (0.2 rad: its tip moves
+    # 0.25 m). A 5 cm post stands where the arm passes half-way, clear of where it is at
+    # either control state: both states keep the clearance (1 cm here), the motion between
+    # them hits the post, and the sampled motion is what the filter sees.
+    import shapely
+    from shapely import affinity
+
+    q = preset("outstretched")
+    vehicle = DiffDrive()
+    controls = np.array([[0.0, 2.0]])
+    states = simulate(vehicle, np.array([3.0, 3.0, 0.0, -0.1]), controls, 0.1)
+
+    def placed(theta):
+        shape = affinity.rotate(robot.footprint(q).polygon, theta, origin=(0, 0), use_radians=True)
+        return affinity.translate(shape, 3.0, 3.0)
+
+    ends = shapely.union(placed(states[0, 3]), placed(states[1, 3])).buffer(0.015)
+    middle = placed(0.5 * (states[0, 3] + states[1, 3]))
+    cells = [
+        (row, col)
+        for row in range(120)
+        for col in range(120)
+        if middle.contains(shapely.box(col * 0.05, row * 0.05, (col + 1) * 0.05, (row + 1) * 0.05))
+        and not ends.intersects(
+            shapely.box(col * 0.05, row * 0.05, (col + 1) * 0.05, (row + 1) * 0.05)
+        )
+    ]
+    assert cells
+    blocked = np.zeros((120, 120), dtype=bool)
+    blocked[cells[0]] = True
+    config = SafetyFilterConfig(clearance_m=0.01)
+    safety = SafetyFilter(robot, OccupancyGrid(blocked, 0.05), config)
+    assert safety.clearance(states, np.stack([q, q])).min() > config.clearance_m
+    assert not safety.blocks(states, np.stack([q, q]))
+    sampled, _ = motion_between(vehicle, states, controls, 0.1, 0.02, 0.02)
+    assert safety.clearance(sampled, np.stack([q] * len(sampled))).min() < 0
+    assert safety.blocks(sampled, np.stack([q] * len(sampled)))
+
+
+def test_the_guarantee_between_samples_is_positive_for_every_preset(robot):
+    from npfield_wb.footprint.arm_poses import ARM_PRESETS
+
+    config = SafetyFilterConfig()
+    for name in ARM_PRESETS:
+        radius = robot.footprint(preset(name)).radius_m
+        assert 0.02 < config.guaranteed_m(radius) < config.clearance_m

@@ -10,9 +10,8 @@ import numpy as np
 from npfield_wb.bench.sampling_planners import ExactChecker, densify
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.robot import WholeBodyRobot
-from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.controller import MPCConfig
-from npfield_wb.mpc.safety_filter import SafetyFilterConfig, densify_states
+from npfield_wb.mpc.safety_filter import SafetyFilterConfig
 from npfield_wb.planning.arm_modes import ArmModes, StowConfig
 from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.planning.hybrid_astar import HybridAStar
@@ -37,7 +36,7 @@ def run_mpc(
 ) -> dict:
     """Global planner + MPC closed loop; its time is the median MPC step (encoding + solve).
 
-    The clearance is that of the executed motion, checked continuously (`executed_clearance`),
+    The clearance is that of the executed motion, between steps included (`Run.motion_clearance_m`),
     and of each arm motion, measured by the loop along its joint path every 0.02 rad at the
     base pose where it was made (`stow`: the SE(2) planner may stow the arm).
     """
@@ -70,7 +69,7 @@ def run_mpc(
         "time_s": float(np.median(run.step_ms) / 1e3) if len(run.step_ms) else None,
         "poses": run.states[:, [0, 1, 3]],
         "clearance": np.r_[
-            executed_clearance(robot, problem.grid, run.states, run.arm),
+            run.motion_clearance_m,
             [r["min_clearance_m"] for r in run.reconfigurations],
         ],
         "outcome": run.outcome,
@@ -79,16 +78,6 @@ def run_mpc(
         "reconfigurations": len(run.reconfigurations),
         "reconfiguration_s": sum(r["duration_s"] for r in run.reconfigurations),
     }
-
-
-def executed_clearance(
-    robot: WholeBodyRobot, grid: OccupancyGrid, states: np.ndarray, arm: np.ndarray
-) -> np.ndarray:
-    """Exact whole-body distance along a run's motion: the states `(T, 4)` and the base poses
-    between control steps every 2 cm / 0.02 rad (rotations in place included), each with the
-    arm `(T, 6)` it has (both arms where the arm changes between two steps)."""
-    dense, dense_arm = densify_states(states, arm, 0.02, 0.02)
-    return WholeBodyDistance(robot, grid).along(dense[:, [0, 1, 3]], dense_arm).distance
 
 
 def run_se2_search(

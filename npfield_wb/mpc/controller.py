@@ -21,7 +21,7 @@ import numpy as np
 
 from npfield_wb.codegen import compile_function
 from npfield_wb.errors import InputError
-from npfield_wb.mpc.dynamics import Bicycle, DiffDrive, rk4_function, simulate
+from npfield_wb.mpc.dynamics import Bicycle, DiffDrive, motion_between, rk4_function, simulate
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
 from npfield_wb.resources import cache_dir
 
@@ -53,7 +53,9 @@ class MPCConfig:
         delta_max: |delta| bound for the bicycle, rad.
         max_iter: Gauss-Newton SQP iterations per control step (warm-started, 1-2 suffice).
         step_tol: stop iterating once the largest step component is below this.
-        budget_s: wall-clock budget of one solve; past it the step falls back.
+        budget_s: wall-clock budget of one solve, for real-time use: past it the step falls
+            back. None (default): the step is bounded by `max_iter` alone, so a simulated run
+            (tests, benchmarks) gives the same result however busy the machine is.
         contact_potential: a solved plan whose states within braking distance climb above
             this potential (and above the robot's own) is not sent: the robot brakes
             instead. The obstacle term is a finite cost that a strong enough pull (or a bad
@@ -79,7 +81,7 @@ class MPCConfig:
     delta_max: float = 0.6
     max_iter: int = 2
     step_tol: float = 1e-3
-    budget_s: float = 0.1
+    budget_s: float | None = None
     contact_potential: float | None = 0.85 * 15.0 * math.pi
     compile: bool = False
     cache_dir: str | None = None
@@ -91,6 +93,8 @@ class MPCConfig:
             raise InputError("horizon and dt must be positive")
         if self.max_iter < 1:
             raise InputError("max_iter must be at least 1")
+        if self.budget_s is not None and not self.budget_s >= 0:
+            raise InputError(f"budget_s must be >= 0 or None, got {self.budget_s}")
 
     def vehicle(self):
         return DiffDrive() if self.model == "diff_drive" else Bicycle(self.wheelbase)
@@ -128,6 +132,23 @@ class Plan:
     iterations: int = 0
     potential: np.ndarray = field(default_factory=lambda: np.empty(0))
     braked: bool = False
+
+
+def backtrack(merit, w: np.ndarray, dw: np.ndarray, phi: float, min_alpha: float = 0.1):
+    """Backtracking line search: the first `alpha` of 1, 1/2, 1/4, ... (down to `min_alpha`)
+    whose trial `w + alpha dw` has a merit below `phi`.
+
+    `merit(trial)` returns the merit and anything the caller wants back for the accepted
+    trial. Returns `(alpha, trial, extra)`, or None when no trial decreases the merit.
+    """
+    alpha = 1.0
+    while alpha >= min_alpha:
+        trial = w + alpha * dw
+        value, extra = merit(trial)
+        if value <= phi:
+            return alpha, trial, extra
+        alpha *= 0.5
+    return None
 
 
 class MPC:
@@ -242,6 +263,10 @@ class MPC:
     ) -> tuple[np.ndarray, float, int, bool, np.ndarray]:
         """Gauss-Newton SQP from `w` with a backtracking line search on an L1 merit.
 
+        A step whose line search finds no decrease of the merit is rejected: on the first
+        iteration the step fails (the caller falls back), on a later one the last accepted
+        iterate is returned.
+
         Returns the iterate, its cost, the iterations, success, and the iterate's stage
         potentials (the merit function's third output, already evaluated at it).
         """
@@ -258,14 +283,15 @@ class MPC:
             dw = np.asarray(sol["x"]).ravel()
             mu = max(mu, 2.0 * float(np.max(np.abs(np.asarray(sol["lam_a"])))))
             phi = float(f[0]) + mu * float(np.abs(g).sum())
-            alpha = 1.0
-            while True:
-                trial = w + alpha * dw
+
+            def merit(trial, mu=mu):
                 f_t, g_t, pot_t = (np.asarray(v).ravel() for v in self._merit(trial, p))
-                if float(f_t[0]) + mu * float(np.abs(g_t).sum()) <= phi or alpha < 0.2:
-                    break
-                alpha *= 0.5
-            w, f, potential = trial, f_t, pot_t
+                return float(f_t[0]) + mu * float(np.abs(g_t).sum()), (f_t, pot_t)
+
+            found = backtrack(merit, w, dw, phi)
+            if found is None:
+                return w, float(f[0]), iterations, iterations > 0, potential
+            alpha, w, (f, potential) = found
             iterations += 1
             if alpha * float(np.max(np.abs(dw))) < c.step_tol:
                 break
@@ -277,17 +303,21 @@ class MPC:
         reference: np.ndarray,
         parameters: StepParameters,
         potential_scale: np.ndarray | None = None,
-        safety_check: Callable[[np.ndarray], bool] | None = None,
+        safety_check: Callable[[np.ndarray, np.ndarray], bool] | None = None,
+        check_step: tuple[float, float] = (0.02, 0.02),
     ) -> Plan:
         """Plan from `state (4,)` along `reference (N + 1, 4)`.
 
         `potential_scale (N,)` multiplies the potential weight of states 1..N (default 1).
-        `safety_check(states (K + 1, 4))` is given the plan's states up to braking
-        distance (the first is `state`), and the states of its first control followed by
-        braking, and says whether they come too close to an obstacle (a `SafetyFilter`); such
-        a plan is replaced by braking, like one that runs into `contact_potential`. Braking
-        from `state` was itself checked as the last plan's first control followed by braking,
-        so a robot that starts at rest is never sent into a motion it cannot stop clear of.
+        `safety_check(states (M, 4), stage (M,) int)` is given the motion the robot will
+        drive: the plan's controls simulated from `state` up to braking distance, then its
+        first control followed by braking, each sampled at most `check_step` (metres,
+        radians) apart (`mpc.dynamics.motion_between`; the first sample is `state`), with the
+        stage each sample lies in; it says whether the motion comes too close to an obstacle
+        (a `SafetyFilter`). Such a plan is replaced by braking, like one that runs into
+        `contact_potential`. Braking from `state` was itself checked as the last plan's first
+        control followed by braking, so a robot that starts at rest is never sent into a
+        motion it cannot stop clear of.
 
         On a solver failure, a non-finite result or a blown budget the plan is the previous one
         shifted by a stage (or a stop when there is none), flagged `fallback`; never NaN.
@@ -321,7 +351,7 @@ class MPC:
         except RuntimeError:
             ok, solution, cost, iterations, potential = False, None, math.nan, 0, None
         elapsed = time.perf_counter() - start
-        if ok and elapsed <= c.budget_s:
+        if ok and (c.budget_s is None or elapsed <= c.budget_s):
             states = solution[: 4 * (n + 1)].reshape(n + 1, 4)
             controls = solution[4 * (n + 1) :].reshape(n, 2)
             plan = Plan(states, controls, True, False, elapsed, cost, iterations, potential)
@@ -334,16 +364,22 @@ class MPC:
             # state (a cut-short SQP's states need not satisfy the dynamics). A fallback (the
             # last plan, shifted) now reaches a stage further than was checked.
             vehicle, dt = self.config.vehicle(), self.config.dt
-            stages = self._braking_stages(state)
-            driven = simulate(vehicle, state, plan.controls[:stages], dt)
+            controls = plan.controls[: self._braking_stages(state)]
+            driven = simulate(vehicle, state, controls, dt)
             # The robot commits to the first control only. Should the next plan be refused, it
             # brakes from where that control leaves it, straight on (a refused plan's turn is
             # not driven): that motion has to be clear as well, so a plan that turns away
             # from a wall within braking distance is not taken at a speed that braking
             # straight on would carry into it.
             then = driven[1]
-            stop = simulate(vehicle, then, self._braking(then)[: self._braking_stages(then)], dt)
-            unsafe = safety_check(driven) or safety_check(np.vstack([driven[:1], stop]))
+            braking = self._braking(then)[: self._braking_stages(then)]
+            stop = np.vstack([controls[:1], braking])
+            unsafe = any(
+                safety_check(
+                    *motion_between(vehicle, simulate(vehicle, state, u, dt), u, dt, *check_step)
+                )
+                for u in (controls, stop)
+            )
         if unsafe:
             braking = self._simulated(state, self._braking(state))
             plan = dataclasses.replace(plan, **braking, braked=True)

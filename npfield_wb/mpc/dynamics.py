@@ -6,6 +6,7 @@ also act on floats), so the solver and the simulator integrate the same equation
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -27,7 +28,12 @@ class DiffDrive:
     def derivative(self, state, control):
         v, theta = state[2], state[3]
         a, omega = control[0], control[1]
-        return _vector([v * ca.cos(theta), v * ca.sin(theta), a, omega], state)
+        m = _math(state)
+        return _vector([v * m.cos(theta), v * m.sin(theta), a, omega], state)
+
+    def turn_rate_bound(self, speed, control) -> float:
+        """The largest |yaw rate| (rad/s) under `control (2,)` at speeds up to `speed` m/s."""
+        return abs(float(control[1]))
 
 
 @dataclass(frozen=True)
@@ -47,14 +53,26 @@ class Bicycle:
     def derivative(self, state, control):
         v, theta = state[2], state[3]
         a, delta = control[0], control[1]
+        m = _math(state)
         return _vector(
-            [v * ca.cos(theta), v * ca.sin(theta), a, v * ca.tan(delta) / self.wheelbase], state
+            [v * m.cos(theta), v * m.sin(theta), a, v * m.tan(delta) / self.wheelbase], state
         )
+
+    def turn_rate_bound(self, speed, control) -> float:
+        """The largest |yaw rate| (rad/s) under `control (2,)` at speeds up to `speed` m/s."""
+        return abs(float(speed) * math.tan(float(control[1]))) / self.wheelbase
+
+
+def _math(like):
+    """The module whose cos, sin and tan act on `like`: CasADi's for symbols, numpy's else."""
+    return ca if isinstance(like, (ca.SX, ca.MX, ca.DM)) else np
 
 
 def _vector(items, like):
     if isinstance(like, (ca.SX, ca.MX, ca.DM)):
         return ca.vertcat(*items)
+    if np.ndim(like) > 1:  # states as columns `(4, P)`
+        return np.stack(np.broadcast_arrays(*items))
     return np.array([float(v) for v in items])
 
 
@@ -88,3 +106,42 @@ def simulate(
             s = rk4_step(model, s, np.asarray(u, dtype=float), h)
         states.append(s)
     return np.array(states)
+
+
+def motion_between(
+    model, states: np.ndarray, controls: np.ndarray, dt: float, step_m: float, step_rad: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The continuous motion of a control sequence, sampled densely enough to check it.
+
+    Step `k` goes from `states[k]` under `controls[k]` for `dt` seconds; it is sampled at
+    `m_k + 1` times `tau = j dt / m_k` (`j = 0..m_k`), each state integrated from
+    `states[k]` by one Runge-Kutta step of `tau` (so `tau = dt` gives `states[k + 1]` as
+    `simulate` does). `m_k` is the least count for which, between neighbouring samples, the
+    base travels at most `step_m` (its path, not only its chord: the speed changes linearly
+    within a step, so `max(|v_k|, |v_k+1|) dt / m_k` bounds it) and turns at most `step_rad`
+    (`model.turn_rate_bound`). Every point of the robot at most `r` metres from the base's
+    vertical axis then moves at most `step_m + r step_rad` between neighbouring samples.
+
+    Args:
+        states: `(T + 1, 4)` the states of the sequence (`simulate`).
+        controls: `(T, 2)` its controls.
+
+    Returns:
+        `(M, 4)` sampled states, in order (each step's first sample is the state it starts
+        from, so the states between two steps appear twice: at the end of the one and the
+        start of the next); `(M,) int` the step each sample belongs to.
+    """
+    states = np.atleast_2d(np.asarray(states, dtype=float))
+    controls = np.atleast_2d(np.asarray(controls, dtype=float))
+    if len(controls) == 0:
+        return states[:1], np.zeros(1, dtype=int)
+    speed = np.maximum(np.abs(states[:-1, 2]), np.abs(states[1:, 2]))
+    turn = np.array([model.turn_rate_bound(v, u) for v, u in zip(speed, controls, strict=True)])
+    count = np.ceil(np.maximum(speed * dt / step_m, turn * dt / step_rad)).astype(int)
+    count = np.maximum(count, 1)
+    step = np.repeat(np.arange(len(count)), count + 1)
+    tau = (np.arange(len(step)) - np.repeat(np.cumsum(count + 1) - count - 1, count + 1)) * (
+        dt / count[step]
+    )
+    sampled = rk4_step(model, states[step].T, controls[step].T, tau).T
+    return sampled, step

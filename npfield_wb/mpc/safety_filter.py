@@ -1,11 +1,35 @@
-"""A safety filter: the plan's next states checked with the exact whole-body distance.
+"""A safety filter: the motion the robot will drive, checked with the exact whole-body distance.
 
 The obstacle potential is a cost: the solver may pay it, and a learned potential may miss a
-contact altogether (a thin arm link over a small block). Before a plan is sent, the states the
-robot could no longer avoid (those within its braking distance) are placed with the arm they
-will have and measured against the map by Coal, the same exact signed distance that judges a
-run; a plan that comes too close is replaced by braking. Far from obstacles the grid signed
-distance (the labels' fast method) already proves the states clear and Coal is not called.
+contact altogether (a thin arm link over a small block). Before a plan is sent, the motion the
+robot could no longer avoid (its controls simulated from where it stands, up to braking
+distance, and braking from where the first control leaves it) is sampled densely
+(`mpc.dynamics.motion_between`), each sample placed with the arm it will have and measured
+against the map by Coal, the same exact signed distance that judges a run; a plan that comes
+too close is replaced by braking. Far from obstacles a grid bound proves samples clear and
+Coal is not called for them.
+
+What is guaranteed, and why
+---------------------------
+Notation: `h` the map's cell size; `d(P)` the exact whole-body signed distance of a pose `P`
+with its arm; `c` = `clearance_m`, `tol` = `tolerance_m`; `R` the largest distance of a
+footprint point from the base's vertical axis (`Footprint.radius_m`).
+
+1. *The grid bound never exceeds the exact distance where it is positive*
+   (`GridDistance.lower_bound`, whose docstring proves it: the grid signed distance of the
+   footprint's sample points less `GRID_BOUND_CELLS` = sqrt(2) - 1/4, about 1.16, cells).
+2. *Every sample of the checked motion keeps `d >= min(c, d0 - tol)`*, where `d0` is the
+   distance where the robot stands: samples that the grid bound does not clear are
+   measured by Coal.
+3. *Between samples*: neighbouring samples are at most `step_m` and `step_rad` apart along
+   the simulated motion, so no point of the robot moves more than
+   `step_m + R step_rad` between them, and `d` is 1-Lipschitz in the robot's points: every
+   intermediate pose keeps `d >= min(c, d0 - tol) - (step_m + R step_rad) / 2`
+   (`guaranteed_m`). With the defaults and the outstretched UR5 (R = 1.26 m) that is
+   0.05 - 0.023 = 0.027 m of clearance along the whole motion, arm changes between stages
+   included (a sample where the arm changes is checked with both arms).
+4. What the robot drives is what was checked: the sampled motion ends each step in exactly
+   the state `simulate` gives, the simulator's plant.
 """
 
 from __future__ import annotations
@@ -21,7 +45,6 @@ from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.potential.grid_distance import GridDistance, footprint_samples
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
-from npfield_wb.se2 import poses_between
 
 
 @dataclass(frozen=True)
@@ -29,12 +52,12 @@ class SafetyFilterConfig:
     """Settings of the safety filter.
 
     Attributes:
-        clearance_m: a plan whose states within braking distance come closer to an obstacle
-            than this (exact whole-body signed distance, metres) is not sent.
+        clearance_m: a plan whose checked motion comes closer to an obstacle than this
+            (exact whole-body signed distance of a sample, metres) is not sent.
         tolerance_m: a robot already closer than `clearance_m` (a tight doorway, an arm
             that swung near a wall) may still move while it gets no closer than this below
             its own distance, so it can leave.
-        step_m: the motion between planned states is checked at poses this far apart at most.
+        step_m: the motion is sampled at most this far apart (the base's path, metres).
         step_rad: and this far apart in heading at most.
     """
 
@@ -44,14 +67,23 @@ class SafetyFilterConfig:
     step_rad: float = 0.02
 
     def __post_init__(self):
-        for name in ("clearance_m", "tolerance_m"):
+        for name in ("clearance_m", "tolerance_m", "step_m", "step_rad"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise InputError(f"safety filter setting {name} must be >= 0, got {value}")
+        for name in ("step_m", "step_rad"):
+            if getattr(self, name) <= 0:
+                raise InputError(f"safety filter setting {name} must be > 0")
+
+    def guaranteed_m(self, radius_m: float) -> float:
+        """Metres of exact clearance the filter keeps along the whole motion, between samples
+        included, for a footprint of `radius_m` (module docstring, step 3), where the robot
+        did not start closer than `clearance_m`."""
+        return self.clearance_m - 0.5 * (self.step_m + radius_m * self.step_rad)
 
 
 class SafetyFilter:
-    """Exact whole-body clearance of planned states on one map.
+    """Exact whole-body clearance of the motion a plan drives, on one map.
 
     Args:
         robot: the robot.
@@ -70,10 +102,6 @@ class SafetyFilter:
         self._samples = PerConfiguration(
             lambda q: footprint_samples(robot.footprint(q), grid.resolution)
         )
-        # The grid distance of the footprint's sample points exceeds the exact one by at most
-        # the distance of a point to its cell's centre plus the outline's half spacing, below
-        # one cell (docs/benchmarks.md, "The MPC", gives the largest excess measured).
-        self._slack = grid.resolution
 
     def clearance(self, states: np.ndarray, arm: np.ndarray) -> np.ndarray:
         """`(K,)` metres: exact signed distance of `states (K, 4)` (x, y, v, theta) with the
@@ -83,50 +111,29 @@ class SafetyFilter:
 
     def lower_bound(self, states: np.ndarray, arm: np.ndarray) -> np.ndarray:
         """`(K,)` metres that the exact clearance of `states (K, 4)` with `arm (K, 6)` is not
-        below: the grid distance of the footprint's sample points less a cell."""
+        below where it is positive: the grid distance of the footprint's sample points less
+        `GRID_BOUND_CELLS` cells."""
         states = np.atleast_2d(np.asarray(states, dtype=float))
         out = np.empty(len(states))
         for q, rows in group_by_configuration(arm):
-            out[rows] = self._grid.label_points(self._samples(q), states[rows][:, [0, 1, 3]])[0]
-        return out - self._slack
+            out[rows] = self._grid.lower_bound(self._samples(q), states[rows][:, [0, 1, 3]])
+        return out
 
     def blocks(self, states: np.ndarray, arm: np.ndarray) -> bool:
-        """Whether the plan's `states (K, 4)` (the first is where the robot stands), with the
-        arm of each `(K, 6)`, come closer than allowed.
-
-        The motion between consecutive states is checked too, at poses at most `step_m` and
-        `step_rad` apart (each with the arm of both states it lies between).
-        """
-        states, arm = densify_states(states, arm, self.config.step_m, self.config.step_rad)
+        """Whether the sampled motion `states (K, 4)` (the first is where the robot stands;
+        neighbours at most `step_m` / `step_rad` apart, as `mpc.dynamics.motion_between`
+        samples it), with the arm of each `(K, 6)`, comes closer than allowed."""
+        states = np.atleast_2d(np.asarray(states, dtype=float))
+        arm = np.atleast_2d(np.asarray(arm, dtype=float))
         c = self.config
+        # A sample equal to its predecessor (with the same arm) adds nothing.
+        same = np.all(states[1:] == states[:-1], axis=1) & np.all(arm[1:] == arm[:-1], axis=1)
+        rows = np.r_[0, np.flatnonzero(~same) + 1]
+        states, arm = states[rows], arm[rows]
         bound = self.lower_bound(states[1:], arm[1:])
         near = np.flatnonzero(bound < c.clearance_m) + 1
         if len(near) == 0:
             return False
-        # Coal only where the grid bound does not already clear the state.
+        # Coal only where the grid bound does not already clear the sample.
         d = self.clearance(states[np.r_[0, near]], arm[np.r_[0, near]])
         return bool(d[1:].min() < min(c.clearance_m, d[0] - c.tolerance_m))
-
-
-def densify_states(
-    states: np.ndarray, arm: np.ndarray, step_m: float, step_rad: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """States `(K, 4)` with poses in between, so that along the motion no two neighbouring
-    poses are more than `step_m` / `step_rad` apart, and the arm `(K, 6)` of each.
-
-    The first state stays first, then the poses in order of the motion, each with the arm of
-    the state it leads to. A pose between two states whose arms differ appears once more, at
-    the end, with the earlier arm. Speeds are interpolated like the poses.
-    """
-    states = np.atleast_2d(np.asarray(states, dtype=float))
-    arm = np.atleast_2d(np.asarray(arm, dtype=float))
-    if len(states) < 2:
-        return states, arm
-    poses, segment, fraction = poses_between(states[:, [0, 1, 3]], step_m, step_rad)
-    speed = states[segment, 2] + fraction * (states[segment + 1, 2] - states[segment, 2])
-    inside = np.column_stack([poses[:, :2], speed, poses[:, 2]])
-    changed = np.any(arm[segment] != arm[segment + 1], axis=1)
-    return (
-        np.vstack([states[:1], inside, inside[changed]]),
-        np.vstack([arm[:1], arm[segment + 1], arm[segment[changed]]]),
-    )

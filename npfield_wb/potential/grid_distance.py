@@ -11,6 +11,26 @@ from npfield_wb.maps.sdf import signed_distance_field
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.se2 import transform_points
 
+GRID_BOUND_CELLS = float(np.sqrt(2.0)) - 0.25
+"""Cells by which the grid distance of a footprint's sample points (`GridDistance.label`) can
+exceed the exact whole-body distance, so `label - GRID_BOUND_CELLS * h` bounds the exact one
+from below wherever it is positive (`GridDistance.lower_bound`).
+
+Proof. Obstacles are tall boxes, so the exact distance is the planar one between the footprint
+`F` (the floor shadows of the hulls Coal measures) and the union `B` of the blocked squares of
+side `h`. A free cell with centre `o` has `sdf = |o - b| - h/2`, `b` the nearest blocked
+centre, and every point of a blocked square lies within `h / sqrt(2)` of its centre, so
+`dist(o, B) >= sdf + h/2 - h / sqrt(2)` (the grid SDF's own overestimate, up to 0.21 h). A
+sample point lies within `h / sqrt(2)` of its cell's centre, so it is at least
+`sdf - (sqrt(2) - 1/2) h` from `B`; every point of `F`'s outline lies within `h / 4` of an
+outline sample (they are `h / 2` apart), which gives the bound on the outline, hence on `F`
+where `F` and `B` do not overlap. They cannot overlap with a positive bound: a blocked square
+that meets `F` but not its outline lies inside `F`, and its centre is within `h / sqrt(2)` of
+an image-cell centre that is either a sample (inside `F`) or separated from it by the outline,
+so some sample has `sdf <= (sqrt(2) - 1/4) h`. The worst case, about 1.16 cells, is a sample
+in a cell's corner next to a blocked cell's far corner (`tests/test_safety_filter.py`
+searches for it)."""
+
 
 def footprint_samples(footprint: Footprint, resolution: float) -> np.ndarray:
     """Points that stand for the footprint on a grid of the given resolution.
@@ -67,6 +87,12 @@ class GridDistance:
         """
         points = footprint_samples(footprint, self.grid.resolution)
         return self.label_points(points, poses, chunk)
+
+    def lower_bound(self, points: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        """`(N,)` metres that the exact whole-body distance at `poses (N, 3)` is not below
+        where this is positive: the grid distance of the footprint's sample points `(M, 2)`
+        (`footprint_samples`) less `GRID_BOUND_CELLS` cells."""
+        return self.label_points(points, poses)[0] - GRID_BOUND_CELLS * self.grid.resolution
 
     def label_points(
         self, points: np.ndarray, poses: np.ndarray, chunk: int = 4096

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from npfield_wb.footprint.configurations import group_by_configuration
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.mpc.dynamics import motion_between
+from npfield_wb.potential.grid_distance import GridDistance, footprint_samples
 from npfield_wb.potential.whole_body_distance import (
     ObstacleBoxes,
     WholeBodyDistance,
@@ -25,6 +28,52 @@ def whole_body_clearance(
         arm: `(T, 6)` the arm configuration at each step.
     """
     return WholeBodyDistance(robot, grid).along(np.asarray(states)[:, [0, 1, 3]], arm)
+
+
+def motion_clearance(
+    robot: WholeBodyRobot,
+    grid: OccupancyGrid,
+    states: np.ndarray,
+    controls: np.ndarray,
+    arm: np.ndarray,
+    vehicle,
+    dt: float,
+    step_m: float = 0.02,
+    step_rad: float = 0.02,
+    exact_within_m: float = 0.5,
+) -> np.ndarray:
+    """Whole-body clearance of the motion a run drove, between its steps included.
+
+    Step `k` goes from `states[k]` under `controls[k]` with the arm `arm[k]`; it is sampled
+    every `step_m` / `step_rad` (`mpc.dynamics.motion_between`), so a state between two steps
+    whose arms differ is measured with both. Samples whose grid lower bound
+    (`GridDistance.lower_bound`) is below `exact_within_m` get the exact distance; the others
+    keep the bound, so the least value, and every value below `exact_within_m`, is exact.
+
+    Args:
+        states: `(T, 4)` the run's states; `controls (T, 2)` and `arm (T, 6)` at each (the
+            last control is not driven).
+
+    Returns:
+        `(M,)` metres, one per sample.
+    """
+    states = np.atleast_2d(np.asarray(states, dtype=float))
+    arm = np.atleast_2d(np.asarray(arm, dtype=float))
+    sampled, step = motion_between(
+        vehicle, states, controls[: len(states) - 1], dt, step_m, step_rad
+    )
+    sampled = np.vstack([sampled, states[-1:]])
+    sampled_arm = np.vstack([arm[step], arm[-1:]])
+    poses = sampled[:, [0, 1, 3]]
+    out = np.empty(len(poses))
+    bound = GridDistance(grid, outside_is_obstacle=False)
+    for q, rows in group_by_configuration(sampled_arm):
+        points = footprint_samples(robot.footprint(q), grid.resolution)
+        out[rows] = bound.lower_bound(points, poses[rows])
+    near = np.flatnonzero(out < exact_within_m)
+    if len(near):
+        out[near] = WholeBodyDistance(robot, grid).along(poses[near], sampled_arm[near]).distance
+    return out
 
 
 def robot_parts(robot: WholeBodyRobot) -> dict[str, np.ndarray]:

@@ -25,7 +25,7 @@ from npfield_wb.planning.path_metrics import path_length, path_metrics
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 from npfield_wb.se2 import wrap_angle
 from npfield_wb.sim.arm_schedule import ArmSchedule
-from npfield_wb.sim.clearance import whole_body_clearance
+from npfield_wb.sim.clearance import motion_clearance, whole_body_clearance
 
 
 @dataclass(frozen=True)
@@ -132,6 +132,9 @@ class Run:
     counts the global plans after the first (recoveries and the replanning period).
     `arm_holds` counts the steps a scheduled arm change waited because the new arm would
     have come closer than the safety filter's clearance where the robot stood.
+    `clearance_m (T,)` is the exact whole-body distance at each step, `motion_clearance_m`
+    that of the motion driven between them, sampled every 2 cm / 0.02 rad
+    (`sim.clearance.motion_clearance`; exact below 0.5 m, a lower bound above).
     `reconfigurations` lists the arm motions made while the base stood still (stowing):
     their start time, base pose, configurations from and to, duration, and the exact
     clearance along the motion (sampled every 0.02 rad of every joint).
@@ -149,6 +152,7 @@ class Run:
     solver_failures: int
     safety_stops: int = 0
     clearance_m: np.ndarray = field(default_factory=lambda: np.empty(0))
+    motion_clearance_m: np.ndarray = field(default_factory=lambda: np.empty(0))
     outcome: str = "timeout"
     recoveries: int = 0
     backups: int = 0
@@ -157,12 +161,21 @@ class Run:
     reconfigurations: list[dict] = field(default_factory=list)
     arm_holds: int = 0
 
+    @property
+    def contact_m(self) -> np.ndarray:
+        """The clearances that decide a touch: along the motion where it was measured, else
+        at the steps."""
+        return self.motion_clearance_m if len(self.motion_clearance_m) else self.clearance_m
+
     def metrics(self) -> dict:
         xy = self.states[:, :2]
         return {
             "success": bool(self.success),
-            "collision": bool(len(self.clearance_m) and self.clearance_m.min() < 0),
+            "collision": bool(len(self.contact_m) and self.contact_m.min() < 0),
             "min_clearance_m": float(self.clearance_m.min()) if len(self.clearance_m) else None,
+            "min_motion_clearance_m": (
+                float(self.contact_m.min()) if len(self.contact_m) else None
+            ),
             **path_metrics(xy),
             "time_s": float(self.times[-1]) if len(self.times) else 0.0,
             "steps": len(self.times),
@@ -454,12 +467,12 @@ def run_closed_loop(
             # check and the safety filter keep clear; a potential that rises as the arm turns
             # (a learned one, wrong by centimetres) would hold the robot short of it.
             relax = np.zeros_like(relax)
-        check = None
+        check, check_step = None, (0.02, 0.02)
         if safety is not None:
-            # State k has stage k's arm (the last state the last stage's), as in the solver.
-            state_arm = stage_arm[np.minimum(np.arange(n + 1), n - 1)]
-            check = lambda s, arm=state_arm: safety.blocks(s, arm[: len(s)])  # noqa: E731
-        plan = mpc.solve(state, reference, params, relax, check)
+            # The arm of stage k is the arm the robot has while it drives step k.
+            check = lambda s, k, arm=stage_arm: safety.blocks(s, arm[k])  # noqa: E731
+            check_step = (safety.config.step_m, safety.config.step_rad)
+        plan = mpc.solve(state, reference, params, relax, check, check_step)
         step_ms.append((time.perf_counter() - started) * 1e3)
         solve_ms.append(plan.solve_s * 1e3)
         encode_ms.append(params.encode_s * 1e3)
@@ -502,6 +515,9 @@ def run_closed_loop(
         arm_holds=arm_holds,
     )
     run.clearance_m = whole_body_clearance(robot, grid, run.states, run.arm).distance
+    run.motion_clearance_m = motion_clearance(
+        robot, grid, run.states, run.controls, run.arm, vehicle, dt
+    )
     return run
 
 
