@@ -24,9 +24,15 @@ from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
 from npfield_wb.potential.config import PotentialConfig
-from npfield_wb.potential.pose_table import PoseTable, check_table_size, pose_table
+from npfield_wb.potential.pose_table import (
+    PoseTable,
+    check_table_size,
+    pose_table,
+    refreshed_pose_table,
+)
 
 TABLE_PAD = 3  # cells beyond the map's edge, so the spline is valid up to it
+KEPT_TABLE_VALUES = 10_000_000  # tables up to this size are kept for partial map updates
 
 
 @dataclass(frozen=True)
@@ -87,6 +93,20 @@ class GridProviderConfig:
             self.table_grid(grid), footprint, self.headings, self.potential_on(grid), TABLE_PAD
         )
 
+    def refreshed(
+        self, table: PoseTable, before: OccupancyGrid, after: OccupancyGrid, footprint: Footprint
+    ) -> PoseTable:
+        """`table(after, footprint)` from the table on `before`, rebuilt only where the
+        change can reach (`potential.pose_table.refreshed_pose_table`)."""
+        return refreshed_pose_table(
+            table,
+            self.table_grid(before),
+            self.table_grid(after),
+            footprint,
+            self.potential_on(after),
+            TABLE_PAD,
+        )
+
 
 def _uniform_knots(first: float, step: float, count: int) -> list[float]:
     # Cubic basis function i is centred on node i: knots run from two steps before the first.
@@ -128,7 +148,8 @@ class GridPotentialProvider(PotentialProvider):
 
     The tables are built at construction (about 0.3 s per configuration on a 14 m map at
     0.1 m, 13 s at 2 cm); the per-stage parameter is a one-hot choice of configuration, so an
-    arm schedule known ahead is previewed over the horizon as with NPField.
+    arm schedule known ahead is previewed over the horizon as with NPField. A map that
+    changes (`update_map`) has its tables rebuilt where the change reaches.
 
     Args:
         robot: the robot.
@@ -154,16 +175,46 @@ class GridPotentialProvider(PotentialProvider):
         qs = np.unique(np.atleast_2d(np.asarray(configurations, dtype=float)), axis=0)
         self.grid = grid
         self.configurations = qs
-        # One table at a time: at 2 cm each holds tens of millions of values.
-        splines = [table_spline(self.config.table(grid, robot.footprint(q))) for q in qs]
+        self._footprints = [robot.footprint(q) for q in qs]
+        # One table at a time: at 2 cm each holds tens of millions of values. Small ones are
+        # kept, so a map update rebuilds only where it reaches.
+        splines, self._tables = [], []
+        for footprint in self._footprints:
+            table = self.config.table(grid, footprint)
+            splines.append(table_spline(table))
+            self._tables.append(table if table.distance.size <= KEPT_TABLE_VALUES else None)
+        self._function = self._combined(splines)
+        self.build_s = time.perf_counter() - start
+        self.update_s = 0.0
+
+    def _combined(self, splines: list[ca.Function]) -> ca.Function:
         pose = ca.MX.sym("pose", 3)
-        choice = ca.MX.sym("choice", len(qs))
+        choice = ca.MX.sym("choice", len(splines))
         value, grad = 0, 0
         for k, spline in enumerate(splines):
             v, g = spline(pose)
             value, grad = value + choice[k] * v, grad + choice[k] * g
-        self._function = ca.Function("grid_potential", [pose, choice], [value, grad])
-        self.build_s = time.perf_counter() - start
+        return ca.Function("grid_potential", [pose, choice], [value, grad])
+
+    def update_map(self, grid: OccupancyGrid) -> bool:
+        """Take a changed map (same shape, resolution and origin): each table is rebuilt where
+        the change reaches, and `function()` is a new function (an MPC built on the old one
+        must be rebuilt). Returns True; `update_s` holds the seconds it took."""
+        if grid.shape != self.grid.shape or grid.resolution != self.grid.resolution:
+            raise InputError("a map update must keep the map's shape and resolution")
+        start = time.perf_counter()
+        splines = []
+        for k, footprint in enumerate(self._footprints):
+            kept = self._tables[k]
+            if kept is None:
+                table = self.config.table(grid, footprint)
+            else:
+                table = self._tables[k] = self.config.refreshed(kept, self.grid, grid, footprint)
+            splines.append(table_spline(table))
+        self.grid = grid
+        self._function = self._combined(splines)
+        self.update_s = time.perf_counter() - start
+        return True
 
     @property
     def size(self) -> int:

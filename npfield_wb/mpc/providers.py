@@ -58,6 +58,13 @@ class PotentialProvider(ABC):
     ) -> StepParameters:
         """Parameters for a step from world `pose (3,)`, the arm of each stage given `(N, 6)`."""
 
+    def update_map(self, grid) -> bool:
+        """Take a changed map (the same shape, resolution and origin as before). Returns
+        whether `function()` changed, so that an MPC built on it must be rebuilt. The default
+        keeps nothing of the map: parameters come from the grid each step is given."""
+        self.reset()
+        return False
+
     def reset(self) -> None:  # noqa: B027 - most providers keep nothing between steps
         """Forget what earlier steps left behind (a new run starts)."""
 

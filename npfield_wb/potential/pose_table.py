@@ -173,3 +173,48 @@ def pose_table(
     x0 = grid.origin[0] + (0.5 - pad) * res
     y0 = grid.origin[1] + (0.5 - pad) * res
     return PoseTable(distance, potential, x0, y0, res, angles)
+
+
+def refreshed_pose_table(
+    table: PoseTable,
+    before: OccupancyGrid,
+    after: OccupancyGrid,
+    footprint: Footprint,
+    config: PotentialConfig | None = None,
+    pad: int = 0,
+    outside_is_obstacle: bool = True,
+) -> PoseTable:
+    """`pose_table(after, ...)` from the table of `before`, recomputing only what can change:
+    the base cells whose footprint covers a cell whose signed distance differs between the
+    two maps (a change moves the SDF of the cells it is nearest to, so the part recomputed
+    grows with the free space around it). The result equals a full rebuild.
+
+    Args:
+        table: the table of `footprint` on `before`, built with the same `config`, `pad`
+            and headings.
+        before, after: the map then and now (same shape, resolution and origin).
+    """
+    config = config or PotentialConfig(resolution=after.resolution)
+    if config.aggregation != "max":
+        return pose_table(after, footprint, len(table.headings), config, pad, outside_is_obstacle)
+    if before.shape != after.shape or before.resolution != after.resolution:
+        raise InputError("a refreshed pose table needs two maps of one shape and resolution")
+    changed = np.argwhere(signed_distance_field(before) != signed_distance_field(after))
+    if len(changed) == 0:
+        return table
+    res = after.resolution
+    reach = int(np.ceil(footprint.radius_m / res)) + 2
+    outside = -0.5 * res if outside_is_obstacle else np.inf
+    sdf = np.pad(signed_distance_field(after), pad + reach, constant_values=outside)
+    height, width = table.distance.shape[1:]
+    (r0, c0), (r1, c1) = changed.min(axis=0), changed.max(axis=0)
+    # Table cell (i, j) is map cell (i - pad, j - pad); its footprint spans `reach` cells.
+    i0, i1 = max(0, r0 + pad - reach), min(height, r1 + pad + reach + 1)
+    j0, j1 = max(0, c0 + pad - reach), min(width, c1 + pad + reach + 1)
+    offsets = [footprint_offsets(footprint, theta, res) for theta in table.headings]
+    part = footprint_minimum(sdf[i0 : i1 + 2 * reach, j0 : j1 + 2 * reach], offsets, reach)
+    distance = table.distance.copy()
+    potential = table.potential.copy()
+    distance[:, i0:i1, j0:j1] = part
+    potential[:, i0:i1, j0:j1] = config.potential(part)
+    return PoseTable(distance, potential, table.x0, table.y0, res, table.headings)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,6 +27,7 @@ from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 from npfield_wb.se2 import wrap_angle
 from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.clearance import motion_clearance, whole_body_clearance
+from npfield_wb.sim.map_events import MapEvent, applied
 
 
 @dataclass(frozen=True)
@@ -130,6 +132,8 @@ class Run:
     `outcome` is `reached`, `stalled` (no progress after `max_recoveries` recoveries) or
     `timeout`; `global_time_s` is the wall-clock time of all global planning; `replans`
     counts the global plans after the first (recoveries and the replanning period).
+    `map_updates` lists the map changes taken during the run: time, events applied, whether
+    they blocked the global path, and whether a new one was found.
     `arm_holds` counts the steps a scheduled arm change waited because the new arm would
     have come closer than the safety filter's clearance where the robot stood.
     `clearance_m (T,)` is the exact whole-body distance at each step, `motion_clearance_m`
@@ -160,6 +164,7 @@ class Run:
     replans: int = 0
     reconfigurations: list[dict] = field(default_factory=list)
     arm_holds: int = 0
+    map_updates: list[dict] = field(default_factory=list)
 
     @property
     def contact_m(self) -> np.ndarray:
@@ -192,6 +197,7 @@ class Run:
             "replans": int(self.replans),
             "global_time_s": float(self.global_time_s),
             "arm_holds": int(self.arm_holds),
+            "map_updates": len(self.map_updates),
             "reconfigurations": len(self.reconfigurations),
             "reconfiguration_s": float(sum(r["duration_s"] for r in self.reconfigurations)),
             "arm_motion_clearance_m": (
@@ -212,6 +218,7 @@ def run_closed_loop(
     mpc_config: MPCConfig | None = None,
     loop: LoopConfig | None = None,
     planned_schedule: ArmSchedule | None = None,
+    map_events: Sequence[MapEvent] = (),
 ) -> Run:
     """Drive from `start (x, y, theta)` to `goal` along the global path with the MPC.
 
@@ -232,6 +239,14 @@ def run_closed_loop(
     follows the timed joint path, planned again and checked at the pose the robot stands at
     (where no motion is clear there, that is a recovery: the path is planned again from that
     pose). Each MPC stage has the footprint of the arm the robot has.
+
+    `map_events` change the map during the run (`sim.map_events`): at each event's time the
+    map is replaced, the provider rebuilds what it keeps of it (`update_map`: the grid
+    provider the part of its tables the change reaches, NPField its window), and the
+    safety filter and the exact checks use the new map. When the rest of the global path no
+    longer keeps the safety filter's clearance from the new obstacles, it is planned again
+    from where the robot stands; where no path exists yet the old one is kept, the safety
+    filter stops the robot in front of what blocks it, and the stall recoveries plan again.
 
     The simulated robot applies the first control of each plan. Every step, the provider
     computes its parameters from the window around the current pose (what lies outside the
@@ -258,6 +273,7 @@ def run_closed_loop(
 
     exact = WholeBodyDistance(robot, grid)
     arm_q = schedule.at(0.0).copy()  # the arm's configuration now
+    path_check = None  # the global path's poses and arms, to see whether a map change blocks it
     arm_planner = None if stow is None else ArmMotionPlanner(robot, exact.obstacles, stow.motion)
 
     def plan_from(pose: np.ndarray):
@@ -272,8 +288,9 @@ def run_closed_loop(
             loop.global_path,
             start_arm=arm_q if stow is not None else None,
         )
-        nonlocal se2
+        nonlocal se2, path_check
         se2 = planned_path.se2 is not None
+        path_check = _path_poses(planned_path, planned.configurations, arm_q)
         if se2:
             return planned_path.points, *_se2_legs(
                 planned_path.se2, exact, planned.configurations, arm_q, loop.speed, dt, n
@@ -287,7 +304,8 @@ def run_closed_loop(
     follower = legs[0].follower
     global_time_s = time.perf_counter() - began
 
-    def replan(pose: np.ndarray) -> None:
+    def replan(pose: np.ndarray) -> bool:
+        """Plan again from `pose`; whether a path was found (else the old one is kept)."""
         nonlocal path, legs, follower, global_time_s, replans, planned_at
         replans += 1
         planned_at = t
@@ -296,9 +314,11 @@ def run_closed_loop(
             path, legs, _ = plan_from(pose)
             follower = legs[0].follower
             mpc.reset()
+            found = True
         except InputError:
-            pass  # no path from here: keep the old one, the next stall counts too
+            found = False  # no path from here: keep the old one, the next stall counts too
         global_time_s += time.perf_counter() - began
+        return found
 
     def backup_path(pose: np.ndarray, q: np.ndarray) -> TimedPath | None:
         """Straight back by `backup_m` from `pose`, if the exact distance keeps the safety
@@ -347,8 +367,32 @@ def run_closed_loop(
             and (not heading or abs(float(wrap_angle(state[3] - at[2]))) <= loop.goal_tolerance_rad)
         )
 
+    pending = sorted(map_events, key=lambda e: e.time_s)
+    map_updates: list[dict] = []
     while t <= time_limit:
         pose = state[[0, 1, 3]]
+        if pending and pending[0].time_s <= t + 1e-9:
+            due = [e for e in pending if e.time_s <= t + 1e-9]
+            pending = pending[len(due) :]
+            grid = applied(grid, due)
+            exact = WholeBodyDistance(robot, grid)
+            if safety is not None:
+                safety = SafetyFilter(robot, grid, loop.safety_filter)
+            if arm_planner is not None:
+                arm_planner = ArmMotionPlanner(robot, exact.obstacles, stow.motion)
+            if provider.update_map(grid):
+                mpc = MPC(provider, mpc_config)
+            poses, path_arms = path_check
+            ahead = int(np.argmin(np.linalg.norm(poses[:, :2] - pose[:2], axis=1)))
+            needed = 0.0 if safety is None else safety.config.clearance_m
+            blocked = any(
+                exact.along(poses[ahead:], arms[ahead:]).distance.min() < needed
+                for arms in path_arms
+            )
+            found = replan(pose) if blocked else False
+            map_updates.append(
+                {"time_s": t, "events": len(due), "blocked": blocked, "replanned": found}
+            )
         if moving is not None:
             motion, since = moving
             if t - since < motion.duration_s - 1e-9:
@@ -470,7 +514,7 @@ def run_closed_loop(
         check, check_step = None, (0.02, 0.02)
         if safety is not None:
             # The arm of stage k is the arm the robot has while it drives step k.
-            check = lambda s, k, arm=stage_arm: safety.blocks(s, arm[k])  # noqa: E731
+            check = lambda s, k, arm=stage_arm, f=safety: f.blocks(s, arm[k])  # noqa: E731
             check_step = (safety.config.step_m, safety.config.step_rad)
         plan = mpc.solve(state, reference, params, relax, check, check_step)
         step_ms.append((time.perf_counter() - started) * 1e3)
@@ -513,6 +557,7 @@ def run_closed_loop(
         replans=replans,
         reconfigurations=reconfigurations,
         arm_holds=arm_holds,
+        map_updates=map_updates,
     )
     run.clearance_m = whole_body_clearance(robot, grid, run.states, run.arm).distance
     run.motion_clearance_m = motion_clearance(
@@ -529,6 +574,29 @@ class _Leg:
     follower: TimedPathReference | PolylineReference
     end: np.ndarray
     reconfiguration: Reconfiguration | None = None
+
+
+def _path_poses(planned_path, configurations, arm_q) -> tuple[np.ndarray, np.ndarray]:
+    """The global path's poses `(K, 3)` and arms `(C, K, 6)` to check them with (any of the
+    `C` may block), to see whether a changed map blocks it: the SE(2) path's poses with the
+    arm of their leg (or each planned configuration in turn), a Theta* path's points
+    heading along their segments."""
+    se2_path = planned_path.se2
+    if se2_path is not None and se2_path.reconfigurations:
+        poses = se2_path.poses
+        arm = np.empty((len(poses), 6))
+        for k, rows in enumerate(se2_path.legs()):
+            arm[rows] = arm_q if k == 0 else se2_path.reconfigurations[k - 1].motion.end
+        return poses, arm[None]
+    if se2_path is not None:
+        poses = se2_path.poses
+    else:
+        points = planned_path.points
+        step = np.diff(points, axis=0)
+        heading = np.arctan2(step[:, 1], step[:, 0]) if len(step) else np.zeros(0)
+        poses = np.column_stack([points, np.r_[heading, heading[-1:] if len(step) else 0.0]])
+    qs = np.unique(np.atleast_2d(configurations), axis=0)
+    return poses, np.repeat(qs[:, None], len(poses), axis=1)
 
 
 def _se2_legs(se2_path, exact, configurations, arm_q, speed, dt, n):
