@@ -112,3 +112,46 @@ def test_a_passage_that_closes_mid_run_is_planned_around(robot):
 
     along = motion_clearance(robot, closed, run.states, run.controls, run.arm, DiffDrive(), 0.1)
     assert along.min() > 0
+
+
+def test_a_run_is_the_same_on_a_loaded_machine(robot):
+    """Steps are bounded by iterations, not wall-clock time (`MPCConfig.budget_s` is None):
+    a closed-loop run with a CPU hog on every core beside it is identical, state for state,
+    to the same run on an idle machine. (The whole suite was also run once with such a hog
+    beside it and passed the same: docs/benchmarks.md, "Reliability".)"""
+    import os
+    import subprocess
+    import sys
+
+    blocked = np.zeros((40, 60), dtype=bool)
+    blocked[[0, -1], :] = blocked[:, [0, -1]] = True
+    blocked[10:30, 28:32] = True
+    grid = OccupancyGrid(blocked, 0.1)
+    q = preset("folded")
+
+    def drive():
+        provider = GridPotentialProvider(robot, grid, [q], GridProviderConfig(headings=16))
+        return run_closed_loop(
+            grid,
+            robot,
+            provider,
+            (1.0, 2.0, 0.0),
+            (5.0, 2.0, 0.0),
+            ArmSchedule.constant(q),
+            loop=LoopConfig(time_limit_s=12.0),
+        )
+
+    idle = drive()
+    hogs = [
+        subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        for _ in range(os.cpu_count() or 2)
+    ]
+    try:
+        loaded = drive()
+    finally:
+        for hog in hogs:
+            hog.kill()
+    assert len(idle.states) > 30
+    np.testing.assert_array_equal(idle.states, loaded.states)
+    np.testing.assert_array_equal(idle.controls, loaded.controls)
+    assert idle.solver_failures == loaded.solver_failures

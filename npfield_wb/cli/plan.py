@@ -84,6 +84,22 @@ def add(sub) -> None:
     )
     config_option(p, LoopConfig, "goal_tolerance_m", "--goal-tolerance")
     config_option(p, LoopConfig, "replan_period_s", "--replan-period")
+    p.add_argument(
+        "--map-events",
+        type=Path,
+        help="CSV t,appear,x0,y0,x1,y1: boxes of cells that appear (1) or vanish (0) at "
+        "t seconds of the run",
+    )
+    config_option(
+        p,
+        MPCConfig,
+        "budget_s",
+        "--step-budget",
+        kind=float,
+        text="wall-clock seconds a solve may take before the step falls back, for "
+        "real-time use (None: the step is bounded by its iterations, so a simulated run "
+        "does not depend on machine load)",
+    )
     from npfield_wb.planning.global_path import GLOBAL_PLANNERS, GlobalPathConfig
 
     config_option(
@@ -183,8 +199,13 @@ def run(args) -> None:
     configurations = schedule.configurations
     if loop.global_path.stow is not None:
         configurations = np.vstack([configurations, loop.global_path.stow.stow])
+    from npfield_wb.sim.map_events import read_map_events
+
+    events = read_map_events(args.map_events) if args.map_events is not None else ()
     provider = make_provider(args.potential, robot, grid, configurations, args.model)
-    run = run_closed_loop(grid, robot, provider, start, goal, schedule, mpc_config, loop)
+    run = run_closed_loop(
+        grid, robot, provider, start, goal, schedule, mpc_config, loop, map_events=events
+    )
     meta = {
         "map": map_ref,
         "start": list(map(float, start)),
@@ -193,6 +214,7 @@ def run(args) -> None:
         "model": str(provider.npfield.path) if args.potential == "npfield" else None,
         "mpc": dataclasses.asdict(mpc_config),
         "loop": dataclasses.asdict(loop),
+        "map_events": [dataclasses.asdict(e) for e in events],
     }
     meta = json.loads(json.dumps(meta, default=list))
     arm = args.arm_schedule or ("q=" + args.q if args.q is not None else args.arm)

@@ -32,7 +32,7 @@ TRAJECTORY_COLUMNS = (
 
 def write_run(folder: str | Path, run, meta: dict) -> Path:
     """Write a run: `trajectory.csv` (one row per control step) and `run.json` (with the
-    run's arm motions, `reconfigurations`)."""
+    run's arm motions, `reconfigurations`, and its map changes, `map_updates`)."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     with (folder / "trajectory.csv").open("w", newline="") as handle:
@@ -47,7 +47,13 @@ def write_run(folder: str | Path, run, meta: dict) -> Path:
     )
     (folder / "run.json").write_text(
         json.dumps(
-            {**meta, "metrics": run.metrics(), "reconfigurations": run.reconfigurations}, indent=2
+            {
+                **meta,
+                "metrics": run.metrics(),
+                "reconfigurations": run.reconfigurations,
+                "map_updates": run.map_updates,
+            },
+            indent=2,
         )
         + "\n"
     )
