@@ -106,6 +106,28 @@ def add(sub) -> None:
     plan.add_argument("--out", type=Path, default=Path("out/bench_planning"), help="run folder")
     add_json(plan)
     plan.set_defaults(run=_run_bench_planning)
+    from npfield_wb.bench.soak import SoakConfig
+
+    soak = bench.add_parser(
+        "soak", help="closed-loop runs with injected faults: NaN commands, touches, answers"
+    )
+    config_option(soak, SoakConfig, "runs")
+    config_option(soak, SoakConfig, "first_seed")
+    config_option(soak, SoakConfig, "problems", text="distinct generated problems")
+    config_option(soak, SoakConfig, "potential", text="npfield | grid")
+    config_option(soak, SoakConfig, "time_limit_s", "--time-limit")
+    soak.add_argument(
+        "--maps",
+        type=Path,
+        help="folder of real maps to crop problems from (default: ../shared/maps if present)",
+    )
+    soak.add_argument(
+        "--quick", action="store_true", help="about 1,000 steps on generated maps, for CI"
+    )
+    soak.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")
+    soak.add_argument("--out", type=Path, default=Path("out/bench_soak"), help="run folder")
+    add_json(soak)
+    soak.set_defaults(run=_run_bench_soak)
     glob = bench.add_parser("global", help="SE(2) global planner: pose tables and search")
     parameter_option(glob, bench_global, "scenarios", text="generated problems")
     parameter_option(glob, bench_global, "first_seed", text="seed of the first problem")
@@ -239,6 +261,29 @@ def _real_maps(folder: Path | None) -> tuple[str, ...]:
         raise NPFieldError(f"{folder}: no such maps folder")
     files = sorted(folder.rglob("*.map")) + sorted(folder.rglob("*.yaml"))
     return tuple(str(f) for f in files)
+
+
+def _run_bench_soak(args) -> None:
+    from tqdm import tqdm
+
+    from npfield_wb.bench.soak import SoakConfig, run_soak
+
+    if args.quick:
+        config = SoakConfig.quick(**config_changes(args, SoakConfig))
+    else:
+        config = config_from_args(args, SoakConfig, maps=_real_maps(args.maps))
+    # Runs already in --out are kept: an interrupted soak resumes.
+    with tqdm(total=config.runs, desc="soak runs", file=sys.stderr, disable=None) as bar:
+        result = run_soak(config, args.out, args.model, bar.update)
+    write_result(result, args.out / "summary.json")
+    reached = ", ".join(f"{k} {v:.2f}" for k, v in result["reached_by_fault"].items())
+    emit(
+        result,
+        args.json,
+        f"{result['steps']} steps in {result['runs']} runs: {result['nan_commands']} NaN "
+        f"commands, {result['touches']} touches, {result['unavoidable']} unavoidable, "
+        f"{result['unanswered']} unanswered faults; reached by fault: {reached}",
+    )
 
 
 def _run_bench_planning(args) -> None:

@@ -134,9 +134,11 @@ class Plan:
     braked: bool = False
 
 
-def backtrack(merit, w: np.ndarray, dw: np.ndarray, phi: float, min_alpha: float = 0.1):
+def backtrack(merit, w: np.ndarray, dw: np.ndarray, phi: float, min_alpha: float = 1 / 128):
     """Backtracking line search: the first `alpha` of 1, 1/2, 1/4, ... (down to `min_alpha`)
-    whose trial `w + alpha dw` has a merit below `phi`.
+    whose trial `w + alpha dw` has a merit below `phi`. (Stopping at 1/8 made an MPC whose
+    arm had changed unannounced fall back at two steps in three: docs/benchmarks.md,
+    "Reliability".)
 
     `merit(trial)` returns the merit and anything the caller wants back for the accepted
     trial. Returns `(alpha, trial, extra)`, or None when no trial decreases the merit.
@@ -305,6 +307,7 @@ class MPC:
         potential_scale: np.ndarray | None = None,
         safety_check: Callable[[np.ndarray, np.ndarray], bool] | None = None,
         check_step: tuple[float, float] = (0.02, 0.02),
+        fault: str | None = None,
     ) -> Plan:
         """Plan from `state (4,)` along `reference (N + 1, 4)`.
 
@@ -319,8 +322,13 @@ class MPC:
         control followed by braking, so a robot that starts at rest is never sent into a
         motion it cannot stop clear of.
 
-        On a solver failure, a non-finite result or a blown budget the plan is the previous one
-        shifted by a stage (or a stop when there is none), flagged `fallback`; never NaN.
+        On a solver failure, non-finite stage parameters (a provider gone wrong), a non-finite
+        result or a blown budget the plan is the previous one shifted by a stage (or a stop
+        when there is none), flagged `fallback`; never NaN. The fallback is checked by
+        `safety_check` like any plan.
+
+        `fault` injects a failure, for soak tests: `solver` (the QP fails) or `overrun` (the
+        step runs past its budget) make this step fall back as such a step does.
         """
         c = self.config
         n = c.horizon
@@ -341,17 +349,23 @@ class MPC:
         if scale.shape != (n,) or not np.all(np.isfinite(scale)) or np.any(scale < 0):
             raise InputError(f"potential_scale must be {n} finite values >= 0")
         p = np.concatenate([state, reference.ravel(), stage.ravel(), scale])
+        if fault not in (None, "solver", "overrun"):
+            raise InputError(f"unknown injected fault '{fault}' (known: solver, overrun)")
         start = time.perf_counter()
         p_dm = ca.DM(p)  # once: the parameters (thousands of values) go to every call
-        try:
-            lbw, ubw = self._bounds(state)
-            w0 = np.clip(w0, lbw, ubw)
-            solution, cost, iterations, ok, potential = self._iterate(w0, p_dm, lbw, ubw)
-            ok = ok and bool(np.all(np.isfinite(solution)))
-        except RuntimeError:
-            ok, solution, cost, iterations, potential = False, None, math.nan, 0, None
+        finite = bool(np.all(np.isfinite(stage)))
+        ok, solution, cost, iterations, potential = False, None, math.nan, 0, None
+        if finite and fault != "solver":
+            try:
+                lbw, ubw = self._bounds(state)
+                w0 = np.clip(w0, lbw, ubw)
+                solution, cost, iterations, ok, potential = self._iterate(w0, p_dm, lbw, ubw)
+                ok = ok and bool(np.all(np.isfinite(solution)))
+            except RuntimeError:
+                ok = False
         elapsed = time.perf_counter() - start
-        if ok and (c.budget_s is None or elapsed <= c.budget_s):
+        in_time = fault != "overrun" and (c.budget_s is None or elapsed <= c.budget_s)
+        if ok and in_time:
             states = solution[: 4 * (n + 1)].reshape(n + 1, 4)
             controls = solution[4 * (n + 1) :].reshape(n, 2)
             plan = Plan(states, controls, True, False, elapsed, cost, iterations, potential)
@@ -383,7 +397,7 @@ class MPC:
         if unsafe:
             braking = self._simulated(state, self._braking(state))
             plan = dataclasses.replace(plan, **braking, braked=True)
-        if plan.braked or plan.fallback:
+        if (plan.braked or plan.fallback) and finite:
             plan = dataclasses.replace(plan, potential=self._plan_potential(plan, p_dm))
         self._previous = plan
         return plan

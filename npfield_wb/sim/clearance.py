@@ -41,6 +41,7 @@ def motion_clearance(
     step_m: float = 0.02,
     step_rad: float = 0.02,
     exact_within_m: float = 0.5,
+    per_step: bool = False,
 ) -> np.ndarray:
     """Whole-body clearance of the motion a run drove, between its steps included.
 
@@ -55,7 +56,8 @@ def motion_clearance(
             last control is not driven).
 
     Returns:
-        `(M,)` metres, one per sample.
+        `(M,)` metres, one per sample; `per_step`: `(T,)`, the least along each step (the
+        last entry: the last state).
     """
     states = np.atleast_2d(np.asarray(states, dtype=float))
     arm = np.atleast_2d(np.asarray(arm, dtype=float))
@@ -73,7 +75,11 @@ def motion_clearance(
     near = np.flatnonzero(out < exact_within_m)
     if len(near):
         out[near] = WholeBodyDistance(robot, grid).along(poses[near], sampled_arm[near]).distance
-    return out
+    if not per_step:
+        return out
+    least = np.full(len(states), np.inf)
+    np.minimum.at(least, np.r_[step, len(states) - 1], out)
+    return least
 
 
 def robot_parts(robot: WholeBodyRobot) -> dict[str, np.ndarray]:

@@ -3,6 +3,7 @@ schedule."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -27,6 +28,7 @@ from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 from npfield_wb.se2 import wrap_angle
 from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.clearance import motion_clearance, whole_body_clearance
+from npfield_wb.sim.faults import Faults
 from npfield_wb.sim.map_events import MapEvent, applied
 
 
@@ -136,9 +138,12 @@ class Run:
     they blocked the global path, and whether a new one was found.
     `arm_holds` counts the steps a scheduled arm change waited because the new arm would
     have come closer than the safety filter's clearance where the robot stood.
-    `clearance_m (T,)` is the exact whole-body distance at each step, `motion_clearance_m`
-    that of the motion driven between them, sampled every 2 cm / 0.02 rad
-    (`sim.clearance.motion_clearance`; exact below 0.5 m, a lower bound above).
+    `clearance_m (T,)` is the exact whole-body distance at each step, `motion_clearance_m
+    (T,)` the least along the motion each step drove (from its state to the next), sampled
+    every 2 cm / 0.02 rad (`sim.clearance.motion_clearance`; exact below 0.5 m, a lower
+    bound above), each on the map as it was then; `contact_unavoidable (T,)` marks touches
+    that only obstacles which appeared inside braking distance made. `fallbacks` and
+    `brakes (T,)` say which steps fell back and which braked for the safety check.
     `reconfigurations` lists the arm motions made while the base stood still (stowing):
     their start time, base pose, configurations from and to, duration, and the exact
     clearance along the motion (sampled every 0.02 rad of every joint).
@@ -165,6 +170,9 @@ class Run:
     reconfigurations: list[dict] = field(default_factory=list)
     arm_holds: int = 0
     map_updates: list[dict] = field(default_factory=list)
+    fallbacks: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool))
+    brakes: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool))
+    contact_unavoidable: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool))
 
     @property
     def contact_m(self) -> np.ndarray:
@@ -219,6 +227,7 @@ def run_closed_loop(
     loop: LoopConfig | None = None,
     planned_schedule: ArmSchedule | None = None,
     map_events: Sequence[MapEvent] = (),
+    faults: Faults | None = None,
 ) -> Run:
     """Drive from `start (x, y, theta)` to `goal` along the global path with the MPC.
 
@@ -245,8 +254,15 @@ def run_closed_loop(
     provider the part of its tables the change reaches, NPField its window), and the
     safety filter and the exact checks use the new map. When the rest of the global path no
     longer keeps the safety filter's clearance from the new obstacles, it is planned again
-    from where the robot stands; where no path exists yet the old one is kept, the safety
-    filter stops the robot in front of what blocks it, and the stall recoveries plan again.
+    from where the robot stands, and so it is where cells were freed (a shorter way may have
+    opened); where no path exists yet the old one is kept, the safety filter stops the robot
+    in front of what blocks it, and the stall recoveries plan again. A path planned after a
+    map change gives the run `time_factor` times its travel time from then on.
+
+    `faults` injects faults for soak tests (`sim.faults`): failed solves, NaN parameters,
+    overruns, a pose the controller sees off by noise and drift (the robot moves as the true
+    one does), obstacles that appear ahead, an arm that changes without the planner being
+    told (the controller then gives every stage the arm the robot has).
 
     The simulated robot applies the first control of each plan. Every step, the provider
     computes its parameters from the window around the current pose (what lies outside the
@@ -278,22 +294,26 @@ def run_closed_loop(
 
     def plan_from(pose: np.ndarray):
         """The global path from `pose (3,)`, its legs and its travel time."""
-        # Sized for the footprints the planner is told of, like the potential.
+        # Sized for the footprints the planner is told of, like the potential, and for the
+        # arm the robot has, should that be another (changed without the planner told).
+        told = planned.configurations
+        if not np.any(np.all(told == arm_q, axis=1)):
+            told = np.vstack([told, arm_q])
         planned_path = plan_global_path(
             grid,
             robot,
             pose,
             goal,
-            planned.configurations,
+            told,
             loop.global_path,
             start_arm=arm_q if stow is not None else None,
         )
         nonlocal se2, path_check
         se2 = planned_path.se2 is not None
-        path_check = _path_poses(planned_path, planned.configurations, arm_q)
+        path_check = _path_poses(planned_path, told, arm_q)
         if se2:
             return planned_path.points, *_se2_legs(
-                planned_path.se2, exact, planned.configurations, arm_q, loop.speed, dt, n
+                planned_path.se2, exact, told, arm_q, loop.speed, dt, n
             )
         points = planned_path.points
         follower = PolylineReference(points, loop.speed, dt, n, loop.lead_m)
@@ -301,17 +321,18 @@ def run_closed_loop(
 
     began = time.perf_counter()
     path, legs, travel_s = plan_from(start)
+    planned_travel_s = travel_s
     follower = legs[0].follower
     global_time_s = time.perf_counter() - began
 
     def replan(pose: np.ndarray) -> bool:
         """Plan again from `pose`; whether a path was found (else the old one is kept)."""
-        nonlocal path, legs, follower, global_time_s, replans, planned_at
+        nonlocal path, legs, follower, global_time_s, replans, planned_at, planned_travel_s
         replans += 1
         planned_at = t
         began = time.perf_counter()
         try:
-            path, legs, _ = plan_from(pose)
+            path, legs, planned_travel_s = plan_from(pose)
             follower = legs[0].follower
             mpc.reset()
             found = True
@@ -363,18 +384,53 @@ def run_closed_loop(
 
     def arrived(at: np.ndarray, heading: bool) -> bool:
         return bool(
-            np.linalg.norm(state[:2] - at[:2]) <= loop.goal_tolerance_m
-            and (not heading or abs(float(wrap_angle(state[3] - at[2]))) <= loop.goal_tolerance_rad)
+            np.linalg.norm(seen[:2] - at[:2]) <= loop.goal_tolerance_m
+            and (not heading or abs(float(wrap_angle(seen[3] - at[2]))) <= loop.goal_tolerance_rad)
         )
+
+    def record(control: np.ndarray, arm: np.ndarray, fallback=False, braked=False) -> None:
+        times.append(t)
+        states.append(state.copy())
+        controls.append(control)
+        arms.append(arm)
+        flags.append((fallback, braked))
+
+    flags: list[tuple[bool, bool]] = []  # per recorded step: fell back, braked
+    periods = [(0, grid)]  # (first step, map) for each map the run had
+    inside_braking: list[MapEvent] = []  # appeared where the robot could not stop before
+    front_m = max(float(robot.footprint(q).bbox[2]) for q in planned.configurations)
 
     pending = sorted(map_events, key=lambda e: e.time_s)
     map_updates: list[dict] = []
     while t <= time_limit:
-        pose = state[[0, 1, 3]]
+        # What the controller sees of the robot (the truth, unless faults perturb it).
+        seen = state if faults is None else faults.measured(step, t, dt, state)
+        pose = seen[[0, 1, 3]]
+        if faults is not None:
+            braking_m = state[2] ** 2 / (2 * mpc_config.a_max) + abs(state[2]) * dt
+            appearing = faults.obstacle(step, t, seen, path, braking_m, front_m)
+            pending = sorted([*pending, *appearing], key=lambda e: e.time_s)
         if pending and pending[0].time_s <= t + 1e-9:
             due = [e for e in pending if e.time_s <= t + 1e-9]
             pending = pending[len(due) :]
+            before = grid
             grid = applied(grid, due)
+            periods.append((step, grid))
+            # An obstacle that appears closer than the robot can stop (keeping the filter's
+            # clearance) is unavoidable: its touches are not the controller's.
+            braking_m = state[2] ** 2 / (2 * mpc_config.a_max) + abs(state[2]) * dt
+            for event in due:
+                new = applied(before, [event]).blocked & ~before.blocked
+                if event.appear and new.any():
+                    alone = OccupancyGrid(new, grid.resolution, grid.origin)
+                    d_new = (
+                        WholeBodyDistance(robot, alone)
+                        .distance(state[None, [0, 1, 3]], arm_q)
+                        .distance[0]
+                    )
+                    needed = 0.0 if loop.safety_filter is None else loop.safety_filter.clearance_m
+                    if d_new < braking_m + needed:
+                        inside_braking.append(event)
             exact = WholeBodyDistance(robot, grid)
             if safety is not None:
                 safety = SafetyFilter(robot, grid, loop.safety_filter)
@@ -389,7 +445,12 @@ def run_closed_loop(
                 exact.along(poses[ahead:], arms[ahead:]).distance.min() < needed
                 for arms in path_arms
             )
-            found = replan(pose) if blocked else False
+            # Freed cells may open a shorter way (the obstacle that forced a detour left).
+            opened = any(not e.appear for e in due)
+            found = replan(pose) if blocked or opened else False
+            if found:
+                # The run may take its time factor over the new path from here.
+                time_limit = max(time_limit, t + loop.time_factor * planned_travel_s)
             map_updates.append(
                 {"time_s": t, "events": len(due), "blocked": blocked, "replanned": found}
             )
@@ -399,10 +460,7 @@ def run_closed_loop(
                 # The base holds still while the arm moves.
                 a_max = mpc_config.a_max
                 hold = np.array([float(np.clip(-state[2] / dt, -a_max, a_max)), 0.0])
-                times.append(t)
-                states.append(state.copy())
-                controls.append(hold)
-                arms.append(motion.at(t - since))
+                record(hold, motion.at(t - since))
                 state = simulate(vehicle, state, hold[None], dt)[-1]
                 step += 1
                 t = round(step * dt, 9)
@@ -429,13 +487,13 @@ def run_closed_loop(
             success = True
             outcome = "reached"
             break
-        standing = abs(state[2]) <= 0.05
+        standing = abs(seen[2]) <= 0.05
         if (
             leg.reconfiguration is not None
             and standing
             and (
                 arrived(leg.end, True)
-                or np.linalg.norm(state[:2] - leg.end[:2]) <= loop.reconfigure_within_m
+                or np.linalg.norm(seen[:2] - leg.end[:2]) <= loop.reconfigure_within_m
             )
         ):
             target = leg.reconfiguration.motion.end
@@ -493,12 +551,17 @@ def run_closed_loop(
         else:
             stage_times = np.round(t + dt * np.arange(n), 9) if loop.preview_arm else np.full(n, t)
             stage_arm = np.stack([planned.at(s) for s in stage_times])
-            if not np.array_equal(arm_q, schedule.at(t)):
+            if not np.array_equal(arm_q, schedule.at(t)) or not np.array_equal(
+                arm_q, planned.at(t)
+            ):
                 # A held change: the robot drives on with the arm it has, to where the new
-                # one fits (previewing the new arm there would hold it where it stands).
+                # one fits (previewing the new arm there would hold it where it stands). An
+                # arm that changed without the planner being told: the arm the robot has.
                 stage_arm[:] = arm_q
-        params = provider.step_parameters(grid, state[[0, 1, 3]], stage_arm)
-        reference = follower.next(state, hold_lead)
+        params = provider.step_parameters(grid, pose, stage_arm)
+        if faults is not None:
+            params = dataclasses.replace(params, stage=faults.parameters(step, params.stage))
+        reference = follower.next(seen, hold_lead)
         # The leg's end: the goal, or the pose where the arm is to move.
         end = goal if legs[0].reconfiguration is None else legs[0].end
         to_goal = np.linalg.norm(reference[1:, :2] - end[:2], axis=1)
@@ -506,7 +569,7 @@ def run_closed_loop(
         if loop.tight_clearance_m > 0 and isinstance(follower, TimedPathReference):
             room = np.clip(follower.clearance()[1:] / loop.tight_clearance_m, 0.0, 1.0)
             relax = relax * (loop.tight_weight + (1.0 - loop.tight_weight) * room)
-        if se2 and np.linalg.norm(state[:2] - end[:2]) <= loop.goal_tolerance_m:
+        if se2 and np.linalg.norm(seen[:2] - end[:2]) <= loop.goal_tolerance_m:
             # Only the goal's heading is left: the plan's last rotation in place, which its
             # check and the safety filter keep clear; a potential that rises as the arm turns
             # (a learned one, wrong by centimetres) would hold the robot short of it.
@@ -516,7 +579,8 @@ def run_closed_loop(
             # The arm of stage k is the arm the robot has while it drives step k.
             check = lambda s, k, arm=stage_arm, f=safety: f.blocks(s, arm[k])  # noqa: E731
             check_step = (safety.config.step_m, safety.config.step_rad)
-        plan = mpc.solve(state, reference, params, relax, check, check_step)
+        fault = None if faults is None else faults.solver_fault(step)
+        plan = mpc.solve(seen, reference, params, relax, check, check_step, fault)
         step_ms.append((time.perf_counter() - started) * 1e3)
         solve_ms.append(plan.solve_s * 1e3)
         encode_ms.append(params.encode_s * 1e3)
@@ -527,17 +591,11 @@ def run_closed_loop(
             and len(plan.potential)
             and plan.potential.max() > loop.lead_hold_potential
         )
-        times.append(t)
-        states.append(state.copy())
-        controls.append(plan.controls[0].copy())
-        arms.append(arm_now(t).copy())
+        record(plan.controls[0].copy(), arm_now(t).copy(), plan.fallback, plan.braked)
         state = simulate(vehicle, state, plan.controls[:1], dt)[-1]
         step += 1
         t = round(step * dt, 9)  # no drift from summing dt
-    times.append(t)
-    states.append(state.copy())
-    controls.append(np.zeros(2))
-    arms.append(arm_now(t).copy() if moving is None else moving[0].at(t - moving[1]))
+    record(np.zeros(2), arm_now(t).copy() if moving is None else moving[0].at(t - moving[1]))
     run = Run(
         times=np.array(times),
         states=np.array(states),
@@ -558,12 +616,52 @@ def run_closed_loop(
         reconfigurations=reconfigurations,
         arm_holds=arm_holds,
         map_updates=map_updates,
+        fallbacks=np.array([f for f, _ in flags]),
+        brakes=np.array([b for _, b in flags]),
     )
-    run.clearance_m = whole_body_clearance(robot, grid, run.states, run.arm).distance
-    run.motion_clearance_m = motion_clearance(
-        robot, grid, run.states, run.controls, run.arm, vehicle, dt
-    )
+    _measure(run, robot, periods, inside_braking, vehicle, dt)
     return run
+
+
+def _measure(run: Run, robot, periods, inside_braking, vehicle, dt) -> None:
+    """The run's exact clearances, each step on the map it had: at the steps, along the
+    motion (sampled), the least along each step, and which touches only obstacles that
+    appeared inside braking distance made."""
+    ends = [first for first, _ in periods[1:]] + [len(run.times) - 1]
+    at_steps = np.full(len(run.times), np.inf)
+    along = np.full(len(run.times), np.inf)
+    # The step a change happened at is measured on both maps and keeps the least value.
+    for (first, grid), last in zip(periods, ends, strict=True):
+        rows = slice(first, last + 1)
+        states, arm = run.states[rows], run.arm[rows]
+        d = whole_body_clearance(robot, grid, states, arm).distance
+        at_steps[rows] = np.minimum(at_steps[rows], d)
+        d = motion_clearance(
+            robot, grid, states, run.controls[rows], arm, vehicle, dt, per_step=True
+        )
+        along[rows] = np.minimum(along[rows], d)
+    run.clearance_m = at_steps
+    run.motion_clearance_m = along
+    run.contact_unavoidable = np.zeros(len(run.times), dtype=bool)
+    touching = np.flatnonzero(along < 0)
+    if len(touching) and inside_braking:
+        for (first, grid), last in zip(periods, ends, strict=True):
+            rows = touching[(touching >= first) & (touching <= last)]
+            if len(rows) == 0:
+                continue
+            vanished = [dataclasses.replace(e, appear=False) for e in inside_braking]
+            without = applied(grid, vanished)
+            for k in rows:
+                d = motion_clearance(
+                    robot,
+                    without,
+                    run.states[k : k + 2],
+                    run.controls[k : k + 2],
+                    run.arm[k : k + 2],
+                    vehicle,
+                    dt,
+                )
+                run.contact_unavoidable[k] = d.min() >= 0
 
 
 @dataclass(frozen=True)
