@@ -246,3 +246,19 @@ def test_a_plan_into_a_wall_is_not_sent_the_robot_brakes(robot):
         closest[name] = (min(distances), braked)
     assert closest["unguarded"][0] < 0 and closest["unguarded"][1] == 0
     assert closest["guarded"][0] > 0 and closest["guarded"][1] > 0
+
+
+def test_npfield_provider_keeps_the_scene_bias_while_the_window_stays(robot):
+    grid = generate_map(3).window((7.0, 7.0), 140, 0.1)
+    provider = NPFieldProvider(NPField(), robot)
+    folded, side = preset("folded"), preset("side")
+    pose = np.array([7.0, 7.0, 0.3])
+    first = provider.step_parameters(grid, pose, np.stack([folded] * 30))
+    # A small move keeps the window: the bias is the kept one, not encoded again.
+    again = provider.step_parameters(grid, pose + [0.1, 0.0, 0.2], np.stack([folded] * 30))
+    assert again.encode_s < first.encode_s and np.array_equal(again.stage, first.stage)
+    # A new arm within the same window is encoded, and equals a fresh provider's bias.
+    mixed = provider.step_parameters(grid, pose, np.stack([folded] * 10 + [side] * 20))
+    fresh = NPFieldProvider(NPField(), robot).step_parameters(grid, pose, np.stack([side] * 30))
+    np.testing.assert_allclose(mixed.stage[10:], fresh.stage[10:], atol=1e-6)
+    np.testing.assert_array_equal(mixed.stage[:10], first.stage[:10])

@@ -289,3 +289,28 @@ def test_the_guarantee_between_samples_is_positive_for_every_preset(robot):
     for name in ARM_PRESETS:
         radius = robot.footprint(preset(name)).radius_m
         assert 0.02 < config.guaranteed_m(radius) < config.clearance_m
+
+
+def test_clearing_whole_steps_by_their_ends_decides_as_sample_by_sample(robot):
+    # Random motions near the obstacles of a generated map: with the samples' steps given,
+    # the filter clears far steps from the grid bound at their two ends; its decisions must
+    # be those of the check of every sample.
+    grid = generate_map(5).window((7.0, 7.0), 100, 0.1)
+    safety = SafetyFilter(robot, grid)
+    vehicle = DiffDrive()
+    rng = np.random.default_rng(8)
+    from npfield_wb.maps.sdf import sample_free_near_obstacles
+
+    near = sample_free_near_obstacles(grid, 60, rng, within_m=1.3, beyond_m=0.6)
+    decisions = []
+    for k in range(60):
+        q = preset(("folded", "outstretched", "side")[k % 3])
+        start = np.array([*near[k], rng.uniform(-1.0, 1.0), rng.uniform(-3, 3)])
+        controls = np.column_stack([rng.uniform(-3, 3, 6), rng.uniform(-2, 2, 6)])
+        states = simulate(vehicle, start, controls, 0.1)
+        sampled, stage = motion_between(vehicle, states, controls, 0.1, 0.02, 0.02)
+        arm = np.stack([q] * len(sampled))
+        whole = safety.blocks(sampled, arm)
+        assert safety.blocks(sampled, arm, stage) == whole
+        decisions.append(whole)
+    assert 10 < sum(decisions) < 50  # both answers occur, often

@@ -7,7 +7,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from npfield_wb.footprint.configurations import group_by_configuration
+from npfield_wb.footprint.configurations import configuration_key, group_by_configuration
 from npfield_wb.footprint.images import FootprintImages
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
@@ -27,7 +27,8 @@ class NPFieldProvider(PotentialProvider):
     The window stays where it is until the place it would go for the current pose has moved
     more than `recenter_m` away: a window that shifts every step re-encodes the same obstacles
     at a new offset, and the network's small shift-dependence then makes the field flicker
-    under the solver. The encoders still run every step (the arm may have changed).
+    under the solver. While the window stays, the scene bias of each arm configuration is
+    kept: the encoders run when the window moves or an arm configuration is new to it.
 
     Args:
         npfield: the trained model.
@@ -52,6 +53,7 @@ class NPFieldProvider(PotentialProvider):
         self.npfield = npfield
         self.recenter_m = recenter_m
         self._window = None
+        self._biases: dict[bytes, np.ndarray] = {}  # per arm configuration, for this window
         self.footprints = FootprintImages(robot, npfield.resolution, npfield.image_size)
         raw = npfunction_casadi(npfield.weights, npfield.scale)
         pose = ca.SX.sym("pose", 3)
@@ -72,6 +74,7 @@ class NPFieldProvider(PotentialProvider):
 
     def reset(self) -> None:
         self._window = None
+        self._biases = {}
 
     def step_parameters(self, grid, pose, arm) -> StepParameters:
         start = time.perf_counter()
@@ -82,14 +85,18 @@ class NPFieldProvider(PotentialProvider):
             or (np.linalg.norm(wanted - self._window[1]) > self.recenter_m)
         ):
             self._window = (grid, wanted, self.npfield.window_at(grid, wanted))
+            self._biases = {}
         _, center, window = self._window
         # Usually one arm configuration per horizon, two around a change: encode each once.
         groups = group_by_configuration(arm)
-        images = self.footprints.of([q for q, _ in groups])
-        windows = np.repeat(window.blocked[None], len(groups), axis=0)
-        biases = self.npfield.encode(windows, images)
-        stage = np.empty((len(arm), 2 + biases.shape[1]))
+        new = [q for q, _ in groups if configuration_key(q) not in self._biases]
+        if new:
+            images = self.footprints.of(new)
+            windows = np.repeat(window.blocked[None], len(new), axis=0)
+            for q, bias in zip(new, self.npfield.encode(windows, images), strict=True):
+                self._biases[configuration_key(q)] = bias
+        stage = np.empty((len(arm), self.size))
         stage[:, :2] = center
-        for (_, rows), bias in zip(groups, biases, strict=True):
-            stage[rows, 2:] = bias
+        for q, rows in groups:
+            stage[rows, 2:] = self._biases[configuration_key(q)]
         return StepParameters(stage, time.perf_counter() - start)

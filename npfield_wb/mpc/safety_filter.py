@@ -102,6 +102,7 @@ class SafetyFilter:
         self._samples = PerConfiguration(
             lambda q: footprint_samples(robot.footprint(q), grid.resolution)
         )
+        self._radius = PerConfiguration(lambda q: robot.footprint(q).radius_m)
 
     def clearance(self, states: np.ndarray, arm: np.ndarray) -> np.ndarray:
         """`(K,)` metres: exact signed distance of `states (K, 4)` (x, y, v, theta) with the
@@ -119,21 +120,48 @@ class SafetyFilter:
             out[rows] = self._grid.lower_bound(self._samples(q), states[rows][:, [0, 1, 3]])
         return out
 
-    def blocks(self, states: np.ndarray, arm: np.ndarray) -> bool:
+    def blocks(self, states: np.ndarray, arm: np.ndarray, stage: np.ndarray | None = None) -> bool:
         """Whether the sampled motion `states (K, 4)` (the first is where the robot stands;
         neighbours at most `step_m` / `step_rad` apart, as `mpc.dynamics.motion_between`
-        samples it), with the arm of each `(K, 6)`, comes closer than allowed."""
+        samples it), with the arm of each `(K, 6)`, comes closer than allowed.
+
+        With `stage (K,) int` (each sample's control step, as `motion_between` gives it, so
+        that each step's samples run from its state to the next), a step is cleared at once
+        where the grid bound at its two ends, less what the robot can move from the nearer
+        end (half the step's sub-steps, each at most `step_m + R step_rad`), keeps the
+        clearance; only the samples of the other steps are bounded one by one, and Coal
+        measures those the bound does not clear.
+        """
         states = np.atleast_2d(np.asarray(states, dtype=float))
         arm = np.atleast_2d(np.asarray(arm, dtype=float))
         c = self.config
+        check = np.ones(len(states), dtype=bool)
+        check[0] = False  # where the robot stands: the reference, not a candidate
+        if stage is not None:
+            check &= ~self._cleared_steps(states, arm, np.asarray(stage))
         # A sample equal to its predecessor (with the same arm) adds nothing.
         same = np.all(states[1:] == states[:-1], axis=1) & np.all(arm[1:] == arm[:-1], axis=1)
-        rows = np.r_[0, np.flatnonzero(~same) + 1]
-        states, arm = states[rows], arm[rows]
-        bound = self.lower_bound(states[1:], arm[1:])
-        near = np.flatnonzero(bound < c.clearance_m) + 1
+        check[1:] &= ~same
+        rows = np.flatnonzero(check)
+        if len(rows) == 0:
+            return False
+        bound = self.lower_bound(states[rows], arm[rows])
+        near = rows[bound < c.clearance_m]
         if len(near) == 0:
             return False
         # Coal only where the grid bound does not already clear the sample.
         d = self.clearance(states[np.r_[0, near]], arm[np.r_[0, near]])
         return bool(d[1:].min() < min(c.clearance_m, d[0] - c.tolerance_m))
+
+    def _cleared_steps(self, states: np.ndarray, arm: np.ndarray, stage: np.ndarray) -> np.ndarray:
+        """`(K,) bool`: the samples of steps the grid bound at their ends clears whole."""
+        c = self.config
+        starts = np.flatnonzero(np.r_[True, stage[1:] != stage[:-1]])
+        ends = np.r_[starts[1:] - 1, len(stage) - 1]
+        corners = np.r_[starts, ends]
+        bound = self.lower_bound(states[corners], arm[corners])
+        first, last = bound[: len(starts)], bound[len(starts) :]
+        radius = np.array([self._radius(q) for q in arm[starts]])
+        half = (ends - starts) // 2 + (ends - starts) % 2
+        room = np.minimum(first, last) - half * (c.step_m + radius * c.step_rad)
+        return np.repeat(room >= c.clearance_m, ends - starts + 1)

@@ -577,7 +577,7 @@ def run_closed_loop(
         check, check_step = None, (0.02, 0.02)
         if safety is not None:
             # The arm of stage k is the arm the robot has while it drives step k.
-            check = lambda s, k, arm=stage_arm, f=safety: f.blocks(s, arm[k])  # noqa: E731
+            check = lambda s, k, arm=stage_arm, f=safety: f.blocks(s, arm[k], k)  # noqa: E731
             check_step = (safety.config.step_m, safety.config.step_rad)
         fault = None if faults is None else faults.solver_fault(step)
         plan = mpc.solve(seen, reference, params, relax, check, check_step, fault)
