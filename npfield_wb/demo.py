@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset, sample_arm_configurations
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.generate import MapGeneratorConfig, generate_map
@@ -18,7 +19,6 @@ from npfield_wb.planning.arm_modes import StowConfig
 from npfield_wb.planning.global_path import GLOBAL_PLANNERS, GlobalPathConfig
 from npfield_wb.potential.npfield import NPField
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
-from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.scenarios import generated_scenario
 from npfield_wb.viz.figures import plot_footprint, plot_potential_comparison

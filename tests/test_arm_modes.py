@@ -8,6 +8,7 @@ import pinocchio as pin
 import pytest
 
 from npfield_wb.bench.planning_runs import planned_clearance
+from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.errors import InputError
 from npfield_wb.footprint import preset
 from npfield_wb.maps.grid import OccupancyGrid
@@ -18,7 +19,6 @@ from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.planning.hybrid_astar import HybridAStar
 from npfield_wb.planning.se2_collision import FootprintCollisionChecker
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
-from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 
 SEARCH = GlobalPathConfig().hybrid_astar  # what `plan` searches with

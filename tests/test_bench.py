@@ -136,11 +136,11 @@ def test_a_touch_between_control_steps_and_on_an_unreached_run_is_counted(robot)
     # The side arm turns 0.8 rad in place between two control steps; a post lies on the arc
     # the arm sweeps, clear of both steps' poses.
     from npfield_wb.bench.planning_runs import evaluate_result
+    from npfield_wb.control.arm_schedule import ArmSchedule
     from npfield_wb.footprint import preset
     from npfield_wb.maps import OccupancyGrid
     from npfield_wb.mpc.dynamics import DiffDrive, simulate
     from npfield_wb.potential.whole_body_distance import WholeBodyDistance
-    from npfield_wb.sim.arm_schedule import ArmSchedule
     from npfield_wb.sim.clearance import motion_clearance
     from npfield_wb.sim.scenarios import Scenario
 

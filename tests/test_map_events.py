@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 from npfield_wb import InputError
+from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.maps.generate import generate_map
 from npfield_wb.mpc.grid_provider import GridPotentialProvider, GridProviderConfig
 from npfield_wb.potential.pose_table import pose_table, refreshed_pose_table
-from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.map_events import MapEvent, applied, read_map_events
 

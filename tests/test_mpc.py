@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 from npfield_wb import InputError
+from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
 from npfield_wb.mpc.providers import ZeroPotential
 from npfield_wb.mpc.reference import lead_arc_length, reference_states
-from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.run_files import read_trajectory, write_run
 

@@ -5,6 +5,7 @@ import pytest
 from scipy.ndimage import minimum_filter
 
 from npfield_wb import InputError
+from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.maps.generate import generate_map
@@ -19,7 +20,6 @@ from npfield_wb.potential.grid_distance import GridDistance
 from npfield_wb.potential.npfield import NPField
 from npfield_wb.potential.pose_table import footprint_minimum, pose_table
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
-from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 
 

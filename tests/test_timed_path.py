@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from npfield_wb import InputError
+from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.footprint import WholeBodyRobot, preset
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.controller import MPCConfig
@@ -13,7 +14,6 @@ from npfield_wb.mpc.providers import ZeroPotential
 from npfield_wb.mpc.timed_path import TimedPath, TimedPathConfig, TimedPathReference
 from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.se2 import wrap_angle
-from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 
 

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.maps.load import save_numpy_map
 from npfield_wb.mpc.grid_provider import GridPotentialProvider
-from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.clearance import clearance_by_part, clearance_report, whole_body_clearance
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.run_files import read_trajectory, write_run

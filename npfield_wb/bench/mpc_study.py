@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from npfield_wb.bench.records import append_record, read_records
+from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset
 from npfield_wb.footprint.robot import WholeBodyRobot
@@ -20,7 +21,6 @@ from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.provider_factory import make_provider
 from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.potential.npfield import NPField
-from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.scenarios import generated_scenario
 

@@ -30,6 +30,7 @@ from npfield_wb.bench.sampling_planners import (
     ExactChecker,
     run_sampling,
 )
+from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.errors import InputError, NPFieldError
 from npfield_wb.footprint.arm_poses import preset, sample_arm_configurations
 from npfield_wb.footprint.robot import WholeBodyRobot
@@ -41,7 +42,6 @@ from npfield_wb.planning.arm_modes import StowConfig
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.npfield import NPField
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
-from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.scenarios import Scenario, generated_scenario, scenario_on_map
 
 THETA_MPC_PLANNERS = ("npfield_mpc", "grid_mpc")

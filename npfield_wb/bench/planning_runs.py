@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from npfield_wb.bench.sampling_planners import ExactChecker, densify
+from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.mpc.controller import MPCConfig
@@ -18,7 +19,6 @@ from npfield_wb.planning.hybrid_astar import HybridAStar
 from npfield_wb.planning.path_metrics import path_metrics, resample
 from npfield_wb.planning.se2_collision import AllOfCheckers, FootprintCollisionChecker
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
-from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.scenarios import Scenario
 

@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from npfield_wb.bench.records import append_record, read_records
+from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.errors import InputError
 from npfield_wb.footprint import preset
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.provider_factory import make_provider
-from npfield_wb.sim.arm_schedule import ArmSchedule
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.faults import FAULT_CLASSES, FaultConfig, Faults
 from npfield_wb.sim.scenarios import Scenario
@@ -44,6 +44,7 @@ class SoakConfig:
         carried: the arm preset carried; `arm_change` switches it to `changed` at the
             fault's time, unannounced.
         changed: see `carried`.
+        compile: compile the solver's functions to C (`MPCConfig.compile`).
     """
 
     runs: int = 70
@@ -54,6 +55,7 @@ class SoakConfig:
     time_limit_s: float = 40.0
     carried: str = "folded"
     changed: str = "side"
+    compile: bool = True
 
     def __post_init__(self):
         if self.runs < 1 or self.problems < 1:
@@ -137,7 +139,7 @@ def soak_run(robot, problem, kind, seed, config, carried, changed, npfield) -> d
             problem.start,
             problem.goal,
             schedule,
-            MPCConfig(),
+            MPCConfig(compile=config.compile),
             LoopConfig(time_limit_s=config.time_limit_s),
             planned_schedule=planned if kind == "arm_change" else None,
             faults=faults,

@@ -125,6 +125,7 @@ def add(sub) -> None:
         "--quick", action="store_true", help="about 1,000 steps on generated maps, for CI"
     )
     soak.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")
+    soak.add_argument("--no-compile", action="store_true", help="the solver in CasADi's VM")
     soak.add_argument("--out", type=Path, default=Path("out/bench_soak"), help="run folder")
     add_json(soak)
     soak.set_defaults(run=_run_bench_soak)
@@ -268,10 +269,13 @@ def _run_bench_soak(args) -> None:
 
     from npfield_wb.bench.soak import SoakConfig, run_soak
 
+    compile_solver = not args.no_compile
     if args.quick:
-        config = SoakConfig.quick(**config_changes(args, SoakConfig))
+        config = SoakConfig.quick(**config_changes(args, SoakConfig), compile=compile_solver)
     else:
-        config = config_from_args(args, SoakConfig, maps=_real_maps(args.maps))
+        config = config_from_args(
+            args, SoakConfig, maps=_real_maps(args.maps), compile=compile_solver
+        )
     # Runs already in --out are kept: an interrupted soak resumes.
     with tqdm(total=config.runs, desc="soak runs", file=sys.stderr, disable=None) as bar:
         result = run_soak(config, args.out, args.model, bar.update)

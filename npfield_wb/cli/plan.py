@@ -139,8 +139,8 @@ def _problem(args):
 
 
 def _schedule(args, robot):
+    from npfield_wb.control.arm_schedule import ArmSchedule, read_arm_schedule
     from npfield_wb.footprint import ARM_PRESETS, preset
-    from npfield_wb.sim.arm_schedule import ArmSchedule, read_arm_schedule
 
     if args.arm_schedule is not None:
         schedule = read_arm_schedule(args.arm_schedule)

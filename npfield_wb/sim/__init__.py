@@ -1,2 +1,2 @@
-"""Closed-loop simulation: the run loop around the MPC, arm schedules, generated scenarios,
-run files on disk and their exact clearance."""
+"""Closed-loop simulation around the controller: the run loop, map events, injected faults,
+generated scenarios, run files on disk and their exact clearance."""

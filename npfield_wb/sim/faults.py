@@ -16,12 +16,14 @@ whether it was answered (a fallback, a stop, a replan). The classes:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from npfield_wb.errors import InputError
+from npfield_wb.mpc.providers import PotentialProvider, StepParameters
 from npfield_wb.sim.map_events import MapEvent
 
 FAULT_CLASSES = (
@@ -80,11 +82,13 @@ class FaultConfig:
 
 
 class Faults:
-    """The faults of one run. `log` holds each injection: `{"step", "fault", ...}`."""
+    """The faults of one run. `log` holds each injection: `{"step", "fault", ...}`; `step`
+    is the simulator's current step (for `FaultyPotential`)."""
 
     def __init__(self, config: FaultConfig):
         self.config = config
         self.log: list[dict] = []
+        self.step = 0
         self._rng = np.random.default_rng(config.seed)
         self._burst_left = 0
         self._drift = np.zeros(2)
@@ -197,3 +201,32 @@ def _point_ahead(path: np.ndarray, xy: np.ndarray, distance: float) -> np.ndarra
     k = int(np.clip(np.searchsorted(arc, target) - 1, 0, len(segments) - 1))
     fraction = (target - arc[k]) / max(lengths[k], 1e-12)
     return path[k] + fraction * segments[k]
+
+
+class FaultyPotential(PotentialProvider):
+    """A provider whose stage parameters `faults` corrupts (`Faults.parameters`) at the step
+    the simulator last told it (`Faults.step`); everything else is the wrapped provider's."""
+
+    def __init__(self, inner: PotentialProvider, faults: Faults):
+        self.inner = inner
+        self.faults = faults
+        self.name = inner.name
+        self.compilable = inner.compilable
+
+    @property
+    def size(self) -> int:
+        return self.inner.size
+
+    def function(self):
+        return self.inner.function()
+
+    def step_parameters(self, grid, pose, arm) -> StepParameters:
+        params = self.inner.step_parameters(grid, pose, arm)
+        stage = self.faults.parameters(self.faults.step, params.stage)
+        return dataclasses.replace(params, stage=stage)
+
+    def update_map(self, grid) -> bool:
+        return self.inner.update_map(grid)
+
+    def reset(self) -> None:
+        self.inner.reset()

@@ -1,0 +1,616 @@
+"""The embeddable controller: call `Controller.step` once per tick with the robot's pose and
+speed, and send the `Command` it returns to the base (and its arm configuration to the arm).
+
+It owns what a navigation stack around a local planner owns: the global path (SE(2) or
+Theta*) and its legs between arm motions, the reference along it, the potential's per-stage
+parameters, the MPC and its safety filter, the progress checker and Nav2-style recoveries
+(replan, back up), replanning when the map changes, arm schedules (held where the new arm does
+not fit) and the arm motions of a plan that stows the arm. `sim.closed_loop.run_closed_loop`
+is a simulator around it: every benchmark drives this code.
+
+    controller = Controller(grid, robot, provider)
+    controller.set_arm(ArmSchedule.constant(preset("folded")))
+    controller.set_goal(goal, start)
+    while True:
+        command = controller.step(pose, v, t)     # pose (x, y, theta), v m/s, t seconds
+        if command.status in ("reached", "stalled"):
+            break
+        base.send(command.v, command.omega)       # cmd_vel; command.arm: the arm's target
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from npfield_wb.control.arm_schedule import ArmSchedule
+from npfield_wb.errors import InputError, require_positive
+from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.mpc.controller import MPC, MPCConfig, Plan
+from npfield_wb.mpc.providers import PotentialProvider
+from npfield_wb.mpc.reference import PolylineReference
+from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig
+from npfield_wb.mpc.timed_path import TimedPath, TimedPathConfig, TimedPathReference
+from npfield_wb.planning.arm_modes import Reconfiguration
+from npfield_wb.planning.arm_motion import ArmMotion, ArmMotionPlanner
+from npfield_wb.planning.global_path import GlobalPathConfig, plan_global_path
+from npfield_wb.planning.path_metrics import path_length
+from npfield_wb.potential.whole_body_distance import WholeBodyDistance
+from npfield_wb.se2 import wrap_angle
+
+STATUSES = ("ok", "fallback", "braking", "reconfiguring", "reached", "stalled", "no_path")
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Settings of the closed loop.
+
+    Attributes:
+        speed: reference speed, m/s.
+        time_limit_s: simulated seconds before giving up.
+        goal_tolerance_m: the goal is reached within this distance.
+        goal_tolerance_rad: and, with the SE(2) planner (whose path ends in the goal's
+            heading), within this heading of the goal's.
+        global_path: how the global path is planned (`planning.global_path`).
+        preview_arm: give each horizon stage the footprint of the arm pose it will have
+            (False: the current one for the whole horizon, as the paper does).
+        time_factor: the run may take this many times the reference's own travel time along
+            the global path, when that exceeds `time_limit_s`.
+        goal_relax_m: within this distance of the goal a stage's potential weight falls
+            linearly, down to `goal_relax_min` at the goal. The potential's tail still pushes
+            about 0.5 m away from walls; unrelaxed, a goal near one can not be reached to
+            `goal_tolerance_m`, while J_o's steep rise close to contact is kept.
+        goal_relax_min: the potential weight's factor at the goal. On an SE(2) path, once the
+            robot is within `goal_tolerance_m` of the goal's position, the weight is 0: what
+            is left is the plan's last rotation in place to the goal's heading, checked by
+            the planner and by the safety filter.
+        tight_clearance_m: with the SE(2) planner, a stage whose reference pose has less than
+            this exact clearance on the checked plan gets a lower potential weight, linearly
+            down to `tight_weight` at no clearance: where the plan passes a gap with
+            centimetres to spare, the MPC follows it instead of being pushed back by the
+            potential (whose tail reaches about 0.5 m), and the safety filter, not the
+            potential, keeps it clear. 0: the weight is not lowered.
+        tight_weight: see `tight_clearance_m`.
+        lead_m: when the robot falls behind, its reference keeps moving at `speed` up to
+            this far (metres of path) ahead of the robot's own place on the path. A reference
+            that restarts at the robot every step exerts no more pull on a stalled robot than
+            on a moving one, so it stops wherever the potential ahead rises (a doorway);
+            the lead's growing tracking error carries it in. 0: always restart at the robot.
+        lead_hold_potential: while the last plan's highest stage potential exceeds this, the
+            lead shrinks instead of growing, so the pull never outgrows a barrier the plan
+            would have to cross. None (default): the lead always grows; the safety filter,
+            not the potential, keeps the robot off what it would run into (NPField
+            overestimates narrow passages, and a held lead left robots in front of them:
+            docs/benchmarks.md, "The MPC").
+        progress_m: the progress checker (as Nav2's): a robot that has neither moved this far
+            nor turned `progress_rad` within `progress_window_s` of simulated time is stalled;
+            the global path is then planned again from where it stands (a recovery).
+        progress_rad: see `progress_m`.
+        progress_window_s: see `progress_m`.
+        max_recoveries: after this many recoveries a stalled run ends (`stalled`). The
+            recoveries alternate as Nav2's do: replan from where the robot stands; then back
+            up `backup_m` straight (when the exact distance keeps the safety filter's clearance
+            along it) and replan; and so on.
+        backup_m: metres a back-up recovery reverses.
+        replan_period_s: plan the global path again from where the robot stands every this
+            many seconds of simulated time (Nav2's default behaviour tree does so at 1 Hz);
+            None: only on recoveries. (The path is planned for every arm configuration the
+            planner is told of, and the map does not change during a run.)
+        reconfigure_within_m: with stowing, a leg that ends in an arm motion is done once the
+            robot stands (below 0.05 m/s) within this distance of its end, or reaches it to
+            the goal tolerances: the potential, which knows nothing of the coming motion,
+            can hold the carried arm short of the place the plan stows it (a learned one
+            held it 0.1-0.13 m short in front of a corridor). The motion is planned and
+            checked where the robot stands.
+        safety_filter: the plan's states within braking distance are checked with the exact
+            whole-body distance, with the planned arm, before the plan is sent (see
+            `SafetyFilter`). None: the potential alone keeps the robot clear.
+    """
+
+    speed: float = 0.6
+    time_limit_s: float = 60.0
+    goal_tolerance_m: float = 0.1
+    goal_tolerance_rad: float = 0.15
+    global_path: GlobalPathConfig = field(default_factory=GlobalPathConfig)
+    preview_arm: bool = True
+    time_factor: float = 3.0
+    goal_relax_m: float = 1.0
+    goal_relax_min: float = 0.25
+    tight_clearance_m: float = 0.5
+    tight_weight: float = 0.02
+    lead_m: float = 1.5
+    lead_hold_potential: float | None = None
+    safety_filter: SafetyFilterConfig | None = field(default_factory=SafetyFilterConfig)
+    progress_m: float = 0.5
+    progress_rad: float = 0.5
+    progress_window_s: float = 10.0
+    max_recoveries: int = 3
+    backup_m: float = 0.3
+    replan_period_s: float | None = None
+    reconfigure_within_m: float = 0.3
+
+    def __post_init__(self):
+        names = ("speed", "time_limit_s", "goal_tolerance_m", "goal_tolerance_rad", "time_factor")
+        require_positive(self, (*names, "progress_window_s", "backup_m"), "loop")
+        if self.replan_period_s is not None:
+            require_positive(self, ("replan_period_s",), "loop")
+
+
+@dataclass(frozen=True)
+class Command:
+    """What one tick of the controller sends.
+
+    Attributes:
+        v: speed to command, m/s (the speed the robot has at the end of the tick: the
+            cmd_vel a differential-drive base takes).
+        omega: yaw rate to command, rad/s.
+        acceleration: m/s^2, the longitudinal acceleration of the tick.
+        control: `(2,)` the MPC's own control of the tick (`(a, omega)`, or `(a, delta)` for
+            the bicycle).
+        arm: `(6,)` radians, the configuration the arm is to have now (along an arm motion,
+            the interpolated one).
+        horizon: `(N + 1, 4)` the planned states `(x, y, v, theta)` (empty when no plan was
+            made this tick).
+        status: `ok`; `fallback` (the solve failed: the shifted last plan, or braking);
+            `braking` (the safety filter refused the plan); `reconfiguring` (the base holds
+            while the arm moves); `reached` (the goal, to its tolerances: zero command);
+            `stalled` (no progress after the last recovery: zero command); `no_path` (no
+            goal, or no global path to it: zero command).
+        plan: the MPC's plan of the tick (None without one).
+        encode_s: seconds spent on the potential's parameters.
+        step_s: seconds the tick took (wall clock).
+    """
+
+    v: float
+    omega: float
+    acceleration: float
+    control: np.ndarray
+    arm: np.ndarray
+    horizon: np.ndarray
+    status: str
+    plan: Plan | None = None
+    encode_s: float = 0.0
+    step_s: float = 0.0
+
+
+class Controller:
+    """The controller of one robot on one map (which may change: `update_map`).
+
+    Args:
+        grid: the map (or a local costmap), as an `OccupancyGrid` (`ros.occupancy_grid`
+            converts a `nav_msgs/OccupancyGrid`).
+        robot: the robot.
+        provider: the obstacle potential (`mpc.provider_factory.make_provider`).
+        mpc_config: MPC settings.
+        config: the controller's settings (`LoopConfig`).
+    """
+
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        robot: WholeBodyRobot,
+        provider: PotentialProvider,
+        mpc_config: MPCConfig | None = None,
+        config: LoopConfig | None = None,
+    ):
+        self.grid = grid
+        self.robot = robot
+        self.provider = provider
+        self.mpc_config = mpc_config or MPCConfig()
+        self.config = config or LoopConfig()
+        self.stow = self.config.global_path.stow
+        self.exact = WholeBodyDistance(robot, grid)
+        self.mpc = MPC(provider, self.mpc_config)
+        c = self.config
+        self.safety = (
+            None if c.safety_filter is None else SafetyFilter(robot, grid, c.safety_filter)
+        )
+        self.arm_planner = (
+            None
+            if self.stow is None
+            else ArmMotionPlanner(robot, self.exact.obstacles, self.stow.motion)
+        )
+        provider.reset()
+        self.schedule: ArmSchedule | None = None
+        self.planned: ArmSchedule | None = None
+        self.arm_q: np.ndarray | None = None  # the arm's configuration now
+        self.goal: np.ndarray | None = None
+        self.path = np.empty((0, 2))  # the global path's points
+        self.legs: list[_Leg] = []
+        self.follower = None
+        self.se2 = False  # whether the current global path is the SE(2) planner's
+        self.travel_s = 0.0  # the current global path's travel time at the reference speed
+        self._path_check = None  # its poses and arms, to see whether a map change blocks it
+        self.global_time_s = 0.0
+        self.replans = self.recoveries = self.backups = self.arm_holds = 0
+        self.failures = self.brakes = 0
+        self.reconfigurations: list[dict] = []
+        self.map_updates: list[dict] = []
+        self._planned_at = 0.0
+        self._backing_up = None  # the pose a back-up in progress ends at
+        self._progress: tuple[np.ndarray, float] | None = None
+        self._moving: tuple[ArmMotion, float] | None = None  # arm motion under way, since when
+        self._hold_lead = False
+        self._t = 0.0
+
+    # --- inputs -----------------------------------------------------------------------------
+
+    def set_arm(self, schedule, planned: ArmSchedule | None = None) -> None:
+        """The arm: a configuration `(6,)` or an `ArmSchedule` (times from the run's start),
+        and optionally the schedule the planner and the potential are told (default the
+        same; a different one shows what the footprint is worth, or that an arm changed
+        unannounced). Each configuration is validated.
+
+        Raises:
+            InputError: a configuration in self-collision or under the ground margin, or an
+                arm schedule with stowing (which carries one configuration).
+        """
+        if not isinstance(schedule, ArmSchedule):
+            schedule = ArmSchedule.constant(self.robot.require_valid(np.asarray(schedule, float)))
+        if self.stow is not None and (len(schedule.times) > 1 or planned is not None):
+            raise InputError(
+                "stowing the arm needs one carried arm configuration, not an arm schedule"
+            )
+        planned = planned or schedule
+        for q in np.unique(np.vstack([schedule.configurations, planned.configurations]), axis=0):
+            self.robot.require_valid(q)
+        self.schedule, self.planned = schedule, planned
+        self.arm_q = schedule.at(self._t).copy()
+
+    def set_goal(self, goal, start) -> None:
+        """Plan the global path from `start (x, y, theta)` to `goal (x, y, theta)`.
+
+        Raises:
+            InputError: no arm set yet, or no global path between them for the footprints.
+        """
+        if self.schedule is None:
+            raise InputError("set the arm (set_arm) before the goal")
+        self.goal = np.asarray(goal, dtype=float)
+        start = np.asarray(start, dtype=float)
+        began = time.perf_counter()
+        self.path, self.legs, self.travel_s = self._plan_from(start)
+        self.follower = self.legs[0].follower
+        self.global_time_s += time.perf_counter() - began
+        self._planned_at = self._t
+        self._progress = (start.copy(), self._t)
+        self.mpc.reset()
+
+    def update_map(self, grid: OccupancyGrid, pose, t: float) -> dict:
+        """Take a changed map (same shape, resolution and origin) at time `t` while the robot
+        is at `pose (3,)`: the provider rebuilds what it keeps of the map, the safety filter and
+        the exact checks use the new one, and the global path is planned again when the
+        rest of it no longer keeps the filter's clearance, or where cells were freed (a
+        shorter way may have opened). Returns the record kept in `map_updates`."""
+        freed = bool(np.any(self.grid.blocked & ~grid.blocked))
+        pose = np.asarray(pose, dtype=float)
+        self._t = float(t)
+        self.grid = grid
+        self.exact = WholeBodyDistance(self.robot, grid)
+        if self.safety is not None:
+            self.safety = SafetyFilter(self.robot, grid, self.config.safety_filter)
+        if self.arm_planner is not None:
+            self.arm_planner = ArmMotionPlanner(self.robot, self.exact.obstacles, self.stow.motion)
+        if self.provider.update_map(grid):
+            self.mpc = MPC(self.provider, self.mpc_config)
+        blocked = False
+        if self._path_check is not None:
+            poses, path_arms = self._path_check
+            ahead = int(np.argmin(np.linalg.norm(poses[:, :2] - pose[:2], axis=1)))
+            needed = 0.0 if self.safety is None else self.safety.config.clearance_m
+            blocked = any(
+                self.exact.along(poses[ahead:], arms[ahead:]).distance.min() < needed
+                for arms in path_arms
+            )
+        found = self._replan(pose) if self.goal is not None and (blocked or freed) else False
+        update = {"time_s": self._t, "blocked": blocked, "replanned": found}
+        self.map_updates.append(update)
+        return update
+
+    # --- the tick ---------------------------------------------------------------------------
+
+    def step(self, pose, v: float, t: float, fault: str | None = None) -> Command:
+        """One tick at time `t` (seconds) with the robot at `pose (x, y, theta)` moving at
+        `v` m/s. `fault` injects a solver failure for soak tests (`MPC.solve`)."""
+        started = time.perf_counter()
+        self._t = float(t)
+        pose = np.asarray(pose, dtype=float)
+        seen = np.array([pose[0], pose[1], float(v), pose[2]])
+        c, mpc_config = self.config, self.mpc_config
+        dt, n = mpc_config.dt, mpc_config.horizon
+        if self.goal is None or not self.legs:
+            return self._still(seen, "no_path")
+        if self._moving is not None:
+            motion, since = self._moving
+            if t - since < motion.duration_s - 1e-9:
+                return self._holding(seen, motion.at(t - since))
+            self.arm_q, self._moving = motion.end.copy(), None
+            self.legs.pop(0)
+            self.follower = self.legs[0].follower
+            self.mpc.reset()
+            self._progress = (pose.copy(), t)
+        schedule = self.schedule
+        if self.stow is None and self.safety is not None:
+            # A scheduled arm change is made only where the new arm keeps the safety filter's
+            # clearance at the pose the robot has then (the robot may stand off the plan);
+            # until then the arm holds.
+            wanted = schedule.at(t)
+            if not np.array_equal(wanted, self.arm_q):
+                if (
+                    self.exact.distance(pose[None], wanted).distance[0]
+                    >= self.safety.config.clearance_m
+                ):
+                    self.arm_q = wanted.copy()
+                else:
+                    self.arm_holds += 1
+        elif self.stow is None:
+            self.arm_q = schedule.at(t).copy()
+        leg = self.legs[0]
+        if leg.reconfiguration is None and self._arrived(seen, self.goal, self.se2):
+            return self._still(seen, "reached")
+        standing = abs(seen[2]) <= 0.05
+        if (
+            leg.reconfiguration is not None
+            and standing
+            and (
+                self._arrived(seen, leg.end, True)
+                or np.linalg.norm(seen[:2] - leg.end[:2]) <= c.reconfigure_within_m
+            )
+        ):
+            motion = self.arm_planner.plan(pose, self.arm_q, leg.reconfiguration.motion.end)
+            if motion is not None:
+                self._moving = (motion, t)
+                self.reconfigurations.append(
+                    {
+                        "time_s": t,
+                        "pose": pose.tolist(),
+                        "from": self.arm_q.tolist(),
+                        "to": motion.end.tolist(),
+                        "duration_s": motion.duration_s,
+                        "min_clearance_m": float(
+                            self.exact.moving(pose, motion.samples(0.02)).min()
+                        ),
+                    }
+                )
+                return self._holding(seen, motion.at(0.0))
+            # No clear arm motion where the robot stands: a recovery, planned from here.
+            if self.recoveries >= c.max_recoveries:
+                return self._still(seen, "stalled")
+            self.recoveries += 1
+            self._replan(pose)
+            self._progress = (pose.copy(), t)
+        progress_pose, progress_t = self._progress
+        moved = np.hypot(*(pose[:2] - progress_pose[:2]))
+        turned = abs(float(wrap_angle(pose[2] - progress_pose[2])))
+        if moved >= c.progress_m or turned >= c.progress_rad:
+            self._progress = (pose.copy(), t)
+        elif t - progress_t >= c.progress_window_s:
+            if self.recoveries >= c.max_recoveries:
+                return self._still(seen, "stalled")
+            self.recoveries += 1
+            self._progress = (pose.copy(), t)
+            # As Nav2's recovery sequence: replan first; on the next stall, back up, then replan.
+            backup = self._backup_path(pose, self.arm_q) if self.recoveries % 2 == 0 else None
+            if backup is not None:
+                self.backups += 1
+                self.follower = TimedPathReference(backup, dt, n)
+                self._backing_up = backup.poses[-1]
+                self.mpc.reset()
+            else:
+                self._replan(pose)
+        if self._backing_up is not None and np.hypot(*(pose[:2] - self._backing_up[:2])) <= 0.05:
+            self._backing_up = None
+            self._replan(pose)
+        if (
+            c.replan_period_s is not None
+            and self._backing_up is None
+            and t - self._planned_at >= c.replan_period_s - 1e-9
+        ):
+            self._replan(pose)
+        stage_arm = self._stage_arm(t)
+        params = self.provider.step_parameters(self.grid, pose, stage_arm)
+        reference = self.follower.next(seen, self._hold_lead)
+        relax = self._relax(seen, reference)
+        check, check_step = None, (0.02, 0.02)
+        if self.safety is not None:
+            # The arm of stage k is the arm the robot has while it drives step k.
+            check = lambda s, k, arm=stage_arm, f=self.safety: f.blocks(s, arm[k], k)  # noqa: E731
+            check_step = (self.safety.config.step_m, self.safety.config.step_rad)
+        plan = self.mpc.solve(seen, reference, params, relax, check, check_step, fault)
+        self.failures += int(plan.fallback)
+        self.brakes += int(plan.braked)
+        self._hold_lead = bool(
+            c.lead_hold_potential is not None
+            and len(plan.potential)
+            and plan.potential.max() > c.lead_hold_potential
+        )
+        status = "braking" if plan.braked else "fallback" if plan.fallback else "ok"
+        control = plan.controls[0].copy()
+        return Command(
+            v=float(plan.states[1, 2]),
+            omega=self._yaw_rate(seen, control),
+            acceleration=float(control[0]),
+            control=control,
+            arm=self.arm_q.copy(),
+            horizon=plan.states,
+            status=status,
+            plan=plan,
+            encode_s=params.encode_s,
+            step_s=time.perf_counter() - started,
+        )
+
+    # --- pieces of the tick -----------------------------------------------------------------
+
+    def _stage_arm(self, t: float) -> np.ndarray:
+        """`(N, 6)`: the arm configuration of each stage of the horizon."""
+        n, dt = self.mpc_config.horizon, self.mpc_config.dt
+        if self.stow is not None:
+            return np.repeat(self.arm_q[None], n, axis=0)
+        times = np.round(t + dt * np.arange(n), 9) if self.config.preview_arm else np.full(n, t)
+        stage_arm = np.stack([self.planned.at(s) for s in times])
+        if not np.array_equal(self.arm_q, self.schedule.at(t)) or not np.array_equal(
+            self.arm_q, self.planned.at(t)
+        ):
+            # A held change: the robot drives on with the arm it has, to where the new one
+            # fits (previewing the new arm there would hold it where it stands). An arm that
+            # changed without the planner being told: the arm the robot has.
+            stage_arm[:] = self.arm_q
+        return stage_arm
+
+    def _relax(self, seen: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """`(N,)` factors on the potential's weight of stages 1..N (see `LoopConfig`)."""
+        c = self.config
+        # The leg's end: the goal, or the pose where the arm is to move.
+        end = self.goal if self.legs[0].reconfiguration is None else self.legs[0].end
+        to_goal = np.linalg.norm(reference[1:, :2] - end[:2], axis=1)
+        relax = np.clip(to_goal / max(c.goal_relax_m, 1e-9), c.goal_relax_min, 1.0)
+        if c.tight_clearance_m > 0 and isinstance(self.follower, TimedPathReference):
+            room = np.clip(self.follower.clearance()[1:] / c.tight_clearance_m, 0.0, 1.0)
+            relax = relax * (c.tight_weight + (1.0 - c.tight_weight) * room)
+        if self.se2 and np.linalg.norm(seen[:2] - end[:2]) <= c.goal_tolerance_m:
+            # Only the goal's heading is left: the plan's last rotation in place, which its
+            # check and the safety filter keep clear; a potential that rises as the arm turns
+            # (a learned one, wrong by centimetres) would hold the robot short of it.
+            relax = np.zeros_like(relax)
+        return relax
+
+    def _arrived(self, seen: np.ndarray, at: np.ndarray, heading: bool) -> bool:
+        c = self.config
+        return bool(
+            np.linalg.norm(seen[:2] - at[:2]) <= c.goal_tolerance_m
+            and (not heading or abs(float(wrap_angle(seen[3] - at[2]))) <= c.goal_tolerance_rad)
+        )
+
+    def _braking_control(self, seen: np.ndarray) -> np.ndarray:
+        a_max = self.mpc_config.a_max
+        return np.array([float(np.clip(-seen[2] / self.mpc_config.dt, -a_max, a_max)), 0.0])
+
+    def _holding(self, seen: np.ndarray, arm: np.ndarray) -> Command:
+        """The base holds still (braking to a stop) while the arm moves to `arm`."""
+        control = self._braking_control(seen)
+        v = float(seen[2] + control[0] * self.mpc_config.dt)
+        return Command(
+            v, 0.0, float(control[0]), control, arm.copy(), np.empty((0, 4)), "reconfiguring"
+        )
+
+    def _still(self, seen: np.ndarray, status: str) -> Command:
+        arm = self.arm_q.copy() if self.arm_q is not None else np.zeros(6)
+        return Command(0.0, 0.0, 0.0, np.zeros(2), arm, np.empty((0, 4)), status)
+
+    def _yaw_rate(self, seen: np.ndarray, control: np.ndarray) -> float:
+        if self.mpc_config.model == "diff_drive":
+            return float(control[1])
+        return float(seen[2] * math.tan(control[1]) / self.mpc_config.wheelbase)
+
+    def _plan_from(self, pose: np.ndarray):
+        """The global path from `pose (3,)`, its legs and its travel time."""
+        c, dt, n = self.config, self.mpc_config.dt, self.mpc_config.horizon
+        # Sized for the footprints the planner is told of, like the potential, and for the
+        # arm the robot has, should that be another (changed without the planner told).
+        told = self.planned.configurations
+        if not np.any(np.all(told == self.arm_q, axis=1)):
+            told = np.vstack([told, self.arm_q])
+        planned_path = plan_global_path(
+            self.grid,
+            self.robot,
+            pose,
+            self.goal,
+            told,
+            c.global_path,
+            start_arm=self.arm_q if self.stow is not None else None,
+        )
+        self.se2 = planned_path.se2 is not None
+        self._path_check = _path_poses(planned_path, told, self.arm_q)
+        if self.se2:
+            return planned_path.points, *_se2_legs(
+                planned_path.se2, self.exact, told, self.arm_q, c.speed, dt, n
+            )
+        points = planned_path.points
+        follower = PolylineReference(points, c.speed, dt, n, c.lead_m)
+        return points, [_Leg(follower, self.goal)], path_length(points) / c.speed
+
+    def _replan(self, pose: np.ndarray) -> bool:
+        """Plan again from `pose`; whether a path was found (else the old one is kept)."""
+        self.replans += 1
+        self._planned_at = self._t
+        began = time.perf_counter()
+        try:
+            self.path, self.legs, self.travel_s = self._plan_from(pose)
+            self.follower = self.legs[0].follower
+            self.mpc.reset()
+            found = True
+        except InputError:
+            found = False  # no path from here: keep the old one, the next stall counts too
+        self.global_time_s += time.perf_counter() - began
+        return found
+
+    def _backup_path(self, pose: np.ndarray, q: np.ndarray) -> TimedPath | None:
+        """Straight back by `backup_m` from `pose`, if the exact distance keeps the safety
+        filter's clearance (or 0) all along it, every 2 cm."""
+        c = self.config
+        steps = max(2, math.ceil(c.backup_m / 0.02) + 1)
+        back = np.linspace(0.0, c.backup_m, steps)[:, None]
+        poses = np.column_stack(
+            [pose[:2] - back * [math.cos(pose[2]), math.sin(pose[2])], np.full(steps, pose[2])]
+        )
+        needed = 0.0 if c.safety_filter is None else c.safety_filter.clearance_m
+        if self.exact.distance(poses[1:], q).distance.min() < needed:
+            return None
+        directions = np.r_[0, np.full(steps - 1, -1)]
+        return TimedPath(poses, directions, TimedPathConfig(speed=min(c.speed, 0.3)))
+
+
+@dataclass(frozen=True)
+class _Leg:
+    """A part of the global path driven with one arm configuration: its follower, the pose it
+    ends at, and the arm motion made there (None: the last leg, ending at the goal)."""
+
+    follower: TimedPathReference | PolylineReference
+    end: np.ndarray
+    reconfiguration: Reconfiguration | None = None
+
+
+def _path_poses(planned_path, configurations, arm_q) -> tuple[np.ndarray, np.ndarray]:
+    """The global path's poses `(K, 3)` and arms `(C, K, 6)` to check them with (any of the
+    `C` may block), to see whether a changed map blocks it: the SE(2) path's poses with the
+    arm of their leg (or each planned configuration in turn), a Theta* path's points
+    heading along their segments."""
+    se2_path = planned_path.se2
+    if se2_path is not None and se2_path.reconfigurations:
+        poses = se2_path.poses
+        arm = np.empty((len(poses), 6))
+        for k, rows in enumerate(se2_path.legs()):
+            arm[rows] = arm_q if k == 0 else se2_path.reconfigurations[k - 1].motion.end
+        return poses, arm[None]
+    if se2_path is not None:
+        poses = se2_path.poses
+    else:
+        points = planned_path.points
+        step = np.diff(points, axis=0)
+        heading = np.arctan2(step[:, 1], step[:, 0]) if len(step) else np.zeros(0)
+        poses = np.column_stack([points, np.r_[heading, heading[-1:] if len(step) else 0.0]])
+    qs = np.unique(np.atleast_2d(configurations), axis=0)
+    return poses, np.repeat(qs[:, None], len(poses), axis=1)
+
+
+def _se2_legs(se2_path, exact, configurations, arm_q, speed, dt, n):
+    """The SE(2) path's legs, split at its arm motions, and its travel time (arm motions
+    included). Each pose's clearance is the exact one with the arm its leg has (without arm
+    motions: the least over `configurations`)."""
+    rcs = se2_path.reconfigurations
+    legs, travel = [], 0.0
+    for k, rows in enumerate(se2_path.legs()):
+        poses, directions = se2_path.poses[rows], se2_path.direction[rows]
+        if rcs:
+            q = arm_q if k == 0 else rcs[k - 1].motion.end
+            clearance = exact.distance(poses, q).distance
+        else:
+            clearance = np.min([exact.distance(poses, q).distance for q in configurations], axis=0)
+        timed = TimedPath(poses, directions, TimedPathConfig(speed=speed), clearance)
+        rc = rcs[k] if k < len(rcs) else None
+        legs.append(_Leg(TimedPathReference(timed, dt, n), poses[-1], rc))
+        travel += timed.duration_s + (rc.motion.duration_s if rc is not None else 0.0)
+    return legs, travel

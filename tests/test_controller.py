@@ -1,0 +1,74 @@
+"""The embeddable controller: the README's loop, its commands, and the simulator around it."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from npfield_wb import Controller, InputError
+from npfield_wb.control.arm_schedule import ArmSchedule
+from npfield_wb.footprint import preset
+from npfield_wb.mpc.dynamics import DiffDrive, simulate
+from npfield_wb.mpc.provider_factory import make_provider
+from npfield_wb.sim.closed_loop import run_closed_loop
+from npfield_wb.sim.scenarios import generated_scenario
+
+
+def test_the_readme_loop_drives_to_the_goal():
+    readme = (Path(__file__).parent.parent / "README.md").read_text()
+    section = readme[readme.index("## Embed the controller") :]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    scope = {}
+    exec(compile(code, "README.md", "exec"), scope)
+    assert scope["command"].status == "reached"
+    goal = scope["scenario"].goal
+    assert np.linalg.norm(scope["state"][:2] - goal[:2]) <= 0.1
+
+
+def test_commands_and_statuses(robot):
+    scenario = generated_scenario(3)
+    q = preset("folded")
+    controller = Controller(
+        scenario.grid, robot, make_provider("none", robot, scenario.grid, q[None])
+    )
+    with pytest.raises(InputError, match="set the arm"):
+        controller.set_goal(scenario.goal, scenario.start)
+    controller.set_arm(q)
+    state = np.array([*scenario.start[:2], 0.0, scenario.start[2]])
+    assert controller.step(state[[0, 1, 3]], 0.0, 0.0).status == "no_path"
+    controller.set_goal(scenario.goal, scenario.start)
+    command = controller.step(state[[0, 1, 3]], 0.0, 0.0)
+    assert command.status == "ok" and command.horizon.shape == (31, 4)
+    # cmd_vel: the speed at the end of the tick, and the turn rate of the control.
+    assert command.v == pytest.approx(command.acceleration * 0.1)
+    assert command.omega == command.control[1]
+    np.testing.assert_array_equal(command.arm, q)
+    with pytest.raises(InputError, match="puts ur5_shoulder_link into"):
+        controller.set_arm(np.array([0.0, 0.0, 3.1, 0.0, 0.0, 0.0]))
+    # At the goal: a zero command, `reached`.
+    goal = scenario.goal
+    done = controller.step(goal, 0.0, 1.0)
+    assert done.status == "reached" and done.v == 0.0 and done.omega == 0.0
+
+
+def test_the_simulator_drives_the_controller_and_nothing_else(robot):
+    # run_closed_loop is a plant around Controller: the same ticks by hand give the same run.
+    scenario = generated_scenario(3)
+    q = preset("folded")
+    provider = make_provider("grid", robot, scenario.grid, q[None])
+    run = run_closed_loop(
+        scenario.grid, robot, provider, scenario.start, scenario.goal, ArmSchedule.constant(q)
+    )
+    controller = Controller(scenario.grid, robot, provider)
+    controller.set_arm(ArmSchedule.constant(q))
+    controller.set_goal(scenario.goal, scenario.start)
+    state = np.array([*scenario.start[:2], 0.0, scenario.start[2]])
+    driven = [state]
+    for tick in range(len(run.times) - 1):
+        command = controller.step(state[[0, 1, 3]], state[2], round(0.1 * tick, 9))
+        state = simulate(DiffDrive(), state, command.control[None], 0.1)[-1]
+        driven.append(state)
+    assert run.success
+    np.testing.assert_array_equal(np.array(driven), run.states)
+    assert controller.step(state[[0, 1, 3]], state[2], run.times[-1]).status == "reached"
