@@ -170,3 +170,20 @@ def test_footprint_cli_prints_the_nav2_parameter():
     assert result.returncode == 0, result.stderr
     points = parse_nav2_footprint(result.stdout.strip())
     assert 3 <= len(points) <= 6
+
+
+def test_the_example_node_imports_without_ros_and_reads_joint_states(robot):
+    from npfield_wb.ros.node import arm_from_joint_state, yaw_of
+
+    loaded = subprocess.run(
+        [sys.executable, "-c", "import sys, npfield_wb.ros.node; print('rclpy' in sys.modules)"],
+        capture_output=True,
+        text=True,
+    )
+    assert loaded.returncode == 0 and loaded.stdout.strip() == "False"
+    names = ["finger", *robot.joint_names[::-1]]  # any order, other joints beside
+    q = np.array([0.1, -1.2, 1.5, 0.3, -0.4, 0.5])
+    np.testing.assert_array_equal(arm_from_joint_state(names, [9.0, *q[::-1]]), q)
+    assert arm_from_joint_state(names[:4], [0.0] * 4) is None
+    half = SimpleNamespace(x=0.0, y=0.0, z=np.sin(0.4), w=np.cos(0.4))
+    assert yaw_of(half) == pytest.approx(0.8)

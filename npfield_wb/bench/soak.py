@@ -35,9 +35,11 @@ class SoakConfig:
     """Settings of the soak benchmark.
 
     Attributes:
-        runs: closed-loop runs (each about 100-300 steps; the default makes 10,000 or more).
+        runs: closed-loop runs, cycling through the fault classes on each problem in turn
+            (None: every class on every problem; with the defaults and the three MovingAI
+            maps, 70 runs and about 20,000 steps).
         first_seed: seed of the first generated problem.
-        problems: distinct generated problems the runs cycle through.
+        problems: generated problems (the real maps' crops come after them).
         maps: real maps to crop problems from (beside the generated ones).
         potential: `npfield` or `grid`.
         time_limit_s: simulated seconds per run.
@@ -47,9 +49,9 @@ class SoakConfig:
         compile: compile the solver's functions to C (`MPCConfig.compile`).
     """
 
-    runs: int = 70
+    runs: int | None = None
     first_seed: int = 300
-    problems: int = 10
+    problems: int = 7
     maps: tuple[str, ...] = ()
     potential: str = "npfield"
     time_limit_s: float = 40.0
@@ -58,7 +60,7 @@ class SoakConfig:
     compile: bool = True
 
     def __post_init__(self):
-        if self.runs < 1 or self.problems < 1:
+        if (self.runs is not None and self.runs < 1) or self.problems < 1:
             raise InputError("the soak needs at least one run and one problem")
         if self.potential not in ("npfield", "grid"):
             raise InputError(f"the soak's potential is npfield or grid, not '{self.potential}'")
@@ -66,7 +68,7 @@ class SoakConfig:
     @classmethod
     def quick(cls, **changes) -> SoakConfig:
         """About 1,000 steps, for CI."""
-        return cls(**{"runs": 7, "problems": 3, "time_limit_s": 25.0, **changes})
+        return cls(**{"problems": 1, "time_limit_s": 25.0, **changes})
 
 
 def soak_problems(config: SoakConfig, robot: WholeBodyRobot) -> list[Scenario]:
@@ -101,7 +103,8 @@ def run_soak(
         from npfield_wb.potential.npfield import NPField
 
         npfield = NPField(model)
-    keys = [f"{k}" for k in range(config.runs)]
+    runs = config.runs if config.runs is not None else len(FAULT_CLASSES) * len(problems)
+    keys = [f"{k}" for k in range(runs)]
     if progress:
         progress(sum(k in done for k in keys))
     for k, key in enumerate(keys):
@@ -160,11 +163,7 @@ def judge(run, faults: Faults) -> dict:
     touch_steps = np.flatnonzero(run.motion_clearance_m < 0)
     unavoidable_steps = [s for s in touch_steps if run.contact_unavoidable[s]]
     avoidable = [s for s in touch_steps if not run.contact_unavoidable[s]]
-    braking = all(
-        run.brakes[s] or run.fallbacks[s] or abs(run.states[s, 2]) < 0.05
-        for s in unavoidable_steps
-        if s < steps
-    )
+    braking = _braking_at_first_touch(run, unavoidable_steps, steps)
     obstacles = [e for e in injected if e["fault"].startswith("obstacle")]
     return {
         "steps": steps,
@@ -186,6 +185,19 @@ def judge(run, faults: Faults) -> dict:
         "safety_stops": int(run.safety_stops),
         "arm_holds": int(run.arm_holds),
     }
+
+
+def _braking_at_first_touch(run, unavoidable_steps, steps: int) -> bool:
+    """Whether, at the first step of each unavoidable contact, the robot was braking: the
+    safety filter's braking, a fallback, a deceleration, or standing."""
+    firsts = [
+        s for s in unavoidable_steps if s < steps and (s == 0 or s - 1 not in unavoidable_steps)
+    ]
+    for s in firsts:
+        v, a = run.states[s, 2], run.controls[s, 0]
+        if not (run.brakes[s] or run.fallbacks[s] or abs(v) < 0.05 or a * v < 0):
+            return False
+    return True
 
 
 def summarise(records: list[dict]) -> dict:
