@@ -53,6 +53,14 @@ def add(sub) -> None:
     config_option(gen, PotentialConfig, "window_size")
     gen.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
     gen.add_argument("--resume", action="store_true", help="continue an interrupted dataset")
+    gen.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        metavar="ADDRESS",
+        help="make each shard as a Ray task: alone, a local Ray with this machine's cores; "
+        "'auto' or ray://host:port joins a cluster (needs npfield-wb[ray])",
+    )
     add_json(gen)
     gen.set_defaults(run=_run_dataset_generate)
     ins = ds.add_parser("inspect", help="summarise a dataset and verify its checksums")
@@ -98,10 +106,14 @@ def _run_dataset_generate(args) -> None:
     workers = args.workers if args.workers is not None else default_workers()
     if workers <= 0:
         raise NPFieldError("--workers must be positive")
+    if args.ray is not None and args.workers is not None:
+        raise NPFieldError("--workers and --ray exclude each other (Ray places the shards)")
     with tqdm(
         total=config.shards, desc="shards", unit="shard", file=sys.stderr, disable=None
     ) as bar:
-        manifest = generate_dataset(config, args.out, workers, args.resume, progress=bar.update)
+        manifest = generate_dataset(
+            config, args.out, workers, args.resume, progress=bar.update, ray=args.ray
+        )
     samples = sum(e["samples"] for e in manifest["shards"].values())
     result = {"folder": str(args.out), "shards": len(manifest["shards"]), "samples": samples}
     emit(result, args.json, f"{samples} samples in {len(manifest['shards'])} shards at {args.out}")

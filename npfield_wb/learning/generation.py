@@ -18,7 +18,14 @@ from npfield_wb import __version__
 from npfield_wb.errors import InputError
 from npfield_wb.json_files import read_json
 from npfield_wb.learning.dataset import DatasetConfig, ShardMaker, file_digest, shard_name
-from npfield_wb.learning.shard_io import read_npz, sha256_of, write_json_atomic, write_npz
+from npfield_wb.learning.shard_io import (
+    read_npz,
+    sha256_of,
+    shard_samples,
+    write_atomic,
+    write_json_atomic,
+    write_npz,
+)
 
 MANIFEST = "manifest.json"
 FORMAT_VERSION = 1
@@ -63,7 +70,12 @@ def read_manifest(folder: Path) -> dict:
 
 
 def generate_dataset(
-    config: DatasetConfig, folder: str | Path, workers: int = 1, resume: bool = False, progress=None
+    config: DatasetConfig,
+    folder: str | Path,
+    workers: int = 1,
+    resume: bool = False,
+    progress=None,
+    ray: str | None = None,
 ) -> dict:
     """Generate (or finish) a dataset in `folder`.
 
@@ -78,6 +90,10 @@ def generate_dataset(
         workers: processes making shards in parallel.
         resume: continue a dataset in a non-empty folder (its config must match).
         progress: optional callable advanced by one per finished shard.
+        ray: make each shard as a Ray task (`learning.ray_shards`) instead of in `workers`
+            processes: `local` starts a Ray on this machine, `auto` or `ray://host:port`
+            joins a cluster. The shards come back through Ray's object store and this process
+            writes them, so the workers need no shared file system.
 
     Returns:
         The manifest.
@@ -127,6 +143,13 @@ def generate_dataset(
         if progress:
             progress(1)
 
+    if ray is not None:
+        from npfield_wb.learning.ray_shards import make_shards_on_ray
+
+        for index, data in make_shards_on_ray(config, todo, ray):
+            write_atomic(folder / shard_name(index), data)
+            record(index, hashlib.sha256(data).hexdigest(), shard_samples(data))
+        return manifest
     if workers <= 1:
         _init_worker(config.to_dict())
         for index in todo:

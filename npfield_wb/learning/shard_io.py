@@ -15,12 +15,15 @@ _EPOCH = (1980, 1, 1, 0, 0, 0)  # fixed zip timestamps: the same arrays give the
 
 
 def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> str:
-    """Write arrays as a compressed `.npz` atomically; returns the file's SHA-256.
+    """Write arrays as a compressed `.npz` atomically; returns the file's SHA-256."""
+    data = npz_bytes(arrays)
+    write_atomic(Path(path), data)
+    return hashlib.sha256(data).hexdigest()
 
-    Unlike `numpy.savez_compressed`, entries carry a fixed timestamp and a fixed order, so equal
-    arrays give byte-identical files.
-    """
-    path = Path(path)
+
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """The bytes of a compressed `.npz` of `arrays`. Unlike `numpy.savez_compressed`, entries
+    carry a fixed timestamp and a fixed order, so equal arrays give byte-identical files."""
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as archive:
         for name in sorted(arrays):
@@ -32,9 +35,7 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> str:
                 member, np.ascontiguousarray(arrays[name]), allow_pickle=False
             )
             archive.writestr(info, member.getvalue(), compresslevel=6)
-    data = buffer.getvalue()
-    write_atomic(path, data)
-    return hashlib.sha256(data).hexdigest()
+    return buffer.getvalue()
 
 
 def write_atomic(path: Path, data: bytes) -> None:
@@ -64,3 +65,9 @@ def read_npz(path: Path) -> dict[str, np.ndarray]:
     """All arrays of an `.npz` file (no pickles)."""
     with np.load(path, allow_pickle=False) as data:
         return {name: data[name] for name in data.files}
+
+
+def shard_samples(data: bytes) -> int:
+    """The number of labels in a shard given as `.npz` bytes."""
+    with np.load(io.BytesIO(data), allow_pickle=False) as arrays:
+        return len(arrays["label"])
