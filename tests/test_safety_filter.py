@@ -314,3 +314,19 @@ def test_clearing_whole_steps_by_their_ends_decides_as_sample_by_sample(robot):
         assert safety.blocks(sampled, arm, stage) == whole
         decisions.append(whole)
     assert 10 < sum(decisions) < 50  # both answers occur, often
+
+
+def test_a_pose_error_bound_widens_what_the_filter_keeps(robot, wall):
+    # 0.07 m from the wall: clear of the 5 cm clearance, not once the pose may be 2 cm and
+    # 0.01 rad off (0.02 + 0.57 x 0.01 m more for the folded arm).
+    q = preset("folded")
+    exact = WholeBodyDistance(robot, wall)
+    front = exact.distance(np.array([[2.0, 1.5, 0.0]]), q).distance[0]
+    x = 2.0 + front - 0.07
+    states = np.array([[x - 0.3, 1.5, 0.0, 0.0], [x - 0.15, 1.5, 0.3, 0.0], [x, 1.5, 0.0, 0.0]])
+    arm = np.stack([q] * 3)
+    assert not SafetyFilter(robot, wall).blocks(states, arm)
+    config = SafetyFilterConfig(pose_error_m=0.02, pose_error_rad=0.01)
+    assert SafetyFilter(robot, wall, config).blocks(states, arm)
+    with pytest.raises(InputError, match="pose_error_m"):
+        SafetyFilterConfig(pose_error_m=-0.01)

@@ -25,6 +25,7 @@ from npfield_wb.footprint import preset
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.provider_factory import make_provider
+from npfield_wb.mpc.safety_filter import SafetyFilterConfig
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.faults import FAULT_CLASSES, FaultConfig, Faults
 from npfield_wb.sim.scenarios import Scenario
@@ -143,13 +144,25 @@ def soak_run(robot, problem, kind, seed, config, carried, changed, npfield) -> d
             problem.goal,
             schedule,
             MPCConfig(compile=config.compile),
-            LoopConfig(time_limit_s=config.time_limit_s),
+            LoopConfig(time_limit_s=config.time_limit_s, safety_filter=_filter_for(faults.config)),
             planned_schedule=planned if kind == "arm_change" else None,
             faults=faults,
         )
     except InputError as error:
         return record | {"steps": 0, "no_path": str(error), "reached": False, "injected": 0}
     return record | judge(run, faults)
+
+
+def _filter_for(fault: FaultConfig) -> SafetyFilterConfig:
+    """The safety filter a robot with this fault's localisation would be configured with:
+    under pose noise, its error bound (three standard deviations, and the most the drift
+    grows between fixes)."""
+    if fault.kind != "pose_noise":
+        return SafetyFilterConfig()
+    return SafetyFilterConfig(
+        pose_error_m=3 * fault.noise_m + fault.drift_m_per_s * fault.fix_period_s,
+        pose_error_rad=3 * fault.noise_rad,
+    )
 
 
 def judge(run, faults: Faults) -> dict:

@@ -28,7 +28,11 @@ footprint point from the base's vertical axis (`Footprint.radius_m`).
    (`guaranteed_m`). With the defaults and the outstretched UR5 (R = 1.26 m) that is
    0.05 - 0.023 = 0.027 m of clearance along the whole motion, arm changes between stages
    included (a sample where the arm changes is checked with both arms).
-4. What the robot drives is what was checked: the sampled motion ends each step in exactly
+4. *A pose that is off*: with `pose_error_m` / `pose_error_rad` (the localisation's error
+   bound), samples must keep `c + pose_error_m + R pose_error_rad`; no point of the true
+   robot lies further than that extra from where the given pose puts it, so 2. and 3. hold
+   for the true robot.
+5. What the robot drives is what was checked: the sampled motion ends each step in exactly
    the state `simulate` gives, the simulator's plant.
 """
 
@@ -59,15 +63,23 @@ class SafetyFilterConfig:
             its own distance, so it can leave.
         step_m: the motion is sampled at most this far apart (the base's path, metres).
         step_rad: and this far apart in heading at most.
+        pose_error_m: how far the pose the controller is given may lie from the true one
+            (localisation error, metres); every sample must then keep `clearance_m` plus
+            what that error can move a point of the robot, `pose_error_m + R
+            pose_error_rad`, so the true robot keeps `clearance_m`. 0: the pose is exact.
+        pose_error_rad: the heading's error bound, radians (see `pose_error_m`).
     """
 
     clearance_m: float = 0.05
     tolerance_m: float = 0.005
     step_m: float = 0.02
     step_rad: float = 0.02
+    pose_error_m: float = 0.0
+    pose_error_rad: float = 0.0
 
     def __post_init__(self):
-        for name in ("clearance_m", "tolerance_m", "step_m", "step_rad"):
+        names = ("clearance_m", "tolerance_m", "step_m", "step_rad", "pose_error_m")
+        for name in (*names, "pose_error_rad"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise InputError(f"safety filter setting {name} must be >= 0, got {value}")
@@ -135,10 +147,11 @@ class SafetyFilter:
         states = np.atleast_2d(np.asarray(states, dtype=float))
         arm = np.atleast_2d(np.asarray(arm, dtype=float))
         c = self.config
+        needed = self._needed(arm)
         check = np.ones(len(states), dtype=bool)
         check[0] = False  # where the robot stands: the reference, not a candidate
         if stage is not None:
-            check &= ~self._cleared_steps(states, arm, np.asarray(stage))
+            check &= ~self._cleared_steps(states, arm, np.asarray(stage), needed)
         # A sample equal to its predecessor (with the same arm) adds nothing.
         same = np.all(states[1:] == states[:-1], axis=1) & np.all(arm[1:] == arm[:-1], axis=1)
         check[1:] &= ~same
@@ -146,14 +159,25 @@ class SafetyFilter:
         if len(rows) == 0:
             return False
         bound = self.lower_bound(states[rows], arm[rows])
-        near = rows[bound < c.clearance_m]
+        near = rows[bound < needed]
         if len(near) == 0:
             return False
         # Coal only where the grid bound does not already clear the sample.
         d = self.clearance(states[np.r_[0, near]], arm[np.r_[0, near]])
-        return bool(d[1:].min() < min(c.clearance_m, d[0] - c.tolerance_m))
+        return bool(d[1:].min() < min(needed, d[0] - c.tolerance_m))
 
-    def _cleared_steps(self, states: np.ndarray, arm: np.ndarray, stage: np.ndarray) -> np.ndarray:
+    def _needed(self, arm: np.ndarray) -> float:
+        """Metres each sample must keep: the clearance, and what the pose's error can move
+        the robot's points by, for the widest of the arms `(K, 6)`."""
+        c = self.config
+        if c.pose_error_m == 0 and c.pose_error_rad == 0:
+            return c.clearance_m
+        radius = max(self._radius(q) for q, _ in group_by_configuration(arm))
+        return c.clearance_m + c.pose_error_m + radius * c.pose_error_rad
+
+    def _cleared_steps(
+        self, states: np.ndarray, arm: np.ndarray, stage: np.ndarray, needed: float
+    ) -> np.ndarray:
         """`(K,) bool`: the samples of steps the grid bound at their ends clears whole."""
         c = self.config
         starts = np.flatnonzero(np.r_[True, stage[1:] != stage[:-1]])
@@ -164,4 +188,4 @@ class SafetyFilter:
         radius = np.array([self._radius(q) for q in arm[starts]])
         half = (ends - starts) // 2 + (ends - starts) % 2
         room = np.minimum(first, last) - half * (c.step_m + radius * c.step_rad)
-        return np.repeat(room >= c.clearance_m, ends - starts + 1)
+        return np.repeat(room >= needed, ends - starts + 1)

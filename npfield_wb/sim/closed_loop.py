@@ -220,7 +220,8 @@ def run_closed_loop(
         states.append(state.copy())
         controls.append(command.control)
         arms.append(command.arm)
-        flags.append((command.status == "fallback", command.status == "braking"))
+        plan = command.plan
+        flags.append((False, False) if plan is None else (plan.fallback, plan.braked))
         if command.plan is not None:
             step_ms.append(command.step_s * 1e3)
             solve_ms.append(command.plan.solve_s * 1e3)
