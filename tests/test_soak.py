@@ -12,24 +12,16 @@ from npfield_wb.bench.soak import SoakConfig
 from npfield_wb.sim.faults import FAULT_CLASSES, FaultConfig, Faults
 
 
+def _quick_soak(out):
+    command = [sys.executable, "-m", "npfield_wb", "bench", "soak", "--quick", "--json"]
+    return subprocess.run(
+        [*command, "--out", str(out)], capture_output=True, text=True, timeout=600
+    )
+
+
 def test_a_quick_soak_has_no_nan_command_and_no_touch(tmp_path):
     out = tmp_path / "soak"
-    done = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "npfield_wb",
-            "bench",
-            "soak",
-            "--quick",
-            "--json",
-            "--out",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    done = _quick_soak(out)
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout)
     assert result["runs"] == 7 and result["steps"] >= 700
@@ -47,22 +39,7 @@ def test_a_quick_soak_has_no_nan_command_and_no_touch(tmp_path):
     (far_run,) = [r for r in records if r["fault"] == "obstacle_far"]
     assert far_run["map_updates"][0]["blocked"] and far_run["map_updates"][0]["replanned"]
     # Resuming finds every run done and gives the same figures.
-    again = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "npfield_wb",
-            "bench",
-            "soak",
-            "--quick",
-            "--json",
-            "--out",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    again = _quick_soak(out)
     assert json.loads(again.stdout)["steps"] == result["steps"]
 
 
