@@ -95,3 +95,17 @@ def test_the_description_names_every_file(exported):
     assert description["scale"] == pytest.approx(npfield.scale)
     for name in description["files"].values():
         assert (out / name).is_file()
+
+
+def test_the_readme_example_runs_on_the_exported_files(exported):
+    import re
+    from pathlib import Path
+
+    _, out, _ = exported
+    readme = (Path(__file__).parent.parent / "README.md").read_text()
+    section = readme[readme.index("## Export the field") :]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    code = code.replace("out/field", str(out))
+    scope = {}
+    exec(compile(code, "README.md", "exec"), scope)
+    assert np.isfinite(float(scope["J"])) and np.asarray(scope["dJ"]).shape == (3, 1)
