@@ -233,8 +233,10 @@ def test_the_line_search_rejects_a_step_that_does_not_decrease_the_merit():
     alpha, trial, _ = backtrack(merit, w, np.full(3, 3.0), phi)
     assert alpha == 0.5 and merit(trial)[0] < phi
     # Uphill: every trial down to the smallest raises the merit, and the step is rejected
-    # (it used to take alpha = 0.125 regardless).
+    # (MPCConfig(line_search="monotone") then falls back; the default takes 1/8 regardless).
     assert backtrack(merit, w, -np.ones(3), phi) is None
+    with pytest.raises(InputError, match="line_search"):
+        MPCConfig(line_search="armijo")
 
 
 def test_the_safety_check_sees_the_simulated_motion_not_the_planned_states():

@@ -52,6 +52,14 @@ class MPCConfig:
         a_max: |a| bound, m/s^2 (Husky: 3.0).
         delta_max: |delta| bound for the bicycle, rad.
         max_iter: Gauss-Newton SQP iterations per control step (warm-started, 1-2 suffice).
+        line_search: `take_last` (default): steps of 1, 1/2, 1/4 and 1/8, the first that
+            lowers the merit, else the last (1/8) all the same; `monotone`: down to 1/128,
+            and a step that lowers the merit at none is rejected (on the first iteration
+            the control step falls back). Monotone is the textbook rule, but it left the
+            robot of `make demo`'s passage comparison stalled in front of the passage
+            (stalled against reached with 0.059 m, grid MPC, generated problem 1; and
+            stopping it at 1/8 fell back at 335 of 547 steps: docs/benchmarks.md,
+            "Reliability"), so it is not the default.
         step_tol: stop iterating once the largest step component is below this.
         budget_s: wall-clock budget of one solve, for real-time use: past it the step falls
             back. None (default): the step is bounded by `max_iter` alone, so a simulated run
@@ -80,6 +88,7 @@ class MPCConfig:
     a_max: float = 3.0
     delta_max: float = 0.6
     max_iter: int = 2
+    line_search: str = "take_last"
     step_tol: float = 1e-3
     budget_s: float | None = None
     contact_potential: float | None = 0.85 * 15.0 * math.pi
@@ -93,6 +102,8 @@ class MPCConfig:
             raise InputError("horizon and dt must be positive")
         if self.max_iter < 1:
             raise InputError("max_iter must be at least 1")
+        if self.line_search not in ("take_last", "monotone"):
+            raise InputError(f"line_search is take_last or monotone, not '{self.line_search}'")
         if self.budget_s is not None and not self.budget_s >= 0:
             raise InputError(f"budget_s must be >= 0 or None, got {self.budget_s}")
 
@@ -290,9 +301,15 @@ class MPC:
                 f_t, g_t, pot_t = (np.asarray(v).ravel() for v in self._merit(trial, p))
                 return float(f_t[0]) + mu * float(np.abs(g_t).sum()), (f_t, pot_t)
 
-            found = backtrack(merit, w, dw, phi)
-            if found is None:
-                return w, float(f[0]), iterations, iterations > 0, potential
+            if c.line_search == "monotone":
+                found = backtrack(merit, w, dw, phi)
+                if found is None:
+                    return w, float(f[0]), iterations, iterations > 0, potential
+            else:
+                found = backtrack(merit, w, dw, phi, min_alpha=1 / 8)
+                if found is None:  # the last trial, 1/8 of the step, as the merit rose
+                    trial = w + dw / 8
+                    found = (1 / 8, trial, merit(trial)[1])
             alpha, w, (f, potential) = found
             iterations += 1
             if alpha * float(np.max(np.abs(dw))) < c.step_tol:
