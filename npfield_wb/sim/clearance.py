@@ -68,7 +68,7 @@ def motion_clearance(
     sampled_arm = np.vstack([arm[step], arm[-1:]])
     poses = sampled[:, [0, 1, 3]]
     out = np.empty(len(poses))
-    bound = GridDistance(grid, outside_is_obstacle=False)
+    bound = GridDistance(grid)
     for q, rows in group_by_configuration(sampled_arm):
         points = footprint_samples(robot.footprint(q), grid.resolution)
         out[rows] = bound.lower_bound(points, poses[rows])
