@@ -237,6 +237,20 @@ class Controller:
         self._hold_lead = False
         self._t = 0.0
 
+    @property
+    def kept_m(self) -> float:
+        """Metres of exact clearance the controller keeps: the safety filter's, or 0."""
+        c = self.config.safety_filter
+        return 0.0 if c is None else c.clearance_m
+
+    def arm_at(self, t: float) -> np.ndarray:
+        """`(6,)` the arm's configuration at time `t`: along an arm motion under way, the
+        interpolated one; else the arm the robot has."""
+        if self._moving is not None:
+            motion, since = self._moving
+            return motion.at(t - since)
+        return self.arm_q.copy()
+
     # --- inputs -----------------------------------------------------------------------------
 
     def set_arm(self, schedule, planned: ArmSchedule | None = None) -> None:
@@ -250,7 +264,7 @@ class Controller:
                 arm schedule with stowing (which carries one configuration).
         """
         if not isinstance(schedule, ArmSchedule):
-            schedule = ArmSchedule.constant(self.robot.require_valid(np.asarray(schedule, float)))
+            schedule = ArmSchedule.constant(np.asarray(schedule, dtype=float))
         if self.stow is not None and (len(schedule.times) > 1 or planned is not None):
             raise InputError(
                 "stowing the arm needs one carried arm configuration, not an arm schedule"
@@ -300,9 +314,8 @@ class Controller:
         if self._path_check is not None:
             poses, path_arms = self._path_check
             ahead = int(np.argmin(np.linalg.norm(poses[:, :2] - pose[:2], axis=1)))
-            needed = 0.0 if self.safety is None else self.safety.config.clearance_m
             blocked = any(
-                self.exact.along(poses[ahead:], arms[ahead:]).distance.min() < needed
+                self.exact.along(poses[ahead:], arms[ahead:]).distance.min() < self.kept_m
                 for arms in path_arms
             )
         found = self._replan(pose) if self.goal is not None and (blocked or freed) else False
@@ -556,8 +569,7 @@ class Controller:
         poses = np.column_stack(
             [pose[:2] - back * [math.cos(pose[2]), math.sin(pose[2])], np.full(steps, pose[2])]
         )
-        needed = 0.0 if c.safety_filter is None else c.safety_filter.clearance_m
-        if self.exact.distance(poses[1:], q).distance.min() < needed:
+        if self.exact.distance(poses[1:], q).distance.min() < self.kept_m:
             return None
         directions = np.r_[0, np.full(steps - 1, -1)]
         return TimedPath(poses, directions, TimedPathConfig(speed=min(c.speed, 0.3)))

@@ -199,13 +199,14 @@ def refreshed_pose_table(
         return pose_table(after, footprint, len(table.headings), config, pad, outside_is_obstacle)
     if before.shape != after.shape or before.resolution != after.resolution:
         raise InputError("a refreshed pose table needs two maps of one shape and resolution")
-    changed = np.argwhere(signed_distance_field(before) != signed_distance_field(after))
+    after_sdf = signed_distance_field(after)
+    changed = np.argwhere(signed_distance_field(before) != after_sdf)
     if len(changed) == 0:
         return table
     res = after.resolution
     reach = int(np.ceil(footprint.radius_m / res)) + 2
     outside = -0.5 * res if outside_is_obstacle else np.inf
-    sdf = np.pad(signed_distance_field(after), pad + reach, constant_values=outside)
+    sdf = np.pad(after_sdf, pad + reach, constant_values=outside)
     height, width = table.distance.shape[1:]
     (r0, c0), (r1, c1) = changed.min(axis=0), changed.max(axis=0)
     # Table cell (i, j) is map cell (i - pad, j - pad); its footprint spans `reach` cells.

@@ -197,7 +197,7 @@ def run_closed_loop(
         seen = state if faults is None else faults.measured(step, t, dt, state)
         if faults is not None:
             faults.step = step
-            braking_m = state[2] ** 2 / (2 * mpc_config.a_max) + abs(state[2]) * dt
+            braking_m = _braking_m(state, mpc_config)
             appearing = faults.obstacle(step, t, seen, controller.path, braking_m, front_m)
             pending = sorted([*pending, *appearing], key=lambda e: e.time_s)
         if pending and pending[0].time_s <= t + 1e-9:
@@ -222,9 +222,9 @@ def run_closed_loop(
         arms.append(command.arm)
         plan = command.plan
         flags.append((False, False) if plan is None else (plan.fallback, plan.braked))
-        if command.plan is not None:
+        if plan is not None:
             step_ms.append(command.step_s * 1e3)
-            solve_ms.append(command.plan.solve_s * 1e3)
+            solve_ms.append(plan.solve_s * 1e3)
             encode_ms.append(command.encode_s * 1e3)
         state = simulate(vehicle, state, command.control[None], dt)[-1]
         step += 1
@@ -232,8 +232,7 @@ def run_closed_loop(
     times.append(t)
     states.append(state.copy())
     controls.append(np.zeros(2))
-    moving = controller._moving
-    arms.append(controller.arm_q.copy() if moving is None else moving[0].at(t - moving[1]))
+    arms.append(controller.arm_at(t))
     flags.append((False, False))
     run = Run(
         times=np.array(times),
@@ -262,14 +261,18 @@ def run_closed_loop(
     return run
 
 
+def _braking_m(state: np.ndarray, mpc_config: MPCConfig) -> float:
+    """Metres the robot at `state (4,)` travels before it stands: a control step's latency,
+    then braking as hard as allowed."""
+    v = abs(float(state[2]))
+    return v**2 / (2 * mpc_config.a_max) + v * mpc_config.dt
+
+
 def _inside_braking(robot, before, due, state, controller, mpc_config) -> list[MapEvent]:
     """The events of `due` whose new cells appeared closer to the robot (truly at `state`)
     than it can stop in, keeping the safety filter's clearance: their touches are not the
     controller's."""
-    dt = mpc_config.dt
-    braking_m = state[2] ** 2 / (2 * mpc_config.a_max) + abs(state[2]) * dt
-    config = controller.config.safety_filter
-    needed = 0.0 if config is None else config.clearance_m
+    needed = _braking_m(state, mpc_config) + controller.kept_m
     out = []
     for event in due:
         new = applied(before, [event]).blocked & ~before.blocked
@@ -277,7 +280,7 @@ def _inside_braking(robot, before, due, state, controller, mpc_config) -> list[M
             alone = OccupancyGrid(new, before.resolution, before.origin)
             pose = state[None, [0, 1, 3]]
             d_new = WholeBodyDistance(robot, alone).distance(pose, controller.arm_q).distance[0]
-            if d_new < braking_m + needed:
+            if d_new < needed:
                 out.append(event)
     return out
 
@@ -304,11 +307,11 @@ def _measure(run: Run, robot, periods, inside_braking, vehicle, dt) -> None:
     run.contact_unavoidable = np.zeros(len(run.times), dtype=bool)
     touching = np.flatnonzero(along < 0)
     if len(touching) and inside_braking:
+        vanished = [dataclasses.replace(e, appear=False) for e in inside_braking]
         for (first, grid), last in zip(periods, ends, strict=True):
             rows = touching[(touching >= first) & (touching <= last)]
             if len(rows) == 0:
                 continue
-            vanished = [dataclasses.replace(e, appear=False) for e in inside_braking]
             without = applied(grid, vanished)
             for k in rows:
                 d = motion_clearance(
