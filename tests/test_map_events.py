@@ -70,10 +70,10 @@ def test_the_grid_provider_takes_a_map_update(robot):
     assert provider.update_map(after) and provider.function() is not old
     fresh = GridPotentialProvider(robot, after, [q], GridProviderConfig(headings=16))
     pose = np.array([0.5 * (box[0] + box[2]), box[1] - 0.45, 0.0])
-    assert float(provider.function()(pose, 1.0)[0]) == pytest.approx(
-        float(fresh.function()(pose, 1.0)[0]), abs=1e-9
+    assert float(provider.function()(pose, 0.0)[0]) == pytest.approx(
+        float(fresh.function()(pose, 0.0)[0]), abs=1e-9
     )
-    assert float(old(pose, 1.0)[0]) < float(fresh.function()(pose, 1.0)[0]) - 1.0
+    assert float(old(pose, 0.0)[0]) < float(fresh.function()(pose, 0.0)[0]) - 1.0
     provider.step_parameters(after, pose, q[None])  # the new map is the provider's now
     with pytest.raises(InputError, match="shape"):
         provider.update_map(OccupancyGrid(np.zeros((10, 10), dtype=bool), 0.1))

@@ -85,7 +85,7 @@ def test_default_grid_provider_is_the_spline_of_the_map_resolution_table(robot, 
     rng = np.random.default_rng(6)
     x0, y0, x1, y1 = small_map.extent
     for pose in rng.uniform([x0 + 1, y0 + 1, -3.0], [x1 - 1, y1 - 1, 3.0], (20, 3)):
-        value, gradient = provider.function()(pose, [1.0])
+        value, gradient = provider.function()(pose, [0.0])
         expected_value, expected_gradient = spline(pose)
         assert float(value) == pytest.approx(float(expected_value), abs=1e-12)
         np.testing.assert_allclose(np.asarray(gradient), np.asarray(expected_gradient), atol=1e-12)
@@ -110,7 +110,7 @@ def test_grid_provider_on_2cm_tables_is_closer_to_the_exact_distance(robot, smal
         provider = GridPotentialProvider(
             robot, small_map, [q], GridProviderConfig(resolution=resolution)
         )
-        j = provider.function().map(len(near))(near.T, np.ones((1, len(near))))[0]
+        j = provider.function().map(len(near))(near.T, np.zeros((1, len(near))))[0]
         distance = PotentialConfig(s=0.1).distance_of(np.asarray(j).ravel())
         errors.append(np.abs(distance - exact[chosen]))
     assert np.median(errors[1]) < 0.02 and np.median(errors[1]) < np.median(errors[0]) / 2
@@ -138,15 +138,21 @@ def test_table_spline_gradient_periodicity_and_no_overshoot(robot, small_map):
         assert table.potential.min() - 1e-9 <= value[0] <= table.potential.max() + 1e-9
 
 
-def test_grid_provider_one_hot_and_unknown_arm(robot, small_map):
+def test_grid_provider_table_choice_and_unknown_arm(robot, small_map):
     qs = [preset("folded"), preset("outstretched")]
     provider = GridPotentialProvider(robot, small_map, qs)
     arm = np.array([qs[1]] * 3 + [qs[0]] * 2)
     stage = provider.step_parameters(small_map, np.zeros(3), arm).stage
-    assert stage.shape == (5, 2) and np.all(stage.sum(axis=1) == 1)
-    # Rows of the one-hot follow the provider's own order of configurations.
+    assert stage.shape == (5, 1)
+    # Each stage names its table in the provider's own order of configurations.
     for q, row in zip(arm, stage, strict=True):
-        assert np.all(provider.configurations[np.argmax(row)] == q)
+        assert np.all(provider.configurations[int(row[0])] == q)
+    # The potential is that table's spline.
+    pose = np.array([3.0, 2.0, 0.4])
+    for k in range(2):
+        table = table_spline(GridProviderConfig().table(small_map, robot.footprint(qs[k])))
+        j = float(provider.function()(pose, [k])[0])
+        assert j == pytest.approx(float(table(pose)[0]), rel=1e-12)
     with pytest.raises(InputError, match="not among"):
         provider.step_parameters(small_map, np.zeros(3), [preset("side")])
 

@@ -41,7 +41,17 @@ def add(sub) -> None:
     )
     arm = p.add_mutually_exclusive_group()
     arm.add_argument("--arm", default="folded", help="folded | outstretched | side (folded)")
-    arm.add_argument("--arm-schedule", type=Path, help="CSV t,q1,...,q6 (t in seconds from 0)")
+    arm.add_argument(
+        "--arm-schedule",
+        type=Path,
+        help="CSV t,q1,...,q6 (t in seconds from 0): the arm changes at each row's time",
+    )
+    arm.add_argument(
+        "--arm-trajectory",
+        type=Path,
+        help="CSV t,q1,...,q6: the arm moves while the base drives, interpolated in joint "
+        "space between the rows",
+    )
     arm.add_argument("--q", help="the carried arm configuration q1,...,q6 (radians)")
     p.add_argument(
         "--allow-stow",
@@ -139,14 +149,22 @@ def _problem(args):
 
 
 def _schedule(args, robot):
-    from npfield_wb.control.arm_schedule import ArmSchedule, read_arm_schedule
+    from npfield_wb.control.arm_schedule import (
+        ArmSchedule,
+        read_arm_schedule,
+        validate_schedule,
+    )
+    from npfield_wb.errors import InputError
     from npfield_wb.footprint import ARM_PRESETS, preset
 
-    if args.arm_schedule is not None:
-        schedule = read_arm_schedule(args.arm_schedule)
-        for q in schedule.configurations:
-            robot.require_valid(q)
-        return schedule
+    for path, interpolate in ((args.arm_schedule, False), (args.arm_trajectory, True)):
+        if path is not None:
+            schedule = read_arm_schedule(path, interpolate)
+            try:
+                validate_schedule(robot, schedule)
+            except InputError as exc:
+                raise InputError(f"{path}: {exc}") from None
+            return schedule
     if args.q is not None:
         return ArmSchedule.constant(robot.require_valid(floats(args.q, "--q")))
     if args.arm not in ARM_PRESETS:
@@ -197,6 +215,11 @@ def run(args) -> None:
     if args.model is not None and args.potential != "npfield":
         raise NPFieldError("--model goes with --potential npfield")
     configurations = schedule.configurations
+    if schedule.moving:
+        if loop.global_path.stow is not None:
+            raise NPFieldError("--allow-stow needs one carried arm, not --arm-trajectory")
+        # The grid provider builds tables for keys along the trajectory as the run needs them.
+        configurations = configurations[:1]
     if loop.global_path.stow is not None:
         configurations = np.vstack([configurations, loop.global_path.stow.stow])
     from npfield_wb.sim.map_events import read_map_events
@@ -217,7 +240,11 @@ def run(args) -> None:
         "map_events": [dataclasses.asdict(e) for e in events],
     }
     meta = json.loads(json.dumps(meta, default=list))
-    arm = args.arm_schedule or ("q=" + args.q if args.q is not None else args.arm)
+    arm = (
+        args.arm_schedule
+        or args.arm_trajectory
+        or ("q=" + args.q if args.q is not None else args.arm)
+    )
     stowing = ", stowing allowed" if args.allow_stow else ""
     title = f"{grid.name or 'map'}, {args.potential} potential, {arm} arm{stowing}"
     written = write_run_outputs(args.out, run, meta, robot, grid, title)

@@ -1,4 +1,6 @@
-"""The arm configuration over a run: piecewise constant, read from a CSV `t,q1,...,q6`."""
+"""The arm configuration over a run, read from a CSV `t,q1,...,q6`: piecewise constant (an arm
+schedule: the arm changes at the listed times) or interpolated in joint space between the rows
+(an arm trajectory: the arm moves while the base drives)."""
 
 from __future__ import annotations
 
@@ -9,22 +11,30 @@ import numpy as np
 
 from npfield_wb.csv_files import read_numeric_csv
 from npfield_wb.errors import InputError
+from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.planning.arm_motion import ArmMotionPlanner
 
 SCHEDULE_COLUMNS = ("t", "q1", "q2", "q3", "q4", "q5", "q6")
-"""Header of an arm schedule file: seconds from the run's start, then radians."""
+"""Header of an arm schedule or trajectory file: seconds from the run's start, then radians."""
 
 
 @dataclass(frozen=True)
 class ArmSchedule:
-    """The arm configuration over time: `q(t)` is the last entry whose time is <= t.
+    """The arm configuration over time.
+
+    Piecewise constant (`interpolate` False): `q(t)` is the last entry whose time is <= t.
+    Interpolated: `q(t)` runs linearly in joint space from each entry to the next, and holds
+    the last entry after its time.
 
     Attributes:
         times: `(K,)` seconds, increasing, the first 0.
         configurations: `(K, 6)` radians.
+        interpolate: whether the arm moves continuously between the entries.
     """
 
     times: np.ndarray
     configurations: np.ndarray
+    interpolate: bool = False
 
     @classmethod
     def constant(cls, q) -> ArmSchedule:
@@ -42,19 +52,68 @@ class ArmSchedule:
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "configurations", qs)
 
+    @property
+    def moving(self) -> bool:
+        """Whether the arm moves continuously (an interpolated schedule of several entries)."""
+        return self.interpolate and len(self.times) > 1
+
+    @property
+    def duration_s(self) -> float:
+        """Seconds to the last entry."""
+        return float(self.times[-1])
+
     def at(self, t: float) -> np.ndarray:
-        k = int(np.searchsorted(self.times, t, side="right")) - 1
-        return self.configurations[max(k, 0)]
+        """`(6,)` radians, the configuration at time `t` (seconds)."""
+        k = max(int(np.searchsorted(self.times, t, side="right")) - 1, 0)
+        if not self.interpolate or k + 1 >= len(self.times):
+            return self.configurations[k]
+        s = (t - self.times[k]) / (self.times[k + 1] - self.times[k])
+        a, b = self.configurations[k], self.configurations[k + 1]
+        return a + s * (b - a)
+
+    def sampled(self, step_s: float, until_s: float | None = None) -> np.ndarray:
+        """`(M, 6)` the configurations at `0, step_s, 2 step_s, ...` up to `until_s` (default
+        the last entry's time), both ends included."""
+        end = self.duration_s if until_s is None else float(until_s)
+        count = int(np.floor(end / step_s + 1e-9)) + 1
+        return np.stack([self.at(t) for t in np.round(step_s * np.arange(count), 9)])
 
 
-def read_arm_schedule(path: str | Path) -> ArmSchedule:
-    """An arm schedule from a CSV with the header `t,q1,...,q6` (t in seconds from 0).
+def read_arm_schedule(path: str | Path, interpolate: bool = False) -> ArmSchedule:
+    """An arm schedule (or, `interpolate`, an arm trajectory) from a CSV with the header
+    `t,q1,...,q6` (t in seconds from 0).
 
     Raises:
         InputError: see `read_numeric_csv`, and times that do not start at 0 and increase.
     """
-    data = read_numeric_csv(path, "arm schedule", columns=SCHEDULE_COLUMNS)[1]
+    kind = "arm trajectory" if interpolate else "arm schedule"
+    data = read_numeric_csv(path, kind, columns=SCHEDULE_COLUMNS)[1]
     try:
-        return ArmSchedule(data[:, 0], data[:, 1:])
+        return ArmSchedule(data[:, 0], data[:, 1:], interpolate)
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
+
+
+def validate_schedule(robot, schedule: ArmSchedule) -> None:
+    """Check every entry of `schedule` (joint limits, self-collision, ground) and, for an
+    arm trajectory, every configuration between its entries (continuously:
+    `planning.arm_motion.ArmMotionPlanner.self_clear`).
+
+    Raises:
+        InputError: naming the entry (row 1 is the first after the header) or the segment.
+    """
+    source = "arm trajectory" if schedule.interpolate else "arm schedule"
+    for row, q in enumerate(schedule.configurations, start=1):
+        try:
+            robot.require_valid(q)
+        except InputError as exc:
+            raise InputError(f"{source} row {row}: {exc}") from None
+    if schedule.moving:
+        checker = ArmMotionPlanner(robot, OccupancyGrid(np.zeros((1, 1), dtype=bool), 1.0))
+        qs = schedule.configurations
+        for row in range(1, len(qs)):
+            if not checker.self_clear(qs[row - 1], qs[row]):
+                raise InputError(
+                    f"{source} rows {row}-{row + 1}: the arm between them comes into "
+                    "self-collision, under the ground margin or out of its joint limits"
+                )

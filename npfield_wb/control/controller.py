@@ -22,11 +22,11 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from npfield_wb.control.arm_schedule import ArmSchedule
+from npfield_wb.control.arm_schedule import ArmSchedule, validate_schedule
 from npfield_wb.errors import InputError, require_positive
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
@@ -36,11 +36,20 @@ from npfield_wb.mpc.reference import PolylineReference
 from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig
 from npfield_wb.mpc.timed_path import TimedPath, TimedPathConfig, TimedPathReference
 from npfield_wb.planning.arm_modes import Reconfiguration
-from npfield_wb.planning.arm_motion import ArmMotion, ArmMotionPlanner
+from npfield_wb.planning.arm_motion import (
+    ArmMotion,
+    ArmMotionConfig,
+    ArmMotionPlanner,
+    joint_reaches,
+)
 from npfield_wb.planning.global_path import GlobalPathConfig, plan_global_path
 from npfield_wb.planning.path_metrics import path_length
+from npfield_wb.planning.swept_arm import swept_configurations
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 from npfield_wb.se2 import wrap_angle
+
+SWEPT_STEP_M = 0.05  # a moving arm's configurations are sampled this finely for the planner
+MAX_CHECKED_CONFIGURATIONS = 8  # beyond this many, a path is checked with their swept footprint
 
 STATUSES = ("ok", "fallback", "braking", "reconfiguring", "reached", "stalled", "no_path")
 
@@ -100,6 +109,16 @@ class LoopConfig:
             many seconds of simulated time (Nav2's default behaviour tree does so at 1 Hz);
             None: only on recoveries. (The path is planned for every arm configuration the
             planner is told of, and the map does not change during a run.)
+        arm_window_s: with an arm trajectory (the arm moving while the base drives), the
+            global path is planned for the configurations of the next `arm_window_s` of it
+            (their swept footprint, `planning.swept_arm`), and the arm goes no further along
+            its trajectory than the path was planned for: every configuration the robot may
+            have on the path is one it was planned with. Once less than the MPC's horizon
+            of the window is left, the path is planned again from where the robot stands for
+            the next one (so the horizon's stages see the arm move on);
+            where that finds no path, shorter windows are tried, down to the arm held where
+            it is, and the arm waits at the end of its window (trying again each second)
+            until the path ahead opens.
         reconfigure_within_m: with stowing, a leg that ends in an arm motion is done once the
             robot stands (below 0.05 m/s) within this distance of its end, or reaches it to
             the goal tolerances: the potential, which knows nothing of the coming motion,
@@ -132,10 +151,11 @@ class LoopConfig:
     backup_m: float = 0.3
     replan_period_s: float | None = None
     reconfigure_within_m: float = 0.3
+    arm_window_s: float = 5.0
 
     def __post_init__(self):
         names = ("speed", "time_limit_s", "goal_tolerance_m", "goal_tolerance_rad", "time_factor")
-        require_positive(self, (*names, "progress_window_s", "backup_m"), "loop")
+        require_positive(self, (*names, "progress_window_s", "backup_m", "arm_window_s"), "loop")
         if self.replan_period_s is not None:
             require_positive(self, ("replan_period_s",), "loop")
 
@@ -162,7 +182,9 @@ class Command:
             goal, or no global path to it: zero command).
         plan: the MPC's plan of the tick (None without one).
         encode_s: seconds spent on the potential's parameters.
-        step_s: seconds the tick took (wall clock).
+        step_s: seconds the tick took (wall clock), less the global planning it did (which
+            a navigation stack runs beside the controller, as Nav2's planner server does;
+            `Controller.global_time_s` sums it).
     """
 
     v: float
@@ -228,6 +250,7 @@ class Controller:
         self.global_time_s = 0.0
         self.replans = self.recoveries = self.backups = self.arm_holds = 0
         self.failures = self.brakes = 0
+        self.distinct_stage_arms = 0  # the most distinct arms one step's stages had
         self.reconfigurations: list[dict] = []
         self.map_updates: list[dict] = []
         self._planned_at = 0.0
@@ -236,6 +259,12 @@ class Controller:
         self._moving: tuple[ArmMotion, float] | None = None  # arm motion under way, since when
         self._hold_lead = False
         self._t = 0.0
+        self._reach = joint_reaches(robot)[0]
+        self._arm_t = self._arm_clock = 0.0  # a moving arm's clock, and the tick it was read
+        self._arm_held = False
+        self._arm_checker: ArmMotionPlanner | None = None
+        self._arm_until = np.inf  # how far along its trajectory the path lets the arm go
+        self._window_tried_at = -np.inf
 
     @property
     def kept_m(self) -> float:
@@ -270,10 +299,21 @@ class Controller:
                 "stowing the arm needs one carried arm configuration, not an arm schedule"
             )
         planned = planned or schedule
-        for q in np.unique(np.vstack([schedule.configurations, planned.configurations]), axis=0):
-            self.robot.require_valid(q)
+        if schedule.moving and planned is not schedule:
+            raise InputError("an arm trajectory is told to the planner as it is driven")
+        validate_schedule(self.robot, schedule)
+        if planned is not schedule:
+            validate_schedule(self.robot, planned)
         self.schedule, self.planned = schedule, planned
         self.arm_q = schedule.at(self._t).copy()
+        self._arm_t, self._arm_clock, self._arm_held = self._t, self._t, False
+        if schedule.moving:
+            self._arm_checker = ArmMotionPlanner(
+                self.robot, self.exact.obstacles, ArmMotionConfig(margin_m=self.kept_m)
+            )
+            # The configurations of every stage the run may have, on the control step's grid.
+            span = schedule.duration_s + self.mpc_config.horizon * self.mpc_config.dt
+            self.provider.prepare(schedule.sampled(self.mpc_config.dt, span))
 
     def set_goal(self, goal, start) -> None:
         """Plan the global path from `start (x, y, theta)` to `goal (x, y, theta)`.
@@ -308,16 +348,23 @@ class Controller:
             self.safety = SafetyFilter(self.robot, grid, self.config.safety_filter)
         if self.arm_planner is not None:
             self.arm_planner = ArmMotionPlanner(self.robot, self.exact.obstacles, self.stow.motion)
+        if self._arm_checker is not None:
+            self._arm_checker = ArmMotionPlanner(
+                self.robot, self.exact.obstacles, self._arm_checker.config
+            )
         if self.provider.update_map(grid):
             self.mpc = MPC(self.provider, self.mpc_config)
         blocked = False
         if self._path_check is not None:
             poses, path_arms = self._path_check
             ahead = int(np.argmin(np.linalg.norm(poses[:, :2] - pose[:2], axis=1)))
-            blocked = any(
-                self.exact.along(poses[ahead:], arms[ahead:]).distance.min() < self.kept_m
-                for arms in path_arms
-            )
+            if path_arms is None:  # many configurations: their swept footprint
+                least = self.exact.swept(poses[ahead:], self._path_told).min()
+            else:
+                least = min(
+                    self.exact.along(poses[ahead:], a[ahead:]).distance.min() for a in path_arms
+                )
+            blocked = bool(least < self.kept_m)
         found = self._replan(pose) if self.goal is not None and (blocked or freed) else False
         update = {"time_s": self._t, "blocked": blocked, "replanned": found}
         self.map_updates.append(update)
@@ -328,7 +375,7 @@ class Controller:
     def step(self, pose, v: float, t: float, fault: str | None = None) -> Command:
         """One tick at time `t` (seconds) with the robot at `pose (x, y, theta)` moving at
         `v` m/s. `fault` injects a solver failure for soak tests (`MPC.solve`)."""
-        started = time.perf_counter()
+        started, planned_before = time.perf_counter(), self.global_time_s
         self._t = float(t)
         pose = np.asarray(pose, dtype=float)
         seen = np.array([pose[0], pose[1], float(v), pose[2]])
@@ -346,7 +393,9 @@ class Controller:
             self.mpc.reset()
             self._progress = (pose.copy(), t)
         schedule = self.schedule
-        if self.stow is None and self.safety is not None:
+        if schedule.moving:
+            self._advance_arm(pose, t)
+        elif self.stow is None and self.safety is not None:
             # A scheduled arm change is made only where the new arm keeps the safety filter's
             # clearance at the pose the robot has then (the robot may stand off the plan);
             # until then the arm holds.
@@ -423,14 +472,32 @@ class Controller:
             and t - self._planned_at >= c.replan_period_s - 1e-9
         ):
             self._replan(pose)
+        elif (
+            self.schedule.moving
+            and self._backing_up is None
+            and self._arm_t >= self._arm_until - n * dt
+            and t - self._window_tried_at >= 1.0 - 1e-9
+        ):
+            # The arm nears the end of what the path was planned for: the next window.
+            self._replan(pose)
         stage_arm = self._stage_arm(t)
+        distinct = len(np.unique(stage_arm, axis=0))
+        self.distinct_stage_arms = max(self.distinct_stage_arms, distinct)
         params = self.provider.step_parameters(self.grid, pose, stage_arm)
+        if self.provider.function() is not self.mpc.provider_function:
+            # The provider built what a new arm configuration needed (a grid table): the
+            # solver is built again on it, from the same warm start.
+            self.mpc = self.mpc.rebuilt(self.provider)
         reference = self.follower.next(seen, self._hold_lead)
         relax = self._relax(seen, reference)
         check, check_step = None, (0.02, 0.02)
         if self.safety is not None:
-            # The arm of stage k is the arm the robot has while it drives step k.
-            check = lambda s, k, arm=stage_arm, f=self.safety: f.blocks(s, arm[k], k)  # noqa: E731
+            # The arm of stage k is the arm the robot has while it drives step k; a moving
+            # arm's samples keep how far it moves in the step more.
+            moved = self._arm_motion_m(t, stage_arm)
+            check = lambda s, k, arm=stage_arm, f=self.safety, m=moved: f.blocks(  # noqa: E731
+                s, arm[k], k, m[k]
+            )
             check_step = (self.safety.config.step_m, self.safety.config.step_rad)
         plan = self.mpc.solve(seen, reference, params, relax, check, check_step, fault)
         self.failures += int(plan.fallback)
@@ -452,16 +519,49 @@ class Controller:
             status=status,
             plan=plan,
             encode_s=params.encode_s,
-            step_s=time.perf_counter() - started,
+            step_s=time.perf_counter() - started - (self.global_time_s - planned_before),
         )
 
     # --- pieces of the tick -----------------------------------------------------------------
+
+    def _advance_arm(self, pose: np.ndarray, t: float) -> None:
+        """Move a moving arm along its trajectory by the time since the last tick, no further
+        than the global path was planned for (`LoopConfig.arm_window_s`), where the motion
+        keeps the safety filter's clearance at the pose the robot has (checked continuously,
+        `ArmMotionPlanner.map_clear`); else it holds, and its clock waits."""
+        due = min(self._arm_t + max(t - self._arm_clock, 0.0), self._arm_until)
+        self._arm_clock = t
+        wanted = self.schedule.at(due)
+        if np.array_equal(wanted, self.arm_q):
+            self._arm_t, self._arm_held = due, False
+            return
+        if self.safety is None or self._arm_checker.map_clear(pose, self.arm_q, wanted):
+            self.arm_q, self._arm_t, self._arm_held = wanted.copy(), due, False
+        else:
+            self.arm_holds += 1
+            self._arm_held = True
+
+    def _arm_motion_m(self, t: float, stage_arm: np.ndarray) -> np.ndarray:
+        """`(N,)` metres an arm point may move during each step of the horizon (0 where the
+        arm does not move: `mpc.safety_filter`, 5.)."""
+        n = len(stage_arm)
+        if not self.schedule.moving or self._arm_held:
+            return np.zeros(n)
+        last = self.schedule.at(min(self._arm_t + n * self.mpc_config.dt, self._arm_until))
+        ends = np.vstack([stage_arm[1:], last])
+        return np.abs(ends - stage_arm) @ self._reach
 
     def _stage_arm(self, t: float) -> np.ndarray:
         """`(N, 6)`: the arm configuration of each stage of the horizon."""
         n, dt = self.mpc_config.horizon, self.mpc_config.dt
         if self.stow is not None:
             return np.repeat(self.arm_q[None], n, axis=0)
+        if self.schedule.moving:
+            if self._arm_held or not self.config.preview_arm:
+                return np.repeat(self.arm_q[None], n, axis=0)
+            # The arm's clock, not the run's: a held arm resumes where it stopped.
+            times = np.minimum(np.round(self._arm_t + dt * np.arange(n), 9), self._arm_until)
+            return np.stack([self.schedule.at(s) for s in times])
         times = np.round(t + dt * np.arange(n), 9) if self.config.preview_arm else np.full(n, t)
         stage_arm = np.stack([self.planned.at(s) for s in times])
         if not np.array_equal(self.arm_q, self.schedule.at(t)) or not np.array_equal(
@@ -524,19 +624,23 @@ class Controller:
         # Sized for the footprints the planner is told of, like the potential, and for the
         # arm the robot has, should that be another (changed without the planner told).
         told = self.planned.configurations
-        if not np.any(np.all(told == self.arm_q, axis=1)):
-            told = np.vstack([told, self.arm_q])
-        planned_path = plan_global_path(
-            self.grid,
-            self.robot,
-            pose,
-            self.goal,
-            told,
-            c.global_path,
-            start_arm=self.arm_q if self.stow is not None else None,
-        )
+        if self.schedule.moving:
+            planned_path, told = self._windowed_path(pose)
+        else:
+            if not np.any(np.all(told == self.arm_q, axis=1)):
+                told = np.vstack([told, self.arm_q])
+            planned_path = plan_global_path(
+                self.grid,
+                self.robot,
+                pose,
+                self.goal,
+                told,
+                c.global_path,
+                start_arm=self.arm_q if self.stow is not None else None,
+            )
         self.se2 = planned_path.se2 is not None
         self._path_check = _path_poses(planned_path, told, self.arm_q)
+        self._path_told = told
         if self.se2:
             return planned_path.points, *_se2_legs(
                 planned_path.se2, self.exact, told, self.arm_q, c.speed, dt, n
@@ -544,6 +648,40 @@ class Controller:
         points = planned_path.points
         follower = PolylineReference(points, c.speed, dt, n, c.lead_m)
         return points, [_Leg(follower, self.goal)], path_length(points) / c.speed
+
+    def _windowed_path(self, pose: np.ndarray):
+        """A moving arm's global path from `pose`, and the configurations it was planned for:
+        those of the next `arm_window_s` of the trajectory, or of shorter windows where that
+        finds none, down to the arm where it is (`LoopConfig.arm_window_s`). Sets how far
+        along its trajectory the arm may go."""
+        c, schedule, tau = self.config, self.schedule, self._arm_t
+        windows = (c.arm_window_s, c.arm_window_s / 4, 0.0)
+        # A window whose sweep does not fit where the robot stands is not planned around by
+        # Theta*: a shorter window is tried instead.
+        global_path = replace(c.global_path, theta_star_fallback=False)
+        self._window_tried_at = self._t
+        for k, window in enumerate(windows):
+            until = tau + window
+            rows = (schedule.times > tau) & (schedule.times < until)
+            ends = [self.arm_q, *schedule.configurations[rows], schedule.at(until)]
+            told = swept_configurations(self.robot, np.array(ends), SWEPT_STEP_M)
+            try:
+                path = plan_global_path(
+                    self.grid,
+                    self.robot,
+                    pose,
+                    self.goal,
+                    told,
+                    global_path,
+                    swept_step_m=SWEPT_STEP_M,
+                )
+            except InputError:
+                if k == len(windows) - 1:
+                    raise
+                continue
+            self._arm_until = np.inf if until >= schedule.duration_s else until
+            return path, told
+        raise AssertionError("unreachable")
 
     def _replan(self, pose: np.ndarray) -> bool:
         """Plan again from `pose`; whether a path was found (else the old one is kept)."""
@@ -605,6 +743,8 @@ def _path_poses(planned_path, configurations, arm_q) -> tuple[np.ndarray, np.nda
         heading = np.arctan2(step[:, 1], step[:, 0]) if len(step) else np.zeros(0)
         poses = np.column_stack([points, np.r_[heading, heading[-1:] if len(step) else 0.0]])
     qs = np.unique(np.atleast_2d(configurations), axis=0)
+    if len(qs) > MAX_CHECKED_CONFIGURATIONS:
+        return poses, None  # checked with their swept footprint instead
     return poses, np.repeat(qs[:, None], len(poses), axis=1)
 
 
@@ -619,8 +759,17 @@ def _se2_legs(se2_path, exact, configurations, arm_q, speed, dt, n):
         if rcs:
             q = arm_q if k == 0 else rcs[k - 1].motion.end
             clearance = exact.distance(poses, q).distance
+        elif len(configurations) <= MAX_CHECKED_CONFIGURATIONS:
+            clearance = exact.swept(poses, configurations)
         else:
-            clearance = np.min([exact.distance(poses, q).distance for q in configurations], axis=0)
+            # A swept footprint costs a few milliseconds a pose: measured every 5th pose (and
+            # the last), each pose given the least of the two measured around it. This only
+            # weights the potential in tight places (`LoopConfig.tight_clearance_m`).
+            every = np.unique(np.r_[np.arange(0, len(poses), 5), len(poses) - 1])
+            measured = exact.swept(poses[every], configurations)
+            after = np.minimum(np.searchsorted(every, np.arange(len(poses))), len(every) - 1)
+            before = np.maximum(after - 1, 0)
+            clearance = np.minimum(measured[before], measured[after])
         timed = TimedPath(poses, directions, TimedPathConfig(speed=speed), clearance)
         rc = rcs[k] if k < len(rcs) else None
         legs.append(_Leg(TimedPathReference(timed, dt, n), poses[-1], rc))

@@ -42,6 +42,10 @@ class PerConfiguration(Generic[T]):
             self._values[key] = self._make(np.frombuffer(key))
         return self._values[key]
 
+    def __contains__(self, key: bytes) -> bool:
+        """Whether the configuration of `key` (`configuration_key`) has been made."""
+        return key in self._values
+
     def values(self) -> list[T]:
         """What has been made so far, in the order the configurations first came."""
         return list(self._values.values())

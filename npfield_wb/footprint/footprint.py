@@ -12,6 +12,8 @@ from npfield_wb.errors import InputError
 from npfield_wb.footprint.convex import is_axis_aligned_rectangle
 from npfield_wb.se2 import transform_points
 
+MANY_PIECES = 32  # beyond this many arm pieces, an image is rasterised from their union
+
 
 def rasterize_convex(pieces, resolution: float, size: int) -> np.ndarray:
     """Cells of a centred `size x size` grid whose centres lie in any of the convex polygons.
@@ -180,9 +182,14 @@ class Footprint:
         Returns:
             `(size, size) bool`, row 0 at the bottom (smallest y).
         """
-        return self.base.image(float(resolution), int(size)) | rasterize_convex(
-            self._protruding, resolution, size
-        )
+        if len(self._protruding) <= MANY_PIECES:
+            arm = rasterize_convex(self._protruding, resolution, size)
+        else:
+            # A swept footprint: its union tested at once beats a pass per piece.
+            centres = (np.arange(int(size)) - size / 2.0 + 0.5) * resolution
+            x, y = np.meshgrid(centres, centres)
+            arm = shapely.intersects_xy(self.polygon, x, y)
+        return self.base.image(float(resolution), int(size)) | arm
 
     def cells(self, resolution: float = 0.10, size: int = 50) -> list[list[int]]:
         """Occupied cells of :meth:`image` as `[row, col]` pairs."""
@@ -191,3 +198,11 @@ class Footprint:
     def placed(self, x: float, y: float, theta: float) -> list[np.ndarray]:
         """All pieces placed at base pose `(x, y, theta)` in the world, each `(K, 2)` metres."""
         return [transform_points(p, (x, y, theta)) for p in self.pieces]
+
+
+def swept_footprint(footprints: list[Footprint]) -> Footprint:
+    """The union of footprints of one base (an arm that may have any of their configurations):
+    all their pieces, `q` the first's."""
+    first = footprints[0]
+    pieces = tuple(p for f in footprints for p in f.arm_pieces)
+    return Footprint(first.q, pieces, first.base)

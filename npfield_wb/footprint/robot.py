@@ -22,6 +22,8 @@ from npfield_wb.footprint.convex import (
 from npfield_wb.footprint.footprint import BaseOutline, Footprint
 from npfield_wb.resources import example_robot_data_share, robots_dir
 
+KEPT_FOOTPRINTS = 4096  # footprints a robot keeps; beyond that, the oldest is dropped
+
 
 @dataclass(frozen=True)
 class RobotDescription:
@@ -91,6 +93,7 @@ class WholeBodyRobot:
         self.upper = self.model.upperPositionLimit.copy()
         self._arm_mask = np.array([p.is_arm for p in self.pieces])
         self._base_outline = self._outline_below(None)
+        self._footprints: dict[tuple, Footprint] = {}  # the latest, by configuration and height
         self._base_top = max(v[:, 2].max() for v in self._posed_base())
 
     @property
@@ -230,6 +233,15 @@ class WholeBodyRobot:
         q = self.validate_q(q)
         if max_height is not None and not (np.isfinite(max_height) and max_height > 0):
             raise InputError(f"max_height must be a positive number of metres, got {max_height}")
+        key = (q.tobytes(), max_height)
+        kept = self._footprints.get(key)
+        if kept is None:
+            kept = self._footprints[key] = self._footprint(q, max_height)
+            if len(self._footprints) > KEPT_FOOTPRINTS:
+                del self._footprints[next(iter(self._footprints))]  # the oldest
+        return kept
+
+    def _footprint(self, q: np.ndarray, max_height: float | None) -> Footprint:
         posed = self.posed_vertices(q)
         arm = [(v, p) for v, p in zip(posed, self.pieces, strict=True) if p.is_arm]
         base = self._base_outline

@@ -174,6 +174,7 @@ class MPC:
 
     def __init__(self, provider: PotentialProvider, config: MPCConfig | None = None):
         self.provider = provider
+        self.provider_function = provider.function()  # the potential the solver is built on
         self.config = config or MPCConfig()
         c = self.config
         n = c.horizon
@@ -200,7 +201,7 @@ class MPC:
         # Potential of states 1..N (state 0 is fixed), stage k's parameters for state k.
         poses = ca.vertcat(X[0, 1:], X[1, 1:], X[3, 1:])
         stage_params = ca.horzcat(stage_p[:, 1:], stage_p[:, n - 1])
-        value, gradient = provider.function().map(n)(poses, stage_params)
+        value, gradient = self.provider_function.map(n)(poses, stage_params)
         weight = c.potential_weight * potential_factor
         scaled = weight * value
         obstacle = ca.sqrt(scaled + _EPS)
@@ -249,6 +250,13 @@ class MPC:
 
     def reset(self) -> None:
         self._previous = None
+
+    def rebuilt(self, provider: PotentialProvider) -> MPC:
+        """An MPC on `provider`'s present function (which changed), warm-started from this
+        one's last plan."""
+        mpc = MPC(provider, self.config)
+        mpc._previous = self._previous
+        return mpc
 
     def _initial_guess(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = self.config.horizon

@@ -109,7 +109,13 @@ def simulate(
 
 
 def motion_between(
-    model, states: np.ndarray, controls: np.ndarray, dt: float, step_m: float, step_rad: float
+    model,
+    states: np.ndarray,
+    controls: np.ndarray,
+    dt: float,
+    step_m: float,
+    step_rad: float,
+    arm_m: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The continuous motion of a control sequence, sampled densely enough to check it.
 
@@ -121,6 +127,11 @@ def motion_between(
     within a step, so `max(|v_k|, |v_k+1|) dt / m_k` bounds it) and turns at most `step_rad`
     (`model.turn_rate_bound`). Every point of the robot at most `r` metres from the base's
     vertical axis then moves at most `step_m + r step_rad` between neighbouring samples.
+
+    With `arm_m (T,)`, the metres an arm point may move relative to the base during each step
+    (the arm moving at a steady rate through the step), `m_k` also covers that motion: the
+    base's travel and the arm's together stay within `step_m` between neighbouring samples,
+    so the same bound holds for every point of the moving robot.
 
     Args:
         states: `(T + 1, 4)` the states of the sequence (`simulate`).
@@ -137,7 +148,8 @@ def motion_between(
         return states[:1], np.zeros(1, dtype=int)
     speed = np.maximum(np.abs(states[:-1, 2]), np.abs(states[1:, 2]))
     turn = np.array([model.turn_rate_bound(v, u) for v, u in zip(speed, controls, strict=True)])
-    count = np.ceil(np.maximum(speed * dt / step_m, turn * dt / step_rad)).astype(int)
+    travel = speed * dt if arm_m is None else speed * dt + np.asarray(arm_m, dtype=float)
+    count = np.ceil(np.maximum(travel / step_m, turn * dt / step_rad)).astype(int)
     count = np.maximum(count, 1)
     step = np.repeat(np.arange(len(count)), count + 1)
     tau = (np.arange(len(step)) - np.repeat(np.cumsum(count + 1) - count - 1, count + 1)) * (
@@ -145,3 +157,13 @@ def motion_between(
     )
     sampled = rk4_step(model, states[step].T, controls[step].T, tau).T
     return sampled, step
+
+
+def step_fractions(step: np.ndarray) -> np.ndarray:
+    """`(M,)` where each sample of `motion_between` lies within its step: `j / m_k`, 0 at the
+    state the step starts from, 1 at the state it ends in (`step (M,) int` as it gives it)."""
+    step = np.asarray(step)
+    starts = np.r_[0, np.flatnonzero(np.diff(step)) + 1]
+    sizes = np.diff(np.r_[starts, len(step)])
+    within = np.arange(len(step)) - np.repeat(starts, sizes)
+    return within / np.repeat(np.maximum(sizes - 1, 1), sizes)

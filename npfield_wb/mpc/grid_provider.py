@@ -17,12 +17,15 @@ from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
+import shapely
 
 from npfield_wb.errors import InputError
+from npfield_wb.footprint.configurations import configuration_key, group_by_configuration
 from npfield_wb.footprint.footprint import Footprint
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
+from npfield_wb.planning.arm_motion import joint_reaches
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.pose_table import (
     PoseTable,
@@ -49,11 +52,16 @@ class GridProviderConfig:
             it, while `s` stays the map's resolution unless `potential.s` sets it: the
             potential is the same function of distance, only tabulated finer. A 2 cm table of
             a 14 m map holds 25 times the values of a 10 cm one (`npfield-wb bench tables`).
+        key_spacing_m: with a moving arm (`GridPotentialProvider.prepare`), a new key
+            configuration is taken along the trajectory where the arm's points may have
+            moved this far since the last key (`sum_j r_j |dq_j|`, `r` the joints'
+            reaches).
     """
 
     headings: int = 48
     potential: PotentialConfig | None = None
     resolution: float | None = None
+    key_spacing_m: float = 0.15
 
     def __post_init__(self):
         if self.headings < 4:
@@ -62,6 +70,8 @@ class GridProviderConfig:
             np.isfinite(self.resolution) and self.resolution > 0
         ):
             raise InputError(f"table resolution must be positive, got {self.resolution}")
+        if not (np.isfinite(self.key_spacing_m) and self.key_spacing_m > 0):
+            raise InputError(f"key spacing must be positive, got {self.key_spacing_m}")
 
     def table_grid(self, grid: OccupancyGrid) -> OccupancyGrid:
         """The grid the tables are built on: `grid`, refined to `resolution`."""
@@ -147,9 +157,19 @@ class GridPotentialProvider(PotentialProvider):
     """Exact grid potential for a known set of arm configurations on one map.
 
     The tables are built at construction (about 0.3 s per configuration on a 14 m map at
-    0.1 m, 13 s at 2 cm); the per-stage parameter is a one-hot choice of configuration, so an
-    arm schedule known ahead is previewed over the horizon as with NPField. A map that
+    0.1 m, 13 s at 2 cm); the per-stage parameter is the number of the configuration's table,
+    and only that table's spline is evaluated, so an arm schedule known ahead is previewed
+    over the horizon as with NPField. A map that
     changes (`update_map`) has its tables rebuilt where the change reaches.
+
+    A moving arm (`prepare`: the configurations of the trajectory's stages) cannot have a
+    table per configuration. Key configurations are taken along it every `key_spacing_m`
+    of arm motion; each stage uses the table of the smallest key whose footprint contains
+    the stage's (so its potential is never below the stage's own: conservative), and where
+    no key does, that of the nearest key (in arm motion), which `stats()` counts
+    (`stages_nearest`). A key's table is built the first time a stage uses it, so
+    `function()` changes then and the solver is built again on it (`MPC.rebuilt`);
+    `stats()` gives the tables built and the seconds they took.
 
     Args:
         robot: the robot.
@@ -183,18 +203,27 @@ class GridPotentialProvider(PotentialProvider):
             table = self.config.table(grid, footprint)
             splines.append(table_spline(table))
             self._tables.append(table if table.distance.size <= KEPT_TABLE_VALUES else None)
+        self._splines = splines
         self._function = self._combined(splines)
         self.build_s = time.perf_counter() - start
         self.update_s = 0.0
+        self._robot = robot
+        self._keys = np.empty((0, 6))  # a moving arm's key configurations
+        self._key_of: dict[bytes, tuple[int, bool]] = {}  # stage arm -> (slot, contained)
+        self._key_polygons: list = []
+        self.tables_built, self.table_s = 0, 0.0
+        self.stages_contained = self.stages_nearest = 0
 
-    def _combined(self, splines: list[ca.Function]) -> ca.Function:
-        pose = ca.MX.sym("pose", 3)
-        choice = ca.MX.sym("choice", len(splines))
-        value, grad = 0, 0
-        for k, spline in enumerate(splines):
-            v, g = spline(pose)
-            value, grad = value + choice[k] * v, grad + choice[k] * g
-        return ca.Function("grid_potential", [pose, choice], [value, grad])
+    def _combined(self, splines: list[ca.Function | None]) -> ca.Function:
+        """The potential of the table the stage's parameter (a slot number) chooses among
+        `splines`; only that one is evaluated (a CasADi switch). None: a key not built yet,
+        which no stage chooses (0, as any slot out of range)."""
+        pose, slot = ca.MX.sym("pose", 3), ca.MX.sym("slot", 1)
+        zero = ca.Function("no_table", [pose], [ca.MX(0.0), ca.MX.zeros(3)])
+        cases = [zero if spline is None else spline for spline in splines]
+        switch = ca.Function.conditional("pose_tables", cases, zero)
+        value, grad = switch(slot, pose)
+        return ca.Function("grid_potential", [pose, slot], [value, grad])
 
     def update_map(self, grid: OccupancyGrid) -> bool:
         """Take a changed map (same shape, resolution and origin): each table is rebuilt where
@@ -212,13 +241,78 @@ class GridPotentialProvider(PotentialProvider):
                 table = self._tables[k] = self.config.refreshed(kept, self.grid, grid, footprint)
             splines.append(table_spline(table))
         self.grid = grid
-        self._function = self._combined(splines)
+        # A moving arm's keys are built again on the new map when next used.
+        self._splines = splines + [None] * len(self._keys)
+        self._function = self._combined(self._splines)
         self.update_s = time.perf_counter() - start
         return True
 
+    def prepare(self, configurations: np.ndarray) -> None:
+        """Take key configurations along a moving arm's stages `(M, 6)` (in time order) and
+        decide each stage's key; their tables are built when first used."""
+        qs = np.atleast_2d(np.asarray(configurations, dtype=float))
+        reach = joint_reaches(self._robot)[0]
+        keys = [qs[0]]
+        for q in qs[1:]:
+            if float(np.abs(q - keys[-1]) @ reach) > self.config.key_spacing_m:
+                keys.append(q)
+        fixed = len(self.configurations)
+        self._keys = np.array(keys)
+        self._key_polygons = [self._robot.footprint(q).polygon for q in keys]
+        for polygon in self._key_polygons:
+            shapely.prepare(polygon)
+        self._splines = self._splines[:fixed] + [None] * len(keys)
+        self._function = self._combined(self._splines)
+        for q, _ in group_by_configuration(qs):
+            self._slot(q)
+
+    def _slot(self, q: np.ndarray) -> tuple[int, bool]:
+        """The table slot of a stage's arm `q (6,)` and whether its table contains it: a
+        configuration built at construction, else a key (see the class docstring)."""
+        key = configuration_key(q)
+        found = self._key_of.get(key)
+        if found is not None:
+            return found
+        # Configurations that differ by whole turns of a joint are the same arm pose.
+        turns = q[None] - self.configurations
+        same = np.all(np.abs((turns + np.pi) % (2 * np.pi) - np.pi) <= 1e-9, axis=1)
+        if same.any():
+            found = (int(np.argmax(same)), True)
+        elif len(self._keys) == 0:
+            raise InputError(
+                f"arm configuration {q.tolist()} is not among the {len(self.configurations)} "
+                "the grid provider was built for"
+            )
+        else:
+            polygon = self._robot.footprint(q).polygon
+            inside = [
+                k
+                for k, key_polygon in enumerate(self._key_polygons)
+                if key_polygon.contains(polygon)
+            ]
+            if inside:
+                k = min(inside, key=lambda k: self._key_polygons[k].area)
+            else:
+                reach = joint_reaches(self._robot)[0]
+                k = int(np.argmin(np.abs(self._keys - q) @ reach))
+            found = (len(self.configurations) + k, bool(inside))
+        self._key_of[key] = found
+        return found
+
+    def stats(self) -> dict:
+        """Tables built for a moving arm's keys, the seconds they took, and how many stages
+        (over all steps) used a key whose footprint contains theirs, or the nearest one."""
+        return {
+            "tables_built": self.tables_built,
+            "table_build_s": self.table_s,
+            "key_configurations": len(self._keys),
+            "stages_contained": self.stages_contained,
+            "stages_nearest": self.stages_nearest,
+        }
+
     @property
     def size(self) -> int:
-        return len(self.configurations)
+        return 1
 
     def function(self) -> ca.Function:
         return self._function
@@ -226,14 +320,26 @@ class GridPotentialProvider(PotentialProvider):
     def step_parameters(self, grid, pose, arm) -> StepParameters:
         if grid is not self.grid:
             raise InputError("the grid provider was built for another map")
+        start = time.perf_counter()
         arm = np.atleast_2d(np.asarray(arm, dtype=float))
-        # Configurations that differ by whole turns of a joint are the same arm pose.
-        turns = arm[:, None, :] - self.configurations[None]
-        match = np.all(np.abs((turns + np.pi) % (2 * np.pi) - np.pi) <= 1e-9, axis=2)
-        missing = ~match.any(axis=1)
-        if missing.any():
-            raise InputError(
-                f"arm configuration {arm[np.argmax(missing)].tolist()} is not among the "
-                f"{self.size} the grid provider was built for"
-            )
-        return StepParameters(match.astype(float))
+        choice = np.zeros((len(arm), 1))
+        fixed = len(self.configurations)
+        for q, rows in group_by_configuration(arm):
+            slot, contained = self._slot(q)
+            choice[rows, 0] = slot
+            if slot >= fixed:
+                self.stages_contained += len(rows) * contained
+                self.stages_nearest += len(rows) * (not contained)
+                if self._splines[slot] is None:
+                    self._build_key(slot)
+        return StepParameters(choice, time.perf_counter() - start)
+
+    def _build_key(self, slot: int) -> None:
+        """Build the table of a key the first time a stage uses it (`function()` changes)."""
+        began = time.perf_counter()
+        q = self._keys[slot - len(self.configurations)]
+        table = self.config.table(self.grid, self._robot.footprint(q))
+        self._splines[slot] = table_spline(table)
+        self._function = self._combined(self._splines)
+        self.tables_built += 1
+        self.table_s += time.perf_counter() - began

@@ -14,6 +14,8 @@ from npfield_wb.mpc.providers import PotentialProvider, StepParameters
 from npfield_wb.potential.export import npfunction_casadi
 from npfield_wb.potential.npfield import NPField
 
+FOOTPRINT_BATCH = 64  # footprint images encoded together
+
 
 class NPFieldProvider(PotentialProvider):
     """The trained NPField: encoders once per step and footprint, the head inside the solver.
@@ -27,8 +29,14 @@ class NPFieldProvider(PotentialProvider):
     The window stays where it is until the place it would go for the current pose has moved
     more than `recenter_m` away: a window that shifts every step re-encodes the same obstacles
     at a new offset, and the network's small shift-dependence then makes the field flicker
-    under the solver. While the window stays, the scene bias of each arm configuration is
-    kept: the encoders run when the window moves or an arm configuration is new to it.
+    under the solver.
+
+    The scene bias is the map's part plus the footprint's (`NPField.map_bias`,
+    `footprint_bias`): the map encoder runs once per window, and the footprint encoder once
+    per arm configuration, batched, its part kept for the run. An arm trajectory known ahead
+    (`prepare`) has all its stages' footprints encoded when the run starts, so a step with a
+    different footprint at every stage costs a lookup per stage (`prepare_s`, `prepared`:
+    what that took).
 
     Args:
         npfield: the trained model.
@@ -52,9 +60,10 @@ class NPFieldProvider(PotentialProvider):
     ):
         self.npfield = npfield
         self.recenter_m = recenter_m
-        self._window = None
-        self._biases: dict[bytes, np.ndarray] = {}  # per arm configuration, for this window
+        self._window = None  # (grid, centre, window, the window's map bias)
+        self._footprint_bias: dict[bytes, np.ndarray] = {}  # per arm configuration
         self.footprints = FootprintImages(robot, npfield.resolution, npfield.image_size)
+        self.prepare_s, self.prepared = 0.0, 0
         raw = npfunction_casadi(npfield.weights, npfield.scale)
         pose = ca.SX.sym("pose", 3)
         p = ca.SX.sym("p", 2 + raw.size1_in(1))
@@ -74,7 +83,26 @@ class NPFieldProvider(PotentialProvider):
 
     def reset(self) -> None:
         self._window = None
-        self._biases = {}
+
+    def prepare(self, configurations: np.ndarray) -> None:
+        start = time.perf_counter()
+        self._encode_footprints(np.atleast_2d(configurations))
+        self.prepare_s += time.perf_counter() - start
+        self.prepared = len(self._footprint_bias)
+
+    def stats(self) -> dict:
+        """Seconds spent encoding a moving arm's footprints ahead, and how many."""
+        return {"prepare_s": self.prepare_s, "footprints_prepared": self.prepared}
+
+    def _encode_footprints(self, arm: np.ndarray) -> None:
+        """Encode the footprints of the configurations of `arm (M, 6)` not encoded yet."""
+        new = [q for q, _ in group_by_configuration(arm)]
+        new = [q for q in new if configuration_key(q) not in self._footprint_bias]
+        for first in range(0, len(new), FOOTPRINT_BATCH):
+            batch = new[first : first + FOOTPRINT_BATCH]
+            biases = self.npfield.footprint_bias(self.footprints.of(batch))
+            for q, bias in zip(batch, biases, strict=True):
+                self._footprint_bias[configuration_key(q)] = bias
 
     def step_parameters(self, grid, pose, arm) -> StepParameters:
         start = time.perf_counter()
@@ -84,19 +112,13 @@ class NPFieldProvider(PotentialProvider):
             or self._window[0] is not grid
             or (np.linalg.norm(wanted - self._window[1]) > self.recenter_m)
         ):
-            self._window = (grid, wanted, self.npfield.window_at(grid, wanted))
-            self._biases = {}
-        _, center, window = self._window
-        # Usually one arm configuration per horizon, two around a change: encode each once.
+            window = self.npfield.window_at(grid, wanted)
+            self._window = (grid, wanted, window, self.npfield.map_bias(window.blocked[None])[0])
+        _, center, _, map_bias = self._window
         groups = group_by_configuration(arm)
-        new = [q for q, _ in groups if configuration_key(q) not in self._biases]
-        if new:
-            images = self.footprints.of(new)
-            windows = np.repeat(window.blocked[None], len(new), axis=0)
-            for q, bias in zip(new, self.npfield.encode(windows, images), strict=True):
-                self._biases[configuration_key(q)] = bias
+        self._encode_footprints(arm)
         stage = np.empty((len(arm), self.size))
         stage[:, :2] = center
         for q, rows in groups:
-            stage[rows, 2:] = self._biases[configuration_key(q)]
+            stage[rows, 2:] = map_bias + self._footprint_bias[configuration_key(q)]
         return StepParameters(stage, time.perf_counter() - start)

@@ -65,6 +65,15 @@ class PotentialProvider(ABC):
         self.reset()
         return False
 
+    def prepare(self, configurations: np.ndarray) -> None:  # noqa: B027 - optional
+        """Take the arm configurations `(M, 6)` the run's stages will have, known ahead (an
+        arm trajectory sampled at the control step), to compute what they need at once
+        instead of during the steps. The default computes nothing ahead."""
+
+    def stats(self) -> dict:
+        """What the provider did that a run reports (tables built, start-up seconds)."""
+        return {}
+
     def reset(self) -> None:  # noqa: B027 - most providers keep nothing between steps
         """Forget what earlier steps left behind (a new run starts)."""
 

@@ -32,7 +32,13 @@ footprint point from the base's vertical axis (`Footprint.radius_m`).
    bound), samples must keep `c + pose_error_m + R pose_error_rad`; no point of the true
    robot lies further than that extra from where the given pose puts it, so 2. and 3. hold
    for the true robot.
-5. What the robot drives is what was checked: the sampled motion ends each step in exactly
+5. *An arm that moves while the base drives* (an arm trajectory): during step `k` the arm
+   goes in a straight joint-space line from the stage's configuration `q_k` to the next,
+   `q_k+1`, so every arm point lies within `A_k = sum_j r_j |q_k+1,j - q_k,j|` of where
+   `q_k` puts it (`r` the joints' reaches, `planning.arm_motion.joint_reaches`), at every
+   base pose. Each sample of step `k` is measured with `q_k` and must keep `A_k` more
+   (`arm_motion_m`); 2. to 4. then hold for the moving arm.
+6. What the robot drives is what was checked: the sampled motion ends each step in exactly
    the state `simulate` gives, the simulator's plant.
 """
 
@@ -132,7 +138,13 @@ class SafetyFilter:
             out[rows] = self._grid.lower_bound(self._samples(q), states[rows][:, [0, 1, 3]])
         return out
 
-    def blocks(self, states: np.ndarray, arm: np.ndarray, stage: np.ndarray | None = None) -> bool:
+    def blocks(
+        self,
+        states: np.ndarray,
+        arm: np.ndarray,
+        stage: np.ndarray | None = None,
+        arm_motion_m: np.ndarray | None = None,
+    ) -> bool:
         """Whether the sampled motion `states (K, 4)` (the first is where the robot stands;
         neighbours at most `step_m` / `step_rad` apart, as `mpc.dynamics.motion_between`
         samples it), with the arm of each `(K, 6)`, comes closer than allowed.
@@ -143,28 +155,32 @@ class SafetyFilter:
         end (half the step's sub-steps, each at most `step_m + R step_rad`), keeps the
         clearance; only the samples of the other steps are bounded one by one, and Coal
         measures those the bound does not clear.
+
+        `arm_motion_m (K,)`: metres the arm's points may lie from where each sample's arm puts
+        them (a moving arm, module docstring 5.); each sample must keep that much more.
         """
         states = np.atleast_2d(np.asarray(states, dtype=float))
         arm = np.atleast_2d(np.asarray(arm, dtype=float))
         c = self.config
         needed = self._needed(arm)
+        extra = np.zeros(len(states)) if arm_motion_m is None else np.asarray(arm_motion_m)
         check = np.ones(len(states), dtype=bool)
         check[0] = False  # where the robot stands: the reference, not a candidate
         if stage is not None:
-            check &= ~self._cleared_steps(states, arm, np.asarray(stage), needed)
+            check &= ~self._cleared_steps(states, arm, np.asarray(stage), needed + extra)
         # A sample equal to its predecessor (with the same arm) adds nothing.
         same = np.all(states[1:] == states[:-1], axis=1) & np.all(arm[1:] == arm[:-1], axis=1)
         check[1:] &= ~same
         rows = np.flatnonzero(check)
         if len(rows) == 0:
             return False
-        bound = self.lower_bound(states[rows], arm[rows])
+        bound = self.lower_bound(states[rows], arm[rows]) - extra[rows]
         near = rows[bound < needed]
         if len(near) == 0:
             return False
         # Coal only where the grid bound does not already clear the sample.
         d = self.clearance(states[np.r_[0, near]], arm[np.r_[0, near]])
-        return bool(d[1:].min() < min(needed, d[0] - c.tolerance_m))
+        return bool((d[1:] - extra[near]).min() < min(needed, d[0] - c.tolerance_m))
 
     def _needed(self, arm: np.ndarray) -> float:
         """Metres each sample must keep: the clearance, and what the pose's error can move
@@ -176,9 +192,10 @@ class SafetyFilter:
         return c.clearance_m + c.pose_error_m + radius * c.pose_error_rad
 
     def _cleared_steps(
-        self, states: np.ndarray, arm: np.ndarray, stage: np.ndarray, needed: float
+        self, states: np.ndarray, arm: np.ndarray, stage: np.ndarray, needed: np.ndarray
     ) -> np.ndarray:
-        """`(K,) bool`: the samples of steps the grid bound at their ends clears whole."""
+        """`(K,) bool`: the samples of steps the grid bound at their ends clears whole, each
+        sample needing `needed (K,)` metres."""
         c = self.config
         starts = np.flatnonzero(np.r_[True, stage[1:] != stage[:-1]])
         ends = np.r_[starts[1:] - 1, len(stage) - 1]
@@ -188,4 +205,4 @@ class SafetyFilter:
         radius = np.array([self._radius(q) for q in arm[starts]])
         half = (ends - starts) // 2 + (ends - starts) % 2
         room = np.minimum(first, last) - half * (c.step_m + radius * c.step_rad)
-        return np.repeat(room >= needed, ends - starts + 1)
+        return np.repeat(room >= np.maximum.reduceat(needed, starts), ends - starts + 1)

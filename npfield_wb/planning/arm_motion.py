@@ -153,7 +153,7 @@ class ArmMotionPlanner:
         self.robot = robot
         self.config = config or ArmMotionConfig()
         self.exact = WholeBodyDistance(robot, grid)
-        self._reach, self._pair_reach = _joint_reaches(robot)
+        self._reach, self._pair_reach = joint_reaches(robot)
         self._data = robot.collision_model.createData()
         self._own: dict[bytes, bool] = {}  # segment -> clear of self-collision and ground
         self.checks = 0  # configurations measured
@@ -178,12 +178,26 @@ class ArmMotionPlanner:
         check is made once per segment and kept, so the same motion at another base pose
         costs only the map's part."""
         q_a, q_b = np.asarray(q_a, dtype=float), np.asarray(q_b, dtype=float)
+        return self.self_clear(q_a, q_b) and self._traced(np.asarray(pose, dtype=float), q_a, q_b)
+
+    def self_clear(self, q_a, q_b) -> bool:
+        """Whether the straight segment `q_a -> q_b` keeps within the joint limits, free of
+        self-collision and above the ground margin at every configuration along it (the part
+        of `segment_clear` that needs no map; kept per segment)."""
+        q_a, q_b = np.asarray(q_a, dtype=float), np.asarray(q_b, dtype=float)
         if not (self._within_limits(q_a) and self._within_limits(q_b)):
             return False
         key = q_a.tobytes() + q_b.tobytes()
         if key not in self._own:
             self._own[key] = self._traced(None, q_a, q_b)
-        return self._own[key] and self._traced(np.asarray(pose, dtype=float), q_a, q_b)
+        return self._own[key]
+
+    def map_clear(self, pose, q_a, q_b) -> bool:
+        """Whether every configuration of the straight segment `q_a -> q_b` keeps `margin_m`
+        (and `map_slack_m`) off the map at base pose `pose (3,)`: the map's part of
+        `segment_clear`, for an arm whose path was checked for itself already."""
+        q_a, q_b = np.asarray(q_a, dtype=float), np.asarray(q_b, dtype=float)
+        return self._traced(np.asarray(pose, dtype=float), q_a, q_b)
 
     def _traced(self, pose, q_a, q_b) -> bool:
         """Sphere tracing along the segment: against the map at `pose`, or (`pose` None)
@@ -322,7 +336,7 @@ def _unique_rows(rows) -> list[np.ndarray]:
     return out
 
 
-def _joint_reaches(robot: WholeBodyRobot) -> tuple[np.ndarray, np.ndarray]:
+def joint_reaches(robot: WholeBodyRobot) -> tuple[np.ndarray, np.ndarray]:
     """`(6,)` metres per radian, a bound for every configuration on how fast a robot point
     moves when each joint turns; and `(P, 6)` the same for each self-collision pair's relative
     motion (module docstring)."""

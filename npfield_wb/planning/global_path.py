@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -12,7 +12,11 @@ from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.planning.arm_modes import ArmModes, StowConfig
 from npfield_wb.planning.hybrid_astar import HybridAStar, HybridAStarConfig, SE2Path
 from npfield_wb.planning.path_centring import PathCentringConfig, centre_path, shift_sideways
-from npfield_wb.planning.se2_collision import AllOfCheckers, FootprintCollisionChecker
+from npfield_wb.planning.se2_collision import (
+    AllOfCheckers,
+    CollisionCheckConfig,
+    FootprintCollisionChecker,
+)
 from npfield_wb.planning.theta_star import theta_star
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes
 
@@ -107,6 +111,7 @@ def plan_global_path(
     configurations: np.ndarray,
     config: GlobalPathConfig | None = None,
     start_arm=None,
+    swept_step_m: float | None = None,
 ) -> GlobalPath:
     """A path from `start_xy` to `goal_xy` for a robot whose arm takes `configurations (K, 6)`
     on the way: Theta* between the positions of `start_xy` and `goal_xy` (`(2,)`, or poses
@@ -117,6 +122,11 @@ def plan_global_path(
     stow the arm on the way (the path's `se2.reconfigurations`); `start_arm` is the arm's
     configuration at the start, carried (default) or stowed.
 
+    With `swept_step_m`, `configurations` sample a moving arm
+    (`planning.swept_arm.swept_configurations` at that step): the SE(2) search checks every
+    pose with their swept footprint (one table of their union, the exact distance the least
+    over them) and keeps `swept_step_m / 2` more margin for the configurations between them.
+
     Raises:
         InputError: no path on the map inflated by `inflation_m` (the message gives it: a
             footprint too wide for every passage is told so, not driven into one).
@@ -124,7 +134,7 @@ def plan_global_path(
     config = config or GlobalPathConfig()
     if config.planner == "hybrid_astar":
         found = _hybrid_astar_path(
-            grid, robot, start_xy, goal_xy, configurations, config, start_arm
+            grid, robot, start_xy, goal_xy, configurations, config, start_arm, swept_step_m
         )
         if found is not None:
             return found
@@ -150,7 +160,7 @@ def plan_global_path(
 
 
 def _hybrid_astar_path(
-    grid, robot, start, goal, configurations, config, start_arm
+    grid, robot, start, goal, configurations, config, start_arm, swept_step_m=None
 ) -> GlobalPath | None:
     """The SE(2) search's path; None where Theta* is to plan instead (`theta_star_fallback`)."""
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
@@ -163,7 +173,12 @@ def _hybrid_astar_path(
             "stowing the arm needs one carried arm configuration, not an arm schedule of "
             f"{len(unique)}"
         )
-    checkers = [FootprintCollisionChecker(robot, grid, q, boxes=boxes) for q in unique]
+    if swept_step_m is not None and len(unique) > 1:
+        check = CollisionCheckConfig()
+        check = replace(check, margin_m=check.margin_m + swept_step_m / 2)
+        checkers = [FootprintCollisionChecker(robot, grid, unique, check, boxes=boxes)]
+    else:
+        checkers = [FootprintCollisionChecker(robot, grid, q, boxes=boxes) for q in unique]
     checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
     modes = None
     if config.stow is not None:
@@ -171,7 +186,7 @@ def _hybrid_astar_path(
     search = HybridAStar(checker, config.hybrid_astar, modes)
     path = search.plan(start, goal, budget_s=config.budget_s, start_arm=start_arm)
     ends = ("start_in_collision", "goal_in_collision")
-    if path.outcome in ends and len(checkers) > 1 and config.theta_star_fallback:
+    if path.outcome in ends and len(unique) > 1 and config.theta_star_fallback:
         return None
     if not path.found:
         raise InputError(

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from npfield_wb.errors import InputError, require_positive
+from npfield_wb.footprint.footprint import swept_footprint
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.potential.pose_table import PoseTable, pose_table
@@ -88,7 +89,9 @@ class FootprintCollisionChecker:
     Args:
         robot: the robot.
         grid: the map (cells beyond its edge count as obstacles).
-        q: `(6,)` radians, the arm configuration.
+        q: `(6,)` radians, the arm configuration; or `(K, 6)`, configurations the arm may
+            have at any pose (a swept footprint: the table is that of their union, the exact
+            distance the least over them, `WholeBodyDistance.swept`).
         config: check settings.
         boxes: prebuilt obstacle boxes of `grid`, to share between checkers.
     """
@@ -103,8 +106,14 @@ class FootprintCollisionChecker:
     ):
         self.config = config or CollisionCheckConfig()
         self.grid = grid
-        self.q = robot.validate_q(q)
-        self.footprint = robot.footprint(self.q)
+        qs = np.atleast_2d(np.asarray(q, dtype=float))
+        self.swept = len(qs) > 1
+        if self.swept:
+            self.q = np.stack([robot.validate_q(row) for row in qs])
+            self.footprint = swept_footprint([robot.footprint(row) for row in self.q])
+        else:
+            self.q = robot.validate_q(qs[0])
+            self.footprint = robot.footprint(self.q)
         fine = grid.refined(self.config.refine) if self.config.refine > 1 else grid
         self.table: PoseTable = pose_table(fine, self.footprint, self.config.headings)
         self.radius_m = float(self.footprint.radius_m)
@@ -201,7 +210,7 @@ class FootprintCollisionChecker:
             if verdict is None:
                 verdict = self._certified(pose, margin)
             if verdict is None:
-                d = float(self._exact.distance(np.array([pose]), self.q).distance[0])
+                d = float(self.clearance(np.array([pose]))[0])
                 self.exact_calls += 1
                 last = (*pose, d)
                 self._certify(last)
@@ -248,6 +257,8 @@ class FootprintCollisionChecker:
 
     def clearance(self, poses: np.ndarray) -> np.ndarray:
         """`(N,)` metres: the exact whole-body distance of the poses (Coal)."""
+        if self.swept:
+            return self._exact.swept(np.atleast_2d(poses), self.q)
         return self._exact.distance(np.atleast_2d(poses), self.q).distance
 
     def table_distances(self) -> np.ndarray:

@@ -6,6 +6,7 @@ evaluation and the planner need torch only for the encoders.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,6 +68,9 @@ class NPField:
         self.config = self.model.config
         self.placement = placement or WindowPlacement()
         self.weights = head_weights(self.model)
+        # The encoders at run time in float64: a scene bias then does not depend on how many
+        # images were encoded together (float32 convolutions round differently by batch).
+        self._encoders = copy.deepcopy(self.model).double().eval()
         self.scale = self.potential_config.w1 * math.pi
 
     @property
@@ -77,19 +81,35 @@ class NPField:
     def image_size(self) -> int:
         return self.config.image_size
 
-    @torch.no_grad()
     def encode(self, windows: np.ndarray, footprints: np.ndarray) -> np.ndarray:
-        """Scene biases `(B, H1)` for `(B, S, S)` window and footprint images."""
-        windows = np.asarray(windows)
-        footprints = np.asarray(footprints)
+        """Scene biases `(B, H1)` for `(B, S, S)` window and footprint images: `map_bias` plus
+        `footprint_bias`, the first layer evaluated in float64."""
+        windows, footprints = np.asarray(windows), np.asarray(footprints)
+        return self.map_bias(windows) + self.footprint_bias(footprints)
+
+    @torch.no_grad()
+    def map_bias(self, windows: np.ndarray) -> np.ndarray:
+        """`(B, H1)`: the map's part of the scene bias of `(B, S, S)` windows. The first layer
+        is linear in the embeddings side by side, so the scene bias of a window and a
+        footprint is `map_bias(window) + footprint_bias(footprint)`, as `encode` gives it:
+        the map encoder runs once per window, whatever the footprints."""
+        m = self._encoders.map_encoder(self._images(windows))
+        layer = self._encoders.npfunction.first_scene
+        return (m @ layer.weight[:, : m.shape[1]].T + layer.bias).numpy()
+
+    @torch.no_grad()
+    def footprint_bias(self, footprints: np.ndarray) -> np.ndarray:
+        """`(B, H1)`: the footprint's part of the scene bias of `(B, S, S)` footprint images
+        (see `map_bias`)."""
+        f = self._encoders.footprint_encoder(self._images(footprints))
+        return (f @ self._encoders.npfunction.first_scene.weight[:, -f.shape[1] :].T).numpy()
+
+    def _images(self, images: np.ndarray) -> torch.Tensor:
         s = self.image_size
-        if windows.shape[-2:] != (s, s) or footprints.shape[-2:] != (s, s):
-            raise InputError(f"the model takes {s}x{s} images, got {windows.shape[-2:]}")
-        _, bias = self.model.encode(
-            torch.from_numpy(np.array(windows, dtype=np.float32).reshape(-1, s, s)),
-            torch.from_numpy(np.array(footprints, dtype=np.float32).reshape(-1, s, s)),
-        )
-        return bias.double().numpy()
+        images = np.asarray(images)
+        if images.shape[-2:] != (s, s):
+            raise InputError(f"the model takes {s}x{s} images, got {images.shape[-2:]}")
+        return torch.from_numpy(np.array(images, dtype=np.float64).reshape(-1, 1, s, s))
 
     def window_center(self, grid: OccupancyGrid, pose) -> np.ndarray:
         """`(2,)` world metres: where the window goes for a world pose `(x, y, theta)`."""

@@ -48,16 +48,20 @@ class PoseTable:
     headings: np.ndarray
 
 
-def footprint_offsets(footprint: Footprint, theta: float, resolution: float) -> np.ndarray:
-    """`(M, 2) int` (row, col) offsets of the cells the footprint covers from its base's cell.
+def footprint_offsets(footprint: Footprint, thetas, resolution: float) -> list[np.ndarray]:
+    """Per heading of `thetas (A,)`, the `(M, 2) int` (row, col) offsets of the cells the
+    footprint covers from its base's cell.
 
     The base sits at a cell centre; a sample point (see `footprint_samples`) at base-frame
     `p` then falls in the cell `floor(R(theta) p / resolution + 1/2)` away.
     """
     points = footprint_samples(footprint, resolution)
-    world = transform_points(points, (0.0, 0.0, theta))
-    offsets = np.floor(world[:, ::-1] / resolution + 0.5).astype(np.int64)
-    return np.unique(offsets, axis=0)
+    out = []
+    for theta in np.atleast_1d(thetas):
+        world = transform_points(points, (0.0, 0.0, float(theta)))
+        offsets = np.floor(world[:, ::-1] / resolution + 0.5).astype(np.int64)
+        out.append(np.unique(offsets, axis=0))
+    return out
 
 
 def footprint_minimum(field: np.ndarray, offsets: list[np.ndarray], reach: int) -> np.ndarray:
@@ -157,7 +161,7 @@ def pose_table(
     outside = -0.5 * res if outside_is_obstacle else np.inf
     sdf = np.pad(signed_distance_field(grid), border, constant_values=outside)
     angles = -np.pi + 2.0 * np.pi * np.arange(headings) / headings
-    offsets = [footprint_offsets(footprint, theta, res) for theta in angles]
+    offsets = footprint_offsets(footprint, angles, res)
     distance = footprint_minimum(sdf, offsets, reach)
     if config.aggregation == "max":
         potential = config.potential(distance)
@@ -212,7 +216,7 @@ def refreshed_pose_table(
     # Table cell (i, j) is map cell (i - pad, j - pad); its footprint spans `reach` cells.
     i0, i1 = max(0, r0 + pad - reach), min(height, r1 + pad + reach + 1)
     j0, j1 = max(0, c0 + pad - reach), min(width, c1 + pad + reach + 1)
-    offsets = [footprint_offsets(footprint, theta, res) for theta in table.headings]
+    offsets = footprint_offsets(footprint, table.headings, res)
     part = footprint_minimum(sdf[i0 : i1 + 2 * reach, j0 : j1 + 2 * reach], offsets, reach)
     distance = table.distance.copy()
     potential = table.potential.copy()

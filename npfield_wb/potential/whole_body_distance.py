@@ -18,7 +18,11 @@ import coal
 import numpy as np
 
 from npfield_wb.errors import InputError
-from npfield_wb.footprint.configurations import PerConfiguration, group_by_configuration
+from npfield_wb.footprint.configurations import (
+    PerConfiguration,
+    configuration_key,
+    group_by_configuration,
+)
 from npfield_wb.footprint.convex import convex_polygons_2d, is_axis_aligned_rectangle
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
@@ -30,6 +34,7 @@ BOX_Z = (-10.0, 10.0)
 box over its top and distances are those of the footprint in the plane."""
 
 _BOUND_SLACK = 1e-3  # metres; the 2D rings of cylinders are inscribed polygons
+PRUNE_FROM_POSES = 8  # a configuration measured at this many poses at once has its pieces pruned
 
 
 @dataclass(frozen=True)
@@ -140,6 +145,10 @@ class WholeBodyDistance:
         self._result = coal.DistanceResult()
         self._geometries = [obj.geometry for obj in robot.collision_model.geometryObjects]
         self._posed = PerConfiguration(self._pose_pieces)
+        self._plain = PerConfiguration(
+            lambda q: self._kept_pieces(self._subset, *self._placed_shadows(q))
+        )
+        self._swept: dict[bytes, _PosedPieces] = {}
 
     def _placed_shadows(self, q) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
         """Placements of every piece for `q` (`robot.placements`) and each piece's hull
@@ -195,9 +204,15 @@ class WholeBodyDistance:
             poses: `(N, 3)` world `x, y` metres, `theta` radians.
             q: `(6,)` radians.
         """
-        posed = self._posed(self.robot.validate_q(q))
+        q = self.robot.validate_q(q)
         poses = np.atleast_2d(np.asarray(poses, dtype=float))
         n = len(poses)
+        if n >= PRUNE_FROM_POSES or configuration_key(q) in self._posed:
+            posed = self._posed(q)
+        else:
+            # A configuration seen at a pose or two (a moving arm's): pruning the covered
+            # pieces would cost more than measuring them.
+            posed = self._plain(q)
         distance = np.empty(n)
         gradient = np.zeros((n, 3))
         p_robot = np.zeros((n, 3))
@@ -207,6 +222,31 @@ class WholeBodyDistance:
                 posed, x, y, theta
             )
         return WholeBodyDistanceResult(distance, gradient, p_robot, p_obstacle)
+
+    def swept(self, poses: np.ndarray, configurations: np.ndarray) -> np.ndarray:
+        """`(N,)` metres: at each base pose `(N, 3)`, the least exact signed distance over the
+        arm configurations `(K, 6)`: the distance of the robot whose arm may have any of them
+        there (a swept footprint). One branch-and-bound over the pieces of all of them, so it
+        costs about one call, not `K`; the pieces are posed once per set and kept."""
+        qs = np.atleast_2d(np.asarray(configurations, dtype=float))
+        key = qs.tobytes()
+        posed = self._swept.get(key)
+        if posed is None:
+            # Posed without pruning covered pieces: each configuration of a sweep is used in
+            # one set only, and pruning costs more than it saves there.
+            parts = [self._plain(self.robot.validate_q(q)) for q in qs]
+            points = [p.points for p in parts]
+            offsets = np.cumsum([0] + [len(p) for p in points[:-1]])
+            posed = self._swept[key] = _PosedPieces(
+                keep=np.concatenate([p.keep for p in parts]),
+                rotations=np.concatenate([p.rotations for p in parts]),
+                translations=np.concatenate([p.translations for p in parts]),
+                points=np.concatenate(points),
+                starts=np.concatenate([p.starts + o for p, o in zip(parts, offsets, strict=True)]),
+                reach=max(p.reach for p in parts),
+            )
+        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        return np.array([self._pose_distance(posed, *pose)[0] for pose in poses])
 
     def along(self, poses: np.ndarray, arm: np.ndarray) -> WholeBodyDistanceResult:
         """Exact signed distances of base poses, each with its own arm configuration.

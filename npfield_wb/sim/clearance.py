@@ -7,7 +7,8 @@ import numpy as np
 from npfield_wb.footprint.configurations import group_by_configuration
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.mpc.dynamics import motion_between
+from npfield_wb.mpc.dynamics import motion_between, step_fractions
+from npfield_wb.planning.arm_motion import joint_reaches
 from npfield_wb.potential.grid_distance import GridDistance, footprint_samples
 from npfield_wb.potential.whole_body_distance import (
     ObstacleBoxes,
@@ -42,13 +43,19 @@ def motion_clearance(
     step_rad: float = 0.02,
     exact_within_m: float = 0.5,
     per_step: bool = False,
+    arm_moves: bool = False,
 ) -> np.ndarray:
     """Whole-body clearance of the motion a run drove, between its steps included.
 
     Step `k` goes from `states[k]` under `controls[k]` with the arm `arm[k]`; it is sampled
     every `step_m` / `step_rad` (`mpc.dynamics.motion_between`), so a state between two steps
-    whose arms differ is measured with both. Samples whose grid lower bound
-    (`GridDistance.lower_bound`) is below `exact_within_m` get the exact distance; the others
+    whose arms differ is measured with both. With `arm_moves` (an arm trajectory), the arm
+    moves during step `k` from `arm[k]` to `arm[k + 1]` in a straight joint-space line at a
+    steady rate, and the samples also cover that motion (each arm point moves at most
+    `sum_j r_j |dq_j|` in a step, `r` the joints' reaches: `planning.arm_motion.joint_reaches`),
+    each measured with the arm it has then. Samples whose grid lower bound
+    (`GridDistance.lower_bound`, with a moving arm that of the step's first arm less how far
+    the arm has moved since) is below `exact_within_m` get the exact distance; the others
     keep the bound, so the least value, and every value below `exact_within_m`, is exact.
 
     Args:
@@ -61,17 +68,28 @@ def motion_clearance(
     """
     states = np.atleast_2d(np.asarray(states, dtype=float))
     arm = np.atleast_2d(np.asarray(arm, dtype=float))
+    moved = np.zeros(max(len(states) - 1, 0))
+    if arm_moves and len(states) > 1:
+        moved = np.abs(np.diff(arm, axis=0)) @ joint_reaches(robot)[0]
     sampled, step = motion_between(
-        vehicle, states, controls[: len(states) - 1], dt, step_m, step_rad
+        vehicle, states, controls[: len(states) - 1], dt, step_m, step_rad, moved
     )
     sampled = np.vstack([sampled, states[-1:]])
-    sampled_arm = np.vstack([arm[step], arm[-1:]])
+    step_arm = np.vstack([arm[step], arm[-1:]])  # the arm each step starts with
+    shift = np.zeros(len(sampled))
+    sampled_arm = step_arm
+    if arm_moves and len(states) > 1:
+        fraction = step_fractions(step)
+        shift[:-1] = fraction * moved[step]
+        sampled_arm = np.vstack(
+            [arm[step] + fraction[:, None] * (arm[step + 1] - arm[step]), arm[-1:]]
+        )
     poses = sampled[:, [0, 1, 3]]
     out = np.empty(len(poses))
     bound = GridDistance(grid)
-    for q, rows in group_by_configuration(sampled_arm):
+    for q, rows in group_by_configuration(step_arm):
         points = footprint_samples(robot.footprint(q), grid.resolution)
-        out[rows] = bound.lower_bound(points, poses[rows])
+        out[rows] = bound.lower_bound(points, poses[rows]) - shift[rows]
     near = np.flatnonzero(out < exact_within_m)
     if len(near):
         out[near] = WholeBodyDistance(robot, grid).along(poses[near], sampled_arm[near]).distance

@@ -45,6 +45,10 @@ class Run:
     `reconfigurations` lists the arm motions made while the base stood still (stowing):
     their start time, base pose, configurations from and to, duration, and the exact
     clearance along the motion (sampled every 0.02 rad of every joint).
+    `provider` holds what the potential provider reports (`PotentialProvider.stats`: with a
+    moving arm, NPField's start-up encoding, the grid provider's tables built and their
+    seconds), and `distinct_stage_arms` the most distinct arm configurations one step's
+    stages had.
     """
 
     times: np.ndarray
@@ -71,6 +75,8 @@ class Run:
     fallbacks: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool))
     brakes: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool))
     contact_unavoidable: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool))
+    provider: dict = field(default_factory=dict)
+    distinct_stage_arms: int = 0
 
     @property
     def contact_m(self) -> np.ndarray:
@@ -111,6 +117,8 @@ class Run:
                 if self.reconfigurations
                 else None
             ),
+            "distinct_stage_arms": int(self.distinct_stage_arms),
+            **{f"provider_{k}": v for k, v in self.provider.items()},
         }
 
 
@@ -256,8 +264,10 @@ def run_closed_loop(
         map_updates=controller.map_updates,
         fallbacks=np.array([f for f, _ in flags]),
         brakes=np.array([b for _, b in flags]),
+        provider=provider.stats(),
+        distinct_stage_arms=controller.distinct_stage_arms,
     )
-    _measure(run, robot, periods, inside_braking, vehicle, dt)
+    _measure(run, robot, periods, inside_braking, vehicle, dt, schedule.moving)
     return run
 
 
@@ -285,7 +295,7 @@ def _inside_braking(robot, before, due, state, controller, mpc_config) -> list[M
     return out
 
 
-def _measure(run: Run, robot, periods, inside_braking, vehicle, dt) -> None:
+def _measure(run: Run, robot, periods, inside_braking, vehicle, dt, arm_moves=False) -> None:
     """The run's exact clearances, each step on the map it had: at the steps, along the
     motion (sampled), the least along each step, and which touches only obstacles that
     appeared inside braking distance made."""
@@ -299,7 +309,15 @@ def _measure(run: Run, robot, periods, inside_braking, vehicle, dt) -> None:
         d = whole_body_clearance(robot, grid, states, arm).distance
         at_steps[rows] = np.minimum(at_steps[rows], d)
         d = motion_clearance(
-            robot, grid, states, run.controls[rows], arm, vehicle, dt, per_step=True
+            robot,
+            grid,
+            states,
+            run.controls[rows],
+            arm,
+            vehicle,
+            dt,
+            per_step=True,
+            arm_moves=arm_moves,
         )
         along[rows] = np.minimum(along[rows], d)
     run.clearance_m = at_steps
@@ -322,5 +340,6 @@ def _measure(run: Run, robot, periods, inside_braking, vehicle, dt) -> None:
                     run.arm[k : k + 2],
                     vehicle,
                     dt,
+                    arm_moves=arm_moves,
                 )
                 run.contact_unavoidable[k] = d.min() >= 0

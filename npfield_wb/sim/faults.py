@@ -228,5 +228,11 @@ class FaultyPotential(PotentialProvider):
     def update_map(self, grid) -> bool:
         return self.inner.update_map(grid)
 
+    def prepare(self, configurations) -> None:
+        self.inner.prepare(configurations)
+
+    def stats(self) -> dict:
+        return self.inner.stats()
+
     def reset(self) -> None:
         self.inner.reset()
