@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from npfield_wb.bench.planning import arm_schedule
 from npfield_wb.bench.records import append_record, read_records
-from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.errors import InputError
-from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset
+from npfield_wb.footprint.arm_poses import ARM_PRESETS
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.provider_factory import make_provider
@@ -32,7 +32,8 @@ class MPCStudyConfig:
     Attributes:
         scenarios: generated scenarios, seeds `first_seed, first_seed + 1, ...`.
         first_seed: seed of the first scenario.
-        arms: arm presets, each run with the footprint it has.
+        arms: arm presets, each run with the footprint it has, and `sweep` (the arm moving
+            while the base drives, `bench.planning.SWEEP_TIMES_S`).
         providers: potentials compared (`npfield`, `grid`).
         mismatch: also drive each scenario outstretched while each provider is told the arm
             is folded.
@@ -56,8 +57,9 @@ class MPCStudyConfig:
         if self.scenarios <= 0:
             raise InputError("the study needs at least one scenario")
         for arm in self.arms:
-            if arm not in ARM_PRESETS:
-                raise InputError(f"unknown arm pose '{arm}' (known: {', '.join(ARM_PRESETS)})")
+            if arm not in (*ARM_PRESETS, "sweep"):
+                known = ", ".join((*ARM_PRESETS, "sweep"))
+                raise InputError(f"unknown arm pose '{arm}' (known: {known})")
         for name in self.providers:
             if name not in ("npfield", "grid"):
                 raise InputError(f"the study compares npfield and grid, not '{name}'")
@@ -112,7 +114,8 @@ def run_study(
     jobs = config.jobs()
     # Start and goal must be collision-free for every arm pose the study drives.
     arms = sorted({job[2] for job in jobs} | {job[3] for job in jobs})
-    footprints = [robot.footprint(preset(arm)) for arm in arms]
+    qs = np.unique(np.vstack([arm_schedule(arm).configurations for arm in arms]), axis=0)
+    footprints = [robot.footprint(q) for q in qs]
     if progress:
         progress(sum(_key(j) in done for j in jobs))
     scenarios = {}
@@ -124,9 +127,9 @@ def run_study(
         if seed not in scenarios:
             scenarios = {seed: generated_scenario(seed, footprints=footprints)}
         scenario = scenarios[seed]
-        driven = ArmSchedule.constant(preset(arm))
-        planned = ArmSchedule.constant(preset(planned_arm))
-        provider = make_provider(name, robot, scenario.grid, planned.configurations, npfield)
+        driven, planned = arm_schedule(arm), arm_schedule(planned_arm)
+        configurations = planned.provider_configurations
+        provider = make_provider(name, robot, scenario.grid, configurations, npfield)
         record = {"key": key, "seed": seed, "provider": name, "arm": arm}
         record |= {"planned_arm": planned_arm, "build_s": getattr(provider, "build_s", 0.0)}
         try:
@@ -139,7 +142,7 @@ def run_study(
                 driven,
                 mpc_config,
                 loop,
-                planned_schedule=planned,
+                planned_schedule=None if driven.moving else planned,
             )
         except InputError as error:
             # The footprint fits no passage to the goal: the planner declines, it does not drive.
@@ -197,6 +200,16 @@ def _outcomes(records: list[dict]) -> dict:
     }
 
 
+def _per_arm(records: list[dict]) -> dict:
+    """Outcomes, step timings and the provider's work (summed: tables built and their
+    seconds, NPField's start-up encoding) of one arm's runs."""
+    out = {**_outcomes(records), **_timings(records)}
+    for r in records:
+        for key in [k for k in r if k.startswith("provider_")]:
+            out[key] = out.get(key, 0) + r[key]
+    return out
+
+
 def summarise(records: list[dict]) -> dict:
     """Per provider: step timings over all steps, outcomes per arm and for the mismatch runs.
 
@@ -209,7 +222,7 @@ def summarise(records: list[dict]) -> dict:
         mismatched = [r for r in mine if r["arm"] != r["planned_arm"]]
         entry = {**_timings(matched), **_outcomes(matched)}
         entry["arms"] = {
-            arm: _outcomes([r for r in matched if r["arm"] == arm])
+            arm: _per_arm([r for r in matched if r["arm"] == arm])
             for arm in sorted({r["arm"] for r in matched})
         }
         if mismatched:

@@ -21,8 +21,18 @@ from pathlib import Path
 
 import numpy as np
 
-from npfield_wb.bench.planning_report import summarise, summarise_stowing, write_report
-from npfield_wb.bench.planning_runs import evaluate_result, run_mpc, run_se2_search
+from npfield_wb.bench.planning_report import (
+    summarise,
+    summarise_arm_cases,
+    summarise_stowing,
+    write_report,
+)
+from npfield_wb.bench.planning_runs import (
+    evaluate_result,
+    run_mpc,
+    run_se2_search,
+    timeless_configurations,
+)
 from npfield_wb.bench.records import append_record, read_records
 from npfield_wb.bench.sampling_planners import (
     REEDS_SHEPP_PLANNERS,
@@ -58,9 +68,12 @@ SOLVABILITY = "solvability"
 STOW_CASES = ("outstretched_stow", "side_stow", "random_stow")
 """The carried pose with stowing allowed (`planning.arm_modes`): run by `STOW_ROWS` only, and
 summarised apart (`summary["stowing"]`)."""
-DEFAULT_ARM_CASES = ("folded", "outstretched", "side", "schedule", *STOW_CASES)
+DEFAULT_ARM_CASES = ("folded", "outstretched", "side", "schedule", "sweep", *STOW_CASES)
 ARM_CASES = (*DEFAULT_ARM_CASES, "random")
 """`random`: a random valid configuration per problem (`arm_schedule`), not run by default."""
+SWEEP_TIMES_S = (0.0, 8.0, 16.0, 24.0)
+"""The `sweep` arm case: folded, side, outstretched, folded at these times, moving
+continuously between them (an arm trajectory) while the base drives."""
 STOW_ROWS = SE2_SEARCH + SE2_MPC_PLANNERS
 """The rows that can stow the arm: the SE(2) planner, alone and under the MPC stacks."""
 # Grid-potential variants, each run without the safety filter: the row and its provider.
@@ -86,7 +99,10 @@ class PlanningBenchConfig:
         maps: real map files to crop problems from (MovingAI `.map`, map_server `.yaml`).
         crops_per_map: problems cropped from each real map.
         arm_cases: `folded`, `outstretched`, `side`, `schedule` (folded, then side from 4 s),
-            `random` (a random valid configuration per problem), and `outstretched_stow`,
+            `sweep` (the arm moving while the base drives: `SWEEP_TIMES_S`; the rows
+            without time, the SE(2) planner alone and OMPL's, plan for its swept footprint,
+            `planning.swept_arm`), `random` (a random valid configuration per problem),
+            and `outstretched_stow`,
             `side_stow`, `random_stow` (that carried pose, stowing allowed; the rows of
             `STOW_ROWS` only).
         planners: names from `PLANNERS`.
@@ -169,6 +185,9 @@ def arm_schedule(
     case = case.removesuffix("_stow")
     if case == "schedule":
         return ArmSchedule(np.array([0.0, 4.0]), np.array([preset("folded"), preset("side")]))
+    if case == "sweep":
+        arms = [preset(name) for name in ("folded", "side", "outstretched", "folded")]
+        return ArmSchedule(np.array(SWEEP_TIMES_S), np.stack(arms), interpolate=True)
     if case == "random":
         if problem is None or robot is None:
             raise InputError("the random arm case needs its problem and the robot")
@@ -269,7 +288,7 @@ def run_benchmark(
         schedule = arm_schedule(case, problem, robot)
         stow = case in STOW_CASES
         if planner in SAMPLING_PLANNERS:
-            checker = ExactChecker(robot, problem.grid, schedule.configurations)
+            checker = ExactChecker(robot, problem.grid, timeless_configurations(robot, schedule))
             limit = config.sampling_time_s
             result = run_sampling(planner, problem, checker, limit, k)
         elif planner in SE2_SEARCH:
@@ -280,7 +299,7 @@ def run_benchmark(
             if base == "npfield_mpc":
                 provider = make_provider("npfield", robot, problem.grid, None, npfield)
             elif base == "grid_mpc":
-                arms = schedule.configurations
+                arms = schedule.provider_configurations
                 if stow:
                     arms = np.vstack([arms, StowConfig().stow])
                 provider = make_provider("grid", robot, problem.grid, arms)
@@ -318,6 +337,7 @@ def run_benchmark(
     records = [done[key] for key in keys]
     solvable = _solvable_pairs(config, problems, records, done, folder, robot)
     summary = summarise([r for r in records if r["arm_case"] not in STOW_CASES], solvable)
+    summary["arm_cases"] = summarise_arm_cases(records)
     summary["stowing"] = summarise_stowing(
         [r for r in records if r["arm_case"] in STOW_CASES], solvable
     )

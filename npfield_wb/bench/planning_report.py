@@ -61,6 +61,33 @@ def summarise(records: list[dict], solvable: set[tuple[str, str]] | None = None)
     return {"planners": planners}
 
 
+def summarise_arm_cases(records: list[dict]) -> dict:
+    """`{case: {planner: {...}}}`: per arm case and row, `runs`, `success`, `collisions` (the
+    continuous check's, over all runs), the MPC's step time (median over the runs of their
+    median and of their 95th percentile, ms) and what the potential provider did (summed
+    over the runs: tables built and their seconds, NPField's start-up encoding)."""
+    out: dict[str, dict] = {}
+    for case in dict.fromkeys(r["arm_case"] for r in records):
+        for name in dict.fromkeys(r["planner"] for r in records if r["arm_case"] == case):
+            mine = [r for r in records if r["arm_case"] == case and r["planner"] == name]
+            steps = [r.get("time_s") for r in mine if r.get("step_s_p95") is not None]
+            p95 = [r.get("step_s_p95") for r in mine]
+            entry = {
+                "runs": len(mine),
+                "success": sum(bool(r["success"]) for r in mine),
+                "collisions": sum(bool(r["collision"]) for r in mine),
+                "step_ms_median": _stat([1e3 * v for v in steps if v is not None], np.median),
+                "step_ms_p95": _stat([1e3 * v for v in p95 if v is not None], np.median),
+            }
+            totals: dict[str, float] = {}
+            for r in mine:
+                for key, value in r.get("provider", {}).items():
+                    totals[key] = totals.get(key, 0) + value
+            entry.update(totals)
+            out.setdefault(case, {})[name] = entry
+    return out
+
+
 def summarise_stowing(records: list[dict], solvable: set[tuple[str, str]]) -> dict:
     """Per stowing arm case (`<carried>_stow`) and row: `runs`; `needs_stow`, the problems
     whose carried pose has no path (not solvable) while the folded one has; `reached` of
@@ -145,6 +172,31 @@ def markdown_table(summary: dict) -> str:
     return head + "\n".join(rows) + "\n"
 
 
+def arm_case_table(cases: dict) -> str:
+    """Markdown table of `summarise_arm_cases`: success, touches, step times and the
+    provider's work per arm case and row."""
+    lines = [
+        "| arm case | planner | success | collisions | step ms median / p95 | "
+        "tables built (s) | NPField start-up (s) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+
+    def ms(value):
+        return "-" if value is None else f"{value:.1f}"
+
+    for case, rows in cases.items():
+        for name, e in rows.items():
+            tables = (
+                f"{e['tables_built']} ({e['table_build_s']:.1f})" if "tables_built" in e else "-"
+            )
+            startup = f"{e['prepare_s']:.2f}" if "prepare_s" in e else "-"
+            lines.append(
+                f"| {case} | {name} | {e['success']} / {e['runs']} | {e['collisions']} | "
+                f"{ms(e['step_ms_median'])} / {ms(e['step_ms_p95'])} | {tables} | {startup} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 def write_report(summary: dict, records: list[dict], problems: list[Scenario], folder) -> dict:
     """`table.md`, `summary.json`-ready dict, and plots (paths on the first problems, safety
     distribution) in `folder`; returns the files written."""
@@ -154,6 +206,8 @@ def write_report(summary: dict, records: list[dict], problems: list[Scenario], f
     table = markdown_table(summary)
     if summary.get("stowing"):
         table += "\nStowing allowed (the SE(2) rows only):\n\n" + stowing_table(summary["stowing"])
+    if summary.get("arm_cases"):
+        table += "\nPer arm case:\n\n" + arm_case_table(summary["arm_cases"])
     (folder / "table.md").write_text(table)
     files = {"table": str(folder / "table.md")}
     by_name = {p.name: p for p in problems}

@@ -4,6 +4,7 @@ evaluation of any row's result."""
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -17,7 +18,12 @@ from npfield_wb.planning.arm_modes import ArmModes, StowConfig
 from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.planning.hybrid_astar import HybridAStar
 from npfield_wb.planning.path_metrics import path_metrics, resample
-from npfield_wb.planning.se2_collision import AllOfCheckers, FootprintCollisionChecker
+from npfield_wb.planning.se2_collision import (
+    AllOfCheckers,
+    CollisionCheckConfig,
+    FootprintCollisionChecker,
+)
+from npfield_wb.planning.swept_arm import SWEPT_STEP_M, swept_configurations
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.scenarios import Scenario
@@ -67,6 +73,8 @@ def run_mpc(
     return {
         "reached": bool(run.success),
         "time_s": float(np.median(run.step_ms) / 1e3) if len(run.step_ms) else None,
+        "step_s_p95": float(np.percentile(run.step_ms, 95) / 1e3) if len(run.step_ms) else None,
+        "provider": run.provider,
         "poses": run.states[:, [0, 1, 3]],
         "clearance": np.r_[
             run.motion_clearance_m,
@@ -92,11 +100,17 @@ def run_se2_search(
     path is then measured leg by leg with the arm each leg has, and each arm motion along
     its joint path every 0.02 rad). Its time is the search's, the pose tables built before."""
     boxes = ObstacleBoxes(problem.grid)
-    checkers = [
-        FootprintCollisionChecker(robot, problem.grid, q, boxes=boxes)
-        for q in np.unique(schedule.configurations, axis=0)
-    ]
-    checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
+    if schedule.moving:
+        check = CollisionCheckConfig()
+        check = replace(check, margin_m=check.margin_m + SWEPT_STEP_M / 2)
+        qs = timeless_configurations(robot, schedule)
+        checker = FootprintCollisionChecker(robot, problem.grid, qs, check, boxes=boxes)
+    else:
+        checkers = [
+            FootprintCollisionChecker(robot, problem.grid, q, boxes=boxes)
+            for q in np.unique(schedule.configurations, axis=0)
+        ]
+        checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
     modes = None
     if stow:
         carried = schedule.configurations[0]
@@ -120,6 +134,16 @@ def run_se2_search(
     if stow:
         out["clearance"] = planned_clearance(robot, problem.grid, path, schedule.configurations[0])
     return out
+
+
+def timeless_configurations(robot: WholeBodyRobot, schedule: ArmSchedule) -> np.ndarray:
+    """`(K, 6)` the configurations a row without time (a geometric path) is checked with:
+    every entry of a schedule; for an arm trajectory, every configuration it passes through
+    (its swept footprint, `planning.swept_arm`, sampled every `SWEPT_STEP_M` of arm motion;
+    the SE(2) search adds half of that to its margin)."""
+    if schedule.moving:
+        return swept_configurations(robot, schedule.configurations, SWEPT_STEP_M)
+    return schedule.configurations
 
 
 def planned_clearance(robot, grid, path, carried: np.ndarray) -> np.ndarray:
@@ -152,6 +176,9 @@ def evaluate_result(result: dict, problem: Scenario, robot, schedule: ArmSchedul
     if "reconfigurations" in result:
         base["reconfigurations"] = result["reconfigurations"]
         base["reconfiguration_s"] = float(result["reconfiguration_s"])
+    for key in ("step_s_p95", "provider"):
+        if key in result:
+            base[key] = result[key]
     if "poses" not in result:
         return {"success": False, "collision": False, **base}
     poses = np.asarray(result["poses"])
@@ -159,9 +186,8 @@ def evaluate_result(result: dict, problem: Scenario, robot, schedule: ArmSchedul
         # An executed run: its motion, measured with the arm it had.
         clearance = np.asarray(result["clearance"])
     else:
-        clearance = ExactChecker(robot, problem.grid, schedule.configurations).distance(
-            densify(poses)
-        )
+        checked = timeless_configurations(robot, schedule)
+        clearance = ExactChecker(robot, problem.grid, checked).distance(densify(poses))
     safety = float(clearance.min())
     return {
         "success": reached and safety > 0,

@@ -15,11 +15,11 @@ from npfield_wb.sim.scenarios import Scenario
 
 
 class ExactChecker:
-    """Whole-body validity of base poses for a set of arm configurations (exact, Coal)."""
+    """Whole-body validity of base poses for a set of arm configurations (exact, Coal; many
+    configurations, a swept arm's, in one branch-and-bound: `WholeBodyDistance.swept`)."""
 
     def __init__(self, robot: WholeBodyRobot, grid: OccupancyGrid, configurations: np.ndarray):
-        boxes = ObstacleBoxes(grid)
-        self.labellers = [WholeBodyDistance(robot, boxes) for _ in configurations]
+        self.exact = WholeBodyDistance(robot, ObstacleBoxes(grid))
         self.configurations = np.atleast_2d(configurations)
         self.calls = 0
 
@@ -27,13 +27,9 @@ class ExactChecker:
         """`(N,)` the smallest signed distance over the configurations, metres."""
         poses = np.atleast_2d(poses)
         self.calls += len(poses)
-        return np.min(
-            [
-                lab.distance(poses, q).distance
-                for lab, q in zip(self.labellers, self.configurations, strict=True)
-            ],
-            axis=0,
-        )
+        if len(self.configurations) > 1:
+            return self.exact.swept(poses, self.configurations)
+        return self.exact.distance(poses, self.configurations[0]).distance
 
 
 def densify(poses: np.ndarray, step_m: float = 0.02, step_rad: float = 0.02) -> np.ndarray:

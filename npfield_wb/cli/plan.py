@@ -214,12 +214,9 @@ def run(args) -> None:
         )
     if args.model is not None and args.potential != "npfield":
         raise NPFieldError("--model goes with --potential npfield")
-    configurations = schedule.configurations
-    if schedule.moving:
-        if loop.global_path.stow is not None:
-            raise NPFieldError("--allow-stow needs one carried arm, not --arm-trajectory")
-        # The grid provider builds tables for keys along the trajectory as the run needs them.
-        configurations = configurations[:1]
+    configurations = schedule.provider_configurations
+    if schedule.moving and loop.global_path.stow is not None:
+        raise NPFieldError("--allow-stow needs one carried arm, not --arm-trajectory")
     if loop.global_path.stow is not None:
         configurations = np.vstack([configurations, loop.global_path.stow.stow])
     from npfield_wb.sim.map_events import read_map_events

@@ -58,6 +58,13 @@ class ArmSchedule:
         return self.interpolate and len(self.times) > 1
 
     @property
+    def provider_configurations(self) -> np.ndarray:
+        """`(K, 6)` the configurations a grid provider tabulates before the run: every entry
+        of a schedule; an arm trajectory's first (the provider takes keys along the rest,
+        `GridPotentialProvider.prepare`)."""
+        return self.configurations[:1] if self.moving else self.configurations
+
+    @property
     def duration_s(self) -> float:
         """Seconds to the last entry."""
         return float(self.times[-1])

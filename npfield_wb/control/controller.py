@@ -44,11 +44,10 @@ from npfield_wb.planning.arm_motion import (
 )
 from npfield_wb.planning.global_path import GlobalPathConfig, plan_global_path
 from npfield_wb.planning.path_metrics import path_length
-from npfield_wb.planning.swept_arm import swept_configurations
+from npfield_wb.planning.swept_arm import SWEPT_STEP_M, swept_configurations
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 from npfield_wb.se2 import wrap_angle
 
-SWEPT_STEP_M = 0.05  # a moving arm's configurations are sampled this finely for the planner
 MAX_CHECKED_CONFIGURATIONS = 8  # beyond this many, a path is checked with their swept footprint
 
 STATUSES = ("ok", "fallback", "braking", "reconfiguring", "reached", "stalled", "no_path")

@@ -21,9 +21,12 @@ import numpy as np
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.planning.arm_motion import joint_reaches
 
+SWEPT_STEP_M = 0.05
+"""Metres of arm motion between neighbouring samples of a sweep (the check adds half)."""
+
 
 def swept_configurations(
-    robot: WholeBodyRobot, waypoints: np.ndarray, step_m: float = 0.02
+    robot: WholeBodyRobot, waypoints: np.ndarray, step_m: float = SWEPT_STEP_M
 ) -> np.ndarray:
     """`(M, 6)` radians: the configurations of the joint-space path through `waypoints (K, 6)`
     (straight segments), sampled so that no arm point moves more than `step_m` between
