@@ -478,7 +478,7 @@ class Controller:
             and t - self._window_tried_at >= 1.0 - 1e-9
         ):
             # The arm nears the end of what the path was planned for: the next window.
-            self._replan(pose)
+            self._replan(pose, longer_window=True)
         stage_arm = self._stage_arm(t)
         distinct = len(np.unique(stage_arm, axis=0))
         self.distinct_stage_arms = max(self.distinct_stage_arms, distinct)
@@ -617,14 +617,15 @@ class Controller:
             return float(control[1])
         return float(seen[2] * math.tan(control[1]) / self.mpc_config.wheelbase)
 
-    def _plan_from(self, pose: np.ndarray):
-        """The global path from `pose (3,)`, its legs and its travel time."""
+    def _plan_from(self, pose: np.ndarray, longer_window: bool = False):
+        """The global path from `pose (3,)`, its legs and its travel time (`longer_window`:
+        see `_windowed_path`)."""
         c, dt, n = self.config, self.mpc_config.dt, self.mpc_config.horizon
         # Sized for the footprints the planner is told of, like the potential, and for the
         # arm the robot has, should that be another (changed without the planner told).
         told = self.planned.configurations
         if self.schedule.moving:
-            planned_path, told = self._windowed_path(pose)
+            planned_path, told = self._windowed_path(pose, longer_window)
         else:
             if not np.any(np.all(told == self.arm_q, axis=1)):
                 told = np.vstack([told, self.arm_q])
@@ -648,13 +649,21 @@ class Controller:
         follower = PolylineReference(points, c.speed, dt, n, c.lead_m)
         return points, [_Leg(follower, self.goal)], path_length(points) / c.speed
 
-    def _windowed_path(self, pose: np.ndarray):
+    def _windowed_path(self, pose: np.ndarray, longer_window: bool = False):
         """A moving arm's global path from `pose`, and the configurations it was planned for:
         those of the next `arm_window_s` of the trajectory, or of shorter windows where that
         finds none, down to the arm where it is (`LoopConfig.arm_window_s`). Sets how far
-        along its trajectory the arm may go."""
+        along its trajectory the arm may go. `longer_window`: only windows that reach further
+        than the arm may go now are tried.
+
+        Raises:
+            InputError: no window has a path."""
         c, schedule, tau = self.config, self.schedule, self._arm_t
         windows = (c.arm_window_s, c.arm_window_s / 4, 0.0)
+        if longer_window:
+            windows = tuple(w for w in windows if tau + w > min(self._arm_until, 1e300) + 1e-9)
+            if not windows:
+                raise InputError("no longer window of the arm trajectory to plan for")
         # A window whose sweep does not fit where the robot stands is not planned around by
         # Theta*: a shorter window is tried instead.
         global_path = replace(c.global_path, theta_star_fallback=False)
@@ -680,18 +689,24 @@ class Controller:
                 continue
             self._arm_until = np.inf if until >= schedule.duration_s else until
             return path, told
-        raise AssertionError("unreachable")
+        raise InputError("no window of the arm trajectory to plan for")
 
-    def _replan(self, pose: np.ndarray) -> bool:
-        """Plan again from `pose`; whether a path was found (else the old one is kept)."""
-        self.replans += 1
-        self._planned_at = self._t
+    def _replan(self, pose: np.ndarray, longer_window: bool = False) -> bool:
+        """Plan again from `pose`; whether a path was found (else the old one is kept).
+        `longer_window`: only a path that lets a moving arm go further along its trajectory
+        replaces the current one (a failed try is not counted as a replan)."""
         began = time.perf_counter()
+        if not longer_window:
+            self.replans += 1
+            self._planned_at = self._t
         try:
-            self.path, self.legs, self.travel_s = self._plan_from(pose)
+            self.path, self.legs, self.travel_s = self._plan_from(pose, longer_window)
             self.follower = self.legs[0].follower
             self.mpc.reset()
             found = True
+            if longer_window:
+                self.replans += 1
+                self._planned_at = self._t
         except InputError:
             found = False  # no path from here: keep the old one, the next stall counts too
         self.global_time_s += time.perf_counter() - began
