@@ -3,6 +3,7 @@ provider's keys, the swept footprint of the global planner, and the continuous c
 
 import numpy as np
 import pytest
+from helpers import RecordingPotential, walled_map
 
 from npfield_wb.cli import main
 from npfield_wb.control.arm_schedule import ArmSchedule, read_arm_schedule, validate_schedule
@@ -23,12 +24,6 @@ from npfield_wb.potential.npfield import NPField
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 from npfield_wb.sim.clearance import motion_clearance
 from npfield_wb.sim.closed_loop import run_closed_loop
-
-
-def _open_map(size=60):
-    blocked = np.zeros((size, size), dtype=bool)
-    blocked[[0, -1], :] = blocked[:, [0, -1]] = True
-    return OccupancyGrid(blocked, 0.1)
 
 
 def _turning(q1_from, q1_to, seconds):
@@ -74,17 +69,11 @@ def test_the_cli_names_a_bad_trajectory_row_in_one_line(tmp_path, capsys):
 
 def test_each_stage_has_the_footprint_of_the_arm_at_its_time(robot):
     trajectory = _turning(np.pi, np.pi / 2, 4.0)
-    seen = []
-
-    class Recording(ZeroPotential):
-        def step_parameters(self, grid, pose, arm):
-            seen.append(arm.copy())
-            return super().step_parameters(grid, pose, arm)
-
+    recording = RecordingPotential()
     run = run_closed_loop(
-        _open_map(),
+        walled_map(),
         robot,
-        Recording(),
+        recording,
         (1.5, 1.5, 0.0),
         (4.5, 1.5, 0.0),
         trajectory,
@@ -92,7 +81,7 @@ def test_each_stage_has_the_footprint_of_the_arm_at_its_time(robot):
     )
     dt, n = MPCConfig().dt, MPCConfig().horizon
     assert run.arm_holds == 0
-    for step, arm in enumerate(seen[:10]):
+    for step, arm in enumerate(recording.seen[:10]):
         expected = np.stack([trajectory.at(step * dt + k * dt) for k in range(n)])
         np.testing.assert_allclose(arm, expected, atol=1e-12)
         assert len(np.unique(arm, axis=0)) == n  # a different footprint at every stage
@@ -101,7 +90,7 @@ def test_each_stage_has_the_footprint_of_the_arm_at_its_time(robot):
 
 def test_prepared_footprint_embeddings_equal_the_direct_encoding(robot):
     npfield = NPField()
-    grid = _open_map(140)
+    grid = walled_map(140)
     trajectory = ArmSchedule(
         np.array([0.0, 3.0]), np.stack([preset("folded"), preset("outstretched")]), True
     )
@@ -123,7 +112,7 @@ def test_prepared_footprint_embeddings_equal_the_direct_encoding(robot):
 
 
 def test_grid_keys_contain_the_stages_or_are_counted_as_nearest(robot):
-    grid = _open_map(80)
+    grid = walled_map(80)
     trajectory = _turning(np.pi, np.pi / 2, 3.0)
     stages = trajectory.sampled(0.1)
     provider = GridPotentialProvider(robot, grid, stages[:1])
@@ -158,7 +147,7 @@ def test_the_continuous_check_catches_an_arm_that_sweeps_through_a_block(robot):
     mid = trajectory.at(0.03)
     points = np.vstack([p for p in robot.footprint(mid).placed(*pose)])
     tip = points[np.argmax(np.linalg.norm(points - pose[:2], axis=1))]
-    grid = _open_map()
+    grid = walled_map()
     blocked = grid.blocked.copy()
     row, col = (tip[::-1] / grid.resolution).astype(int)
     blocked[row, col] = True
@@ -181,7 +170,7 @@ def test_the_continuous_check_catches_an_arm_that_sweeps_through_a_block(robot):
 
 
 def test_the_controller_does_not_sweep_the_arm_into_a_wall_while_the_base_stands(robot):
-    grid = _open_map()
+    grid = walled_map()
     blocked = grid.blocked.copy()
     blocked[38:42, 28:34] = True  # left of the robot, where the side arm turning reaches
     grid = OccupancyGrid(blocked, 0.1)

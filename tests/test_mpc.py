@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from helpers import RecordingPotential, walled_map
 
 from npfield_wb import InputError
 from npfield_wb.control.arm_schedule import ArmSchedule
@@ -101,21 +102,13 @@ def test_closed_loop_in_free_space_writes_a_run(robot, tmp_path):
 
 
 def test_arm_schedule_reaches_the_trajectory_and_the_stages(robot):
-    blocked = np.zeros((60, 60), dtype=bool)
-    blocked[[0, -1], :] = blocked[:, [0, -1]] = True
-    grid = OccupancyGrid(blocked, 0.1)
+    grid = walled_map()
     schedule = ArmSchedule(np.array([0.0, 1.0]), np.array([preset("folded"), preset("side")]))
-    seen = []
-
-    class Recording(ZeroPotential):
-        def step_parameters(self, grid, pose, arm):
-            seen.append(arm.copy())
-            return super().step_parameters(grid, pose, arm)
-
+    recording = RecordingPotential()
     run = run_closed_loop(
         grid,
         robot,
-        Recording(),
+        recording,
         (1.0, 1.0, 0.0),
         (4.5, 1.0, 0.0),
         schedule,
@@ -125,7 +118,7 @@ def test_arm_schedule_reaches_the_trajectory_and_the_stages(robot):
     np.testing.assert_allclose(run.arm[:switch], preset("folded")[None].repeat(switch, 0))
     np.testing.assert_allclose(run.arm[switch], preset("side"))
     # At t = 0 the horizon (3 s) already shows the side arm from stage 10 on.
-    first = seen[0]
+    first = recording.seen[0]
     np.testing.assert_array_equal(first[:10], np.tile(preset("folded"), (10, 1)))
     np.testing.assert_array_equal(first[10:], np.tile(preset("side"), (len(first) - 10, 1)))
 

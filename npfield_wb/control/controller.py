@@ -493,7 +493,7 @@ class Controller:
         if self.safety is not None:
             # The arm of stage k is the arm the robot has while it drives step k; a moving
             # arm's samples keep how far it moves in the step more.
-            moved = self._arm_motion_m(t, stage_arm)
+            moved = self._arm_motion_m(stage_arm)
             check = lambda s, k, arm=stage_arm, f=self.safety, m=moved: f.blocks(  # noqa: E731
                 s, arm[k], k, m[k]
             )
@@ -540,7 +540,7 @@ class Controller:
             self.arm_holds += 1
             self._arm_held = True
 
-    def _arm_motion_m(self, t: float, stage_arm: np.ndarray) -> np.ndarray:
+    def _arm_motion_m(self, stage_arm: np.ndarray) -> np.ndarray:
         """`(N,)` metres an arm point may move during each step of the horizon (0 where the
         arm does not move: `mpc.safety_filter`, 5.)."""
         n = len(stage_arm)
@@ -661,7 +661,7 @@ class Controller:
         c, schedule, tau = self.config, self.schedule, self._arm_t
         windows = (c.arm_window_s, c.arm_window_s / 4, 0.0)
         if longer_window:
-            windows = tuple(w for w in windows if tau + w > min(self._arm_until, 1e300) + 1e-9)
+            windows = tuple(w for w in windows if tau + w > self._arm_until + 1e-9)
             if not windows:
                 raise InputError("no longer window of the arm trajectory to plan for")
         # A window whose sweep does not fit where the robot stands is not planned around by
