@@ -12,6 +12,7 @@ from npfield_wb.errors import InputError
 from npfield_wb.footprint import preset
 from npfield_wb.footprint.images import FootprintImages
 from npfield_wb.maps import OccupancyGrid
+from npfield_wb.mpc import grid_provider
 from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.dynamics import motion_between, step_fractions
 from npfield_wb.mpc.grid_provider import GridPotentialProvider, GridProviderConfig, table_spline
@@ -137,6 +138,19 @@ def test_grid_keys_contain_the_stages_or_are_counted_as_nearest(robot):
     table = table_spline(GridProviderConfig().table(grid, robot.footprint(last)))
     j = float(provider.function()(pose, slots[-1:])[0])
     assert j == pytest.approx(float(table(pose)[0]), rel=1e-12)
+
+
+def test_grid_keys_least_recently_used_are_dropped(robot, monkeypatch):
+    monkeypatch.setattr(grid_provider, "KEPT_KEY_TABLES", 2)
+    grid = walled_map(50)
+    stages = _turning(np.pi, np.pi / 2, 3.0).sampled(0.1)
+    provider = GridPotentialProvider(robot, grid, stages[:1], GridProviderConfig(headings=8))
+    provider.prepare(stages)
+    for k in range(0, len(stages) - 3, 3):
+        provider.step_parameters(grid, np.array([2.5, 2.5, 0.0]), stages[k : k + 3])
+        kept = [s for s in provider._splines[1:] if s is not None]
+        assert 1 <= len(kept) <= 3  # two kept, and at most one more the step needs
+    assert provider.stats()["tables_built"] >= provider.stats()["key_configurations"] - 1
 
 
 def test_the_continuous_check_catches_an_arm_that_sweeps_through_a_block(robot):

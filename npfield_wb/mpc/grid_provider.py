@@ -36,6 +36,7 @@ from npfield_wb.potential.pose_table import (
 
 TABLE_PAD = 3  # cells beyond the map's edge, so the spline is valid up to it
 KEPT_TABLE_VALUES = 10_000_000  # tables up to this size are kept for partial map updates
+KEPT_KEY_TABLES = 16  # a moving arm's key tables kept; the least recently used go first
 
 
 @dataclass(frozen=True)
@@ -169,7 +170,9 @@ class GridPotentialProvider(PotentialProvider):
     no key does, that of the nearest key (in arm motion), which `stats()` counts
     (`stages_nearest`). A key's table is built the first time a stage uses it, so
     `function()` changes then and the solver is built again on it (`MPC.rebuilt`);
-    `stats()` gives the tables built and the seconds they took.
+    `stats()` gives the tables built and the seconds they took. At most `KEPT_KEY_TABLES`
+    key tables are kept (tens of megabytes each on a 14 m map): the least recently used is
+    dropped, and built again should a stage need it again.
 
     Args:
         robot: the robot.
@@ -212,6 +215,8 @@ class GridPotentialProvider(PotentialProvider):
         self._key_of: dict[bytes, tuple[int, bool]] = {}  # stage arm -> (slot, contained)
         self._key_polygons: list = []
         self.tables_built, self.table_s = 0, 0.0
+        self._used: dict[int, int] = {}  # key slot -> the step that last used it
+        self._steps = 0
         self.stages_contained = self.stages_nearest = 0
 
     def _combined(self, splines: list[ca.Function | None]) -> ca.Function:
@@ -324,22 +329,37 @@ class GridPotentialProvider(PotentialProvider):
         arm = np.atleast_2d(np.asarray(arm, dtype=float))
         choice = np.zeros((len(arm), 1))
         fixed = len(self.configurations)
+        self._steps += 1
+        missing = []
         for q, rows in group_by_configuration(arm):
             slot, contained = self._slot(q)
             choice[rows, 0] = slot
             if slot >= fixed:
                 self.stages_contained += len(rows) * contained
                 self.stages_nearest += len(rows) * (not contained)
-                if self._splines[slot] is None:
-                    self._build_key(slot)
+                self._used[slot] = self._steps
+                if self._splines[slot] is None and slot not in missing:
+                    missing.append(slot)
+        if missing:
+            self._build_keys(missing)
         return StepParameters(choice, time.perf_counter() - start)
 
-    def _build_key(self, slot: int) -> None:
-        """Build the table of a key the first time a stage uses it (`function()` changes)."""
+    def _build_keys(self, slots: list[int]) -> None:
+        """Build the tables of keys the first time stages use them, dropping those of the
+        keys least recently used beyond `KEPT_KEY_TABLES` (`function()` changes)."""
         began = time.perf_counter()
-        q = self._keys[slot - len(self.configurations)]
-        table = self.config.table(self.grid, self._robot.footprint(q))
-        self._splines[slot] = table_spline(table)
+        fixed = len(self.configurations)
+        for slot in slots:
+            q = self._keys[slot - fixed]
+            self._splines[slot] = table_spline(
+                self.config.table(self.grid, self._robot.footprint(q))
+            )
+            self.tables_built += 1
+        built = [k for k in range(fixed, len(self._splines)) if self._splines[k] is not None]
+        for slot in sorted(built, key=lambda k: self._used.get(k, 0))[
+            : max(0, len(built) - KEPT_KEY_TABLES)
+        ]:
+            if self._used.get(slot, 0) < self._steps:
+                self._splines[slot] = None
         self._function = self._combined(self._splines)
-        self.tables_built += 1
         self.table_s += time.perf_counter() - began
