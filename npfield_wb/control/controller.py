@@ -312,7 +312,10 @@ class Controller:
             )
             # The configurations of every stage the run may have, on the control step's grid.
             span = schedule.duration_s + self.mpc_config.horizon * self.mpc_config.dt
-            self.provider.prepare(schedule.sampled(self.mpc_config.dt, span))
+            stages = schedule.sampled(self.mpc_config.dt, span)
+            self.provider.prepare(stages)
+            if self.safety is not None:
+                self.safety.prepare(stages)
 
     def set_goal(self, goal, start) -> None:
         """Plan the global path from `start (x, y, theta)` to `goal (x, y, theta)`.
@@ -534,11 +537,22 @@ class Controller:
         if np.array_equal(wanted, self.arm_q):
             self._arm_t, self._arm_held = due, False
             return
-        if self.safety is None or self._arm_checker.map_clear(pose, self.arm_q, wanted):
+        if self.safety is None or self._arm_clear(pose, self.arm_q, wanted):
             self.arm_q, self._arm_t, self._arm_held = wanted.copy(), due, False
         else:
             self.arm_holds += 1
             self._arm_held = True
+
+    def _arm_clear(self, pose: np.ndarray, q_from: np.ndarray, q_to: np.ndarray) -> bool:
+        """Whether the arm's straight motion `q_from -> q_to` keeps the safety filter's
+        clearance at `pose`: at once where the grid bound at `q_from`, less how far the motion
+        can move an arm point, keeps it (and the checker's slack); else traced with Coal."""
+        state = np.array([[pose[0], pose[1], 0.0, pose[2]]])
+        reach = float(np.abs(q_to - q_from) @ self._reach)
+        needed = self.kept_m + self._arm_checker.config.map_slack_m
+        if self.safety.lower_bound(state, q_from[None])[0] - reach >= needed:
+            return True
+        return self._arm_checker.map_clear(pose, q_from, q_to)
 
     def _arm_motion_m(self, stage_arm: np.ndarray) -> np.ndarray:
         """`(N,)` metres an arm point may move during each step of the horizon (0 where the

@@ -22,7 +22,10 @@ def configuration_key(q) -> bytes:
 def group_by_configuration(arm: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     """`(q (6,), rows)` for each distinct configuration of `arm (T, 6)`: the rows that have it."""
     arm = np.atleast_2d(np.asarray(arm, dtype=float))
-    return [(q, np.flatnonzero(np.all(arm == q, axis=1))) for q in np.unique(arm, axis=0)]
+    qs, inverse = np.unique(arm, axis=0, return_inverse=True)
+    order = np.argsort(inverse.ravel(), kind="stable")  # rows of each group in their order
+    bounds = np.searchsorted(inverse.ravel()[order], np.arange(len(qs) + 1))
+    return [(q, order[bounds[i] : bounds[i + 1]]) for i, q in enumerate(qs)]
 
 
 class PerConfiguration(Generic[T]):

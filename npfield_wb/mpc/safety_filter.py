@@ -122,6 +122,13 @@ class SafetyFilter:
         )
         self._radius = PerConfiguration(lambda q: robot.footprint(q).radius_m)
 
+    def prepare(self, configurations: np.ndarray) -> None:
+        """Compute the footprint samples of arm configurations `(M, 6)` the run will have (an
+        arm trajectory's), when it starts instead of during its steps."""
+        for q, _ in group_by_configuration(configurations):
+            self._samples(q)
+            self._radius(q)
+
     def clearance(self, states: np.ndarray, arm: np.ndarray) -> np.ndarray:
         """`(K,)` metres: exact signed distance of `states (K, 4)` (x, y, v, theta) with the
         arm of each `(K, 6)`."""

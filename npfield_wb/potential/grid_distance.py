@@ -92,7 +92,19 @@ class GridDistance:
         """`(N,)` metres that the exact whole-body distance at `poses (N, 3)` is not below
         where this is positive: the grid distance of the footprint's sample points `(M, 2)`
         (`footprint_samples`) less `GRID_BOUND_CELLS` cells."""
-        return self.label_points(points, poses)[0] - GRID_BOUND_CELLS * self.grid.resolution
+        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        points = np.asarray(points, dtype=float)
+        height, width = self.grid.shape
+        res, (x0, y0) = self.grid.resolution, self.grid.origin
+        c, s = np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])
+        # The same cells as `label_points` (padded grid, the border ring beyond the edge), the
+        # distance alone: the bound is asked for often, a few poses at a time.
+        wx = poses[:, :1] + c * points[:, 0] - s * points[:, 1]
+        wy = poses[:, 1:2] + s * points[:, 0] + c * points[:, 1]
+        col = np.clip(np.floor((wx - x0) / res), -1, width).astype(np.int64) + 1
+        row = np.clip(np.floor((wy - y0) / res), -1, height).astype(np.int64) + 1
+        least = self._padded_sdf[row * (width + 2) + col].min(axis=1)
+        return least - GRID_BOUND_CELLS * res
 
     def label_points(
         self, points: np.ndarray, poses: np.ndarray, chunk: int = 4096
