@@ -223,7 +223,10 @@ def test_eval_and_bench_model_report_their_keys(tmp_path):
         assert 0.0 <= report[part]["collision_f1"] <= 1.0
     bench = run("bench", "model", "--repeats", "5", "--no-compile", "--json")
     assert bench.returncode == 0, bench.stderr
-    assert {"encode_ms", "npfunction_us", "npfunction_grad_us"} <= json.loads(bench.stdout).keys()
+    figures = json.loads(bench.stdout)
+    assert {"encode_ms", "npfunction_us", "npfunction_grad_us"} <= figures.keys()
+    stages = [k for k in figures if k.startswith("stage_")]
+    assert len(stages) == 5 and all(figures[k] > 0 for k in stages)
 
 
 def test_model_for_another_resolution_is_refused_by_the_cli(tmp_path):

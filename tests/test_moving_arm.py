@@ -5,6 +5,9 @@ import numpy as np
 import pytest
 from helpers import RecordingPotential, walled_map
 
+from npfield_wb.bench.mpc_study import MPCStudyConfig
+from npfield_wb.bench.planning import SWEEP_TIMES_S, PlanningBenchConfig, arm_schedule
+from npfield_wb.bench.planning_report import summarise_arm_cases
 from npfield_wb.cli import main
 from npfield_wb.control.arm_schedule import ArmSchedule, read_arm_schedule, validate_schedule
 from npfield_wb.control.controller import Controller, LoopConfig
@@ -241,3 +244,30 @@ def test_samples_cover_the_arm_motion_within_each_step():
     _, step = motion_between(vehicle, states, np.zeros((2, 2)), 0.1, 0.02, 0.02, [0.1, 0.0])
     assert np.sum(step == 0) == 6 and np.sum(step == 1) == 2
     np.testing.assert_allclose(step_fractions(step)[:6], np.linspace(0, 1, 6))
+
+
+def test_the_sweep_case_is_an_arm_trajectory_in_both_benchmarks():
+    sweep = arm_schedule("sweep")
+    assert sweep.moving and sweep.duration_s == SWEEP_TIMES_S[-1]
+    np.testing.assert_array_equal(sweep.at(8.0), preset("side"))
+    assert ("sweep" in PlanningBenchConfig().arm_cases) and sweep.provider_configurations.shape == (
+        1,
+        6,
+    )
+    jobs = MPCStudyConfig(scenarios=1, arms=("sweep",), mismatch=False).jobs()
+    assert {job[2] for job in jobs} == {"sweep"}
+    records = [
+        {
+            "arm_case": "sweep",
+            "planner": "grid_mpc_se2",
+            "success": s,
+            "collision": False,
+            "time_s": 0.01 * (k + 1),
+            "step_s_p95": 0.02,
+            "provider": {"tables_built": 3},
+        }
+        for k, s in enumerate((True, False))
+    ]
+    entry = summarise_arm_cases(records)["sweep"]["grid_mpc_se2"]
+    assert entry["success"] == 1 and entry["runs"] == 2 and entry["tables_built"] == 6
+    assert entry["step_ms_median"] == pytest.approx(15.0)

@@ -65,6 +65,7 @@ def bench_model(npfield: NPField, repeats: int = 200, compiled: bool = True) -> 
     horizon = poses[:, :30].T.copy()
     horizon_us = _median_us(lambda: npfield.potential_local(horizon, bias), repeats)
     onnx_figures = _onnx_timings(npfield, window, footprint, bias, horizon, repeats)
+    stage_figures = _stage_footprint_timings(npfield, robot, grid, max(repeats // 20, 5))
     return {
         "benchmark": "model",
         "model": str(npfield.path),
@@ -75,6 +76,53 @@ def bench_model(npfield: NPField, repeats: int = 200, compiled: bool = True) -> 
         **native_figures,
         "numpy_head_30_poses_us": horizon_us,
         **onnx_figures,
+        **stage_figures,
+    }
+
+
+def _stage_footprint_timings(npfield, robot, grid, repeats: int) -> dict:
+    """Milliseconds (medians) for 30 distinct per-stage footprints, the arm sweeping from the
+    folded to the outstretched pose over the horizon: their images; 30 separate encodes; one
+    batched encode of the 30 (window, footprint) pairs; the map part once and the footprint
+    part batched (what `NPFieldProvider.prepare` does at the start of a run); and a control
+    step's parameters once they are prepared (a lookup per stage, the window's map part kept)."""
+    from npfield_wb.mpc.npfield_provider import NPFieldProvider
+
+    folded, out = preset("folded"), preset("outstretched")
+    window = npfield.window(grid, (10.0, 10.0, 0.0)).blocked
+    size, res = npfield.image_size, npfield.resolution
+
+    def configurations(k):
+        # New configurations every repeat: footprints are kept per configuration.
+        return folded + np.linspace(0.0, 1.0, 30)[:, None] * (out - folded) + 1e-7 * k
+
+    def images(k):
+        return np.stack([robot.footprint(q).image(res, size) for q in configurations(k)])
+
+    counter = iter(range(1, 10**9))
+    images_ms = _median_us(lambda: images(next(counter)), repeats) / 1e3
+    shapes = images(0)
+    windows = np.repeat(window[None], 30, axis=0)
+    separate_ms = (
+        _median_us(lambda: [npfield.encode(window[None], f[None]) for f in shapes], repeats) / 1e3
+    )
+    batched_ms = _median_us(lambda: npfield.encode(windows, shapes), repeats) / 1e3
+    split_ms = (
+        _median_us(lambda: npfield.map_bias(window[None]) + npfield.footprint_bias(shapes), repeats)
+        / 1e3
+    )
+    provider = NPFieldProvider(npfield, robot)
+    arm = configurations(0)
+    provider.prepare(arm)
+    pose = np.array([10.0, 10.0, 0.0])
+    provider.step_parameters(grid, pose, arm)
+    lookup_ms = _median_us(lambda: provider.step_parameters(grid, pose, arm), repeats * 10) / 1e3
+    return {
+        "stage_footprint_images_30_ms": images_ms,
+        "stage_encode_30_separate_ms": separate_ms,
+        "stage_encode_30_batched_ms": batched_ms,
+        "stage_encode_30_map_once_ms": split_ms,
+        "stage_parameters_30_prepared_ms": lookup_ms,
     }
 
 
