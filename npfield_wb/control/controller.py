@@ -116,8 +116,9 @@ class LoopConfig:
             of the window is left, the path is planned again from where the robot stands for
             the next one (so the horizon's stages see the arm move on);
             where that finds no path, shorter windows are tried, down to the arm held where
-            it is, and the arm waits at the end of its window (trying again each second)
-            until the path ahead opens.
+            it is, and the arm waits at the end of its window until the path ahead opens
+            (tries for a longer window get a fifth of the search's budget, and wait 1 s, then
+            twice as long after each that finds none, up to 8 s).
         reconfigure_within_m: with stowing, a leg that ends in an arm motion is done once the
             robot stands (below 0.05 m/s) within this distance of its end, or reaches it to
             the goal tolerances: the potential, which knows nothing of the coming motion,
@@ -264,6 +265,7 @@ class Controller:
         self._arm_checker: ArmMotionPlanner | None = None
         self._arm_until = np.inf  # how far along its trajectory the path lets the arm go
         self._window_tried_at = -np.inf
+        self._window_wait_s = 1.0  # sim seconds before the next try at a longer window
 
     @property
     def kept_m(self) -> float:
@@ -478,10 +480,13 @@ class Controller:
             self.schedule.moving
             and self._backing_up is None
             and self._arm_t >= self._arm_until - n * dt
-            and t - self._window_tried_at >= 1.0 - 1e-9
+            and t - self._window_tried_at >= self._window_wait_s - 1e-9
         ):
-            # The arm nears the end of what the path was planned for: the next window.
-            self._replan(pose, longer_window=True)
+            # The arm nears the end of what the path was planned for: the next window. Tries
+            # that find none wait twice as long each time (up to 8 s), so a waiting arm does
+            # not keep the planner busy.
+            found = self._replan(pose, longer_window=True)
+            self._window_wait_s = 1.0 if found else min(2 * self._window_wait_s, 8.0)
         stage_arm = self._stage_arm(t)
         distinct = len(np.unique(stage_arm, axis=0))
         self.distinct_stage_arms = max(self.distinct_stage_arms, distinct)
@@ -679,8 +684,11 @@ class Controller:
             if not windows:
                 raise InputError("no longer window of the arm trajectory to plan for")
         # A window whose sweep does not fit where the robot stands is not planned around by
-        # Theta*: a shorter window is tried instead.
+        # Theta*: a shorter window is tried instead. A try for a longer window, with a path
+        # in hand, gets a fifth of the search's budget.
         global_path = replace(c.global_path, theta_star_fallback=False)
+        if longer_window:
+            global_path = replace(global_path, budget_s=global_path.budget_s / 5)
         self._window_tried_at = self._t
         for k, window in enumerate(windows):
             until = tau + window
