@@ -47,7 +47,8 @@ def test_planning_benchmark_writes_the_table(tmp_path):
         for key in ("success_rate", "collisions", "time_s_median", "length_m_mean"):
             assert key in entry
     table = (tmp_path / "table.md").read_text()
-    assert table == markdown_table(summary) and "| grid_mpc |" in table
+    assert table.startswith(markdown_table(summary)) and "| grid_mpc |" in table
+    assert "Per arm case" in table and "| folded | grid_mpc | " in table
     saved = [json.loads(line) for line in (tmp_path / RUNS_FILE).read_text().splitlines()]
     assert {r["planner"] for r in saved} == {"grid_mpc", "rrt_simplified"}
     # A solved problem is collision-free by the exact distance along its path.
