@@ -268,6 +268,7 @@ class GridPotentialProvider(PotentialProvider):
             shapely.prepare(polygon)
         self._splines = self._splines[:fixed] + [None] * len(keys)
         self._function = self._combined(self._splines)
+        self._key_of, self._used = {}, {}  # an earlier trajectory's slots are not these
         for q, _ in group_by_configuration(qs):
             self._slot(q)
 
