@@ -86,7 +86,7 @@ class NPFieldProvider(PotentialProvider):
 
     def prepare(self, configurations: np.ndarray) -> None:
         start = time.perf_counter()
-        self._encode_footprints(np.atleast_2d(configurations))
+        self._encode_footprints([q for q, _ in group_by_configuration(configurations)])
         self.prepare_s += time.perf_counter() - start
         self.prepared = len(self._footprint_bias)
 
@@ -94,10 +94,9 @@ class NPFieldProvider(PotentialProvider):
         """Seconds spent encoding a moving arm's footprints ahead, and how many."""
         return {"prepare_s": self.prepare_s, "footprints_prepared": self.prepared}
 
-    def _encode_footprints(self, arm: np.ndarray) -> None:
-        """Encode the footprints of the configurations of `arm (M, 6)` not encoded yet."""
-        new = [q for q, _ in group_by_configuration(arm)]
-        new = [q for q in new if configuration_key(q) not in self._footprint_bias]
+    def _encode_footprints(self, configurations: list[np.ndarray]) -> None:
+        """Encode the footprints of distinct `configurations` (each `(6,)`) not encoded yet."""
+        new = [q for q in configurations if configuration_key(q) not in self._footprint_bias]
         for first in range(0, len(new), FOOTPRINT_BATCH):
             batch = new[first : first + FOOTPRINT_BATCH]
             biases = self.npfield.footprint_bias(self.footprints.of(batch))
@@ -116,7 +115,7 @@ class NPFieldProvider(PotentialProvider):
             self._window = (grid, wanted, window, self.npfield.map_bias(window.blocked[None])[0])
         _, center, _, map_bias = self._window
         groups = group_by_configuration(arm)
-        self._encode_footprints(arm)
+        self._encode_footprints([q for q, _ in groups])
         stage = np.empty((len(arm), self.size))
         stage[:, :2] = center
         for q, rows in groups:
