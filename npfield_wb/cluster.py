@@ -30,3 +30,27 @@ def ray_session(address: str | None = LOCAL, num_cpus: int | None = None):
         else:
             ray.init(address=address, **options)
     return ray
+
+
+RETRIES = 3
+"""Times Ray runs a task again whose worker died or that raised (`max_retries`)."""
+
+
+def ray_map(task, shared, items: list, address: str | None = LOCAL, retries: int = RETRIES):
+    """`task(shared, item)` for each of `items` as Ray tasks; yields their results in the
+    order they finish. `shared` travels once through the object store. A task that raises,
+    or whose worker dies, runs again up to `retries` times; tasks still pending when the
+    caller stops (or is interrupted) are cancelled."""
+    if not items:
+        return
+    ray = ray_session(address)
+    remote = ray.remote(max_retries=retries, retry_exceptions=True)(task)
+    shared_ref = ray.put(shared)
+    pending = [remote.remote(shared_ref, item) for item in items]
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)

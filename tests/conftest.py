@@ -1,3 +1,7 @@
+import json
+import subprocess
+import sys
+
 import pytest
 
 from npfield_wb.footprint import WholeBodyRobot
@@ -6,3 +10,19 @@ from npfield_wb.footprint import WholeBodyRobot
 @pytest.fixture(scope="session")
 def robot() -> WholeBodyRobot:
     return WholeBodyRobot()
+
+
+@pytest.fixture(scope="session")
+def quick_planning_bench(tmp_path_factory):
+    """`bench planning --quick`, run here (not on Ray) once for every test that reads it:
+    `(its folder, its JSON summary)`."""
+    folder = tmp_path_factory.mktemp("quick_planning")
+    result = subprocess.run(
+        [sys.executable, "-m", "npfield_wb", "bench", "planning", "--quick", "--no-compile"]
+        + ["--json", "--out", str(folder)],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert result.returncode == 0, result.stderr
+    return folder, json.loads(result.stdout)

@@ -38,7 +38,7 @@ def test_planning_benchmark_writes_the_table(tmp_path):
         first_seed=3,
         arm_cases=("folded",),
         planners=("grid_mpc", "rrt_simplified"),
-        sampling_time_s=1.0,
+        sampling_checks=8_000,
         time_limit_s=30,
     )
     summary = run_benchmark(config, tmp_path)
@@ -166,13 +166,14 @@ def test_a_touch_between_control_steps_and_on_an_unreached_run_is_counted(robot)
 
 def test_the_stowing_case_counts_the_problems_that_need_it(tmp_path):
     # Generated problem 9: no passage to the goal admits the arm held to the side, the folded
-    # arm passes (a 5 s search each decides, as the 30 s one does in the full benchmark).
+    # arm passes (a 6,000-expansion search each decides, as the 36,000 one does in the full
+    # benchmark).
     config = PlanningBenchConfig(
         scenarios=1,
         first_seed=9,
         arm_cases=("side_stow",),
         planners=("hybrid_astar",),
-        solvable_time_s=5.0,
+        solvable_expansions=6_000,
     )
     summary = run_benchmark(config, tmp_path)
     entry = summary["stowing"]["side_stow"]["hybrid_astar"]

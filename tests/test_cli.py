@@ -296,17 +296,9 @@ def test_plan_from_the_goal_reports_it_is_already_there(tmp_path):
     assert result.stdout.startswith("already at the goal")
 
 
-def test_quick_planning_benchmark_produces_the_table(tmp_path):
+def test_quick_planning_benchmark_produces_the_table(quick_planning_bench):
     # What CI runs of the planning benchmark: a few problems, every planner, the report.
-    result = subprocess.run(
-        [sys.executable, "-m", "npfield_wb", "bench", "planning", "--quick", "--no-compile"]
-        + ["--json", "--out", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert result.returncode == 0, result.stderr
-    summary = json.loads(result.stdout)
+    tmp_path, summary = quick_planning_bench
     planners = summary["planners"]
     expected = {"npfield_mpc", "grid_mpc", "npfield_mpc_se2", "grid_mpc_se2", "hybrid_astar"}
     expected |= {"rrt", "rrtstar", "informed_rrtstar", "lbkpiece1", "rrt_simplified"}

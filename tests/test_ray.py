@@ -140,3 +140,77 @@ def test_a_shard_task_that_raises_once_is_retried(ray_available, tmp_path, monke
     assert marker.read_text() == "failed once"  # the failure did happen
     digests = {str(i): hashlib.sha256(data).hexdigest() for i, data in made.items()}
     assert digests == checksums(reference)
+
+
+def _bench(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "npfield_wb", "bench", *args, "--no-compile", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+
+
+def test_a_quick_planning_benchmark_on_ray_equals_the_local_one(
+    ray_available, quick_planning_bench, tmp_path
+):
+    from npfield_wb.bench.planning import TIMINGS
+    from npfield_wb.bench.records import RUNS_FILE, differing_runs, read_records
+
+    local, local_summary = quick_planning_bench
+    on_ray = tmp_path / "ray"
+    # One row of each kind (the whole table takes twice as long; docs/benchmarks.md has it
+    # compared run for run): NPField MPC on the SE(2) path, grid MPC on Theta*'s, the SE(2)
+    # search, an optimising and a drivable OMPL planner; the solvability searches come along.
+    rows = "npfield_mpc_se2,grid_mpc,hybrid_astar,rrtstar,rrt_reeds_shepp"
+    result = _bench("planning", "--quick", "--planners", rows, "--ray", "--out", str(on_ray))
+    assert result.returncode == 0, result.stderr
+    # Every run, made on a Ray worker, records what it recorded here, its timings apart.
+    made, reference = read_records(on_ray), read_records(local)
+    # (A solvability search runs where none of these rows solved a problem; the whole
+    # table needed it only where none of its rows did.)
+    runs = {key: record for key, record in made.items() if record["planner"] != "solvability"}
+    assert len(runs) == 20 and runs.keys() <= reference.keys()
+    common = {key: reference[key] for key in made if key in reference}
+    assert differing_runs({key: made[key] for key in common}, common, TIMINGS) == []
+    summary = json.loads(result.stdout)
+    for name, entry in summary["planners"].items():
+        for key in ("success_rate", "collisions", "outcomes", "length_m_mean", "safety_m_mean"):
+            assert entry[key] == pytest.approx(local_summary["planners"][name][key]), (name, key)
+    # A folder started here resumes on Ray: only the runs it lacks are made.
+    resumed = tmp_path / "resumed"
+    resumed.mkdir()
+    lines = (local / RUNS_FILE).read_text().splitlines()
+    (resumed / RUNS_FILE).write_text("\n".join(lines[:-3]) + "\n")
+    result = _bench("planning", "--quick", "--ray", "--out", str(resumed))
+    assert result.returncode == 0, result.stderr
+    assert len((resumed / RUNS_FILE).read_text().splitlines()) == len(lines)
+    assert differing_runs(read_records(resumed), reference, TIMINGS) == []
+
+
+def test_an_mpc_study_on_ray_equals_the_local_one(ray_available, tmp_path):
+    from npfield_wb.bench.mpc_study import TIMINGS
+    from npfield_wb.bench.records import differing_runs, read_records
+
+    flags = ["--scenarios", "1", "--first-seed", "3", "--arms", "folded,side"]
+    flags += ["--providers", "grid,npfield", "--no-mismatch", "--time-limit", "15"]
+    for folder, extra in ((tmp_path / "local", []), (tmp_path / "ray", ["--ray"])):
+        result = _bench("mpc", *flags, *extra, "--out", str(folder))
+        assert result.returncode == 0, result.stderr
+    made, reference = read_records(tmp_path / "ray"), read_records(tmp_path / "local")
+    assert len(made) == 4 and differing_runs(made, reference, TIMINGS) == []
+    # As many steps on either side (their times apart).
+    assert all(len(made[k]["step_ms"]) == len(reference[k]["step_ms"]) for k in made)
+
+
+def test_records_that_differ_beyond_their_timings_are_found():
+    from npfield_wb.bench.planning import TIMINGS
+    from npfield_wb.bench.records import differing_runs
+
+    a = {"p/folded/rrt": {"success": True, "safety_m": 0.1, "time_s": 1.0, "path": [[0, 1]]}}
+    timing_only = {"p/folded/rrt": {**a["p/folded/rrt"], "time_s": 7.0}}
+    assert differing_runs(a, timing_only, TIMINGS) == []
+    for change in ({"success": False}, {"safety_m": 0.1001}, {"path": [[0, 1.01]]}):
+        other = {"p/folded/rrt": {**a["p/folded/rrt"], **change}}
+        assert differing_runs(a, other, TIMINGS) == ["p/folded/rrt"], change
+    assert differing_runs(a, {}, TIMINGS) == ["p/folded/rrt"]

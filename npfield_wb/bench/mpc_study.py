@@ -14,15 +14,33 @@ import numpy as np
 
 from npfield_wb.bench.planning import arm_schedule
 from npfield_wb.bench.records import append_record, read_records
+from npfield_wb.bench.run_keys import checkpoint_bytes, load_checkpoint, make_records
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.arm_poses import ARM_PRESETS
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.provider_factory import make_provider
 from npfield_wb.planning.global_path import GlobalPathConfig
-from npfield_wb.potential.npfield import NPField
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.scenarios import generated_scenario
+
+TIMINGS = frozenset(
+    {
+        "build_s",
+        "step_ms",
+        "solve_ms",
+        "encode_ms",
+        "step_ms_median",
+        "step_ms_p95",
+        "solve_ms_median",
+        "encode_ms_median",
+        "global_time_s",
+        "provider_prepare_s",
+        "provider_table_build_s",
+    }
+)
+"""A study record's wall-clock figures: all else is the same wherever a run is made
+(`bench.records.differing_runs`); its `time_s` is simulated time."""
 
 
 @dataclass(frozen=True)
@@ -97,72 +115,99 @@ def run_study(
     folder: Path,
     model: str | Path | None = None,
     progress: Callable[[int], None] | None = None,
+    ray: str | None = None,
 ) -> dict:
-    """Run every job not yet in `folder`, then summarise all of them (see `summarise`)."""
+    """Run every job not yet in `folder`, then summarise all of them (see `summarise`).
+
+    `ray`: run them as Ray tasks (`bench.run_keys`); the records come back here and are
+    written as they arrive, so a folder resumes across local and Ray runs."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     done = read_records(folder)
-    robot = WholeBodyRobot()
-    npfield = NPField(model) if "npfield" in config.providers else None
-    mpc_config = MPCConfig(compile=config.compile, max_iter=config.max_iter)
-    # The paper's global planner: this study compares local planners (potentials) on it.
-    loop = LoopConfig(
-        speed=config.speed,
-        time_limit_s=config.time_limit_s,
-        global_path=GlobalPathConfig(planner="theta_star"),
-    )
     jobs = config.jobs()
-    # Start and goal must be collision-free for every arm pose the study drives.
-    arms = sorted({job[2] for job in jobs} | {job[3] for job in jobs})
-    qs = np.unique(np.vstack([arm_schedule(arm).configurations for arm in arms]), axis=0)
-    footprints = [robot.footprint(q) for q in qs]
     if progress:
         progress(sum(_key(j) in done for j in jobs))
-    scenarios = {}
-    for job in jobs:
-        key = _key(job)
-        if key in done:
-            continue
-        seed, name, arm, planned_arm = job
-        if seed not in scenarios:
-            scenarios = {seed: generated_scenario(seed, footprints=footprints)}
-        scenario = scenarios[seed]
-        driven, planned = arm_schedule(arm), arm_schedule(planned_arm)
-        configurations = planned.provider_configurations
-        provider = make_provider(name, robot, scenario.grid, configurations, npfield)
-        record = {"key": key, "seed": seed, "provider": name, "arm": arm}
-        record |= {"planned_arm": planned_arm, "build_s": getattr(provider, "build_s", 0.0)}
-        try:
-            run = run_closed_loop(
-                scenario.grid,
-                robot,
-                provider,
-                scenario.start,
-                scenario.goal,
-                driven,
-                mpc_config,
-                loop,
-                planned_schedule=None if driven.moving else planned,
-            )
-        except InputError as error:
-            # The footprint fits no passage to the goal: the planner declines, it does not drive.
-            record |= {**_NO_PATH, "no_global_path": str(error)}
-        else:
-            record |= {
-                **run.metrics(),
-                "no_global_path": None,
-                "step_ms": np.round(run.step_ms, 4).tolist(),
-                "solve_ms": np.round(run.solve_ms, 4).tolist(),
-                "encode_ms": np.round(run.encode_ms, 4).tolist(),
-            }
+    setup = StudySetup(config, checkpoint_bytes(model))
+    todo = [_key(job) for job in jobs if _key(job) not in done]
+    for record in make_records(setup, todo, ray):
         append_record(folder, record)
-        done[key] = record
+        done[record["key"]] = record
         if progress:
             progress(1)
     wanted = {_key(j) for j in jobs}
     summary = summarise([r for k, r in done.items() if k in wanted])
     summary["config"] = asdict(config)
     return summary
+
+
+@dataclass(frozen=True)
+class StudySetup:
+    """What every run of a study shares, sent once to each worker: the config and the
+    checkpoint's bytes (`bench.run_keys.checkpoint_bytes`)."""
+
+    config: MPCStudyConfig
+    model: bytes | None
+
+    def runner(self) -> StudyRuns:
+        return StudyRuns(self)
+
+
+class StudyRuns:
+    """The study's runs by key (`seed/provider/arm/planned arm`): the robot and the model are
+    made once, each scenario when its first run needs it."""
+
+    def __init__(self, setup: StudySetup):
+        config = self.config = setup.config
+        self.robot = WholeBodyRobot()
+        self.npfield = load_checkpoint(setup.model) if "npfield" in config.providers else None
+        self.mpc_config = MPCConfig(compile=config.compile, max_iter=config.max_iter)
+        # The paper's global planner: this study compares local planners (potentials) on it.
+        self.loop = LoopConfig(
+            speed=config.speed,
+            time_limit_s=config.time_limit_s,
+            global_path=GlobalPathConfig(planner="theta_star"),
+        )
+        # Start and goal must be collision-free for every arm pose the study drives.
+        jobs = config.jobs()
+        arms = sorted({job[2] for job in jobs} | {job[3] for job in jobs})
+        qs = np.unique(np.vstack([arm_schedule(arm).configurations for arm in arms]), axis=0)
+        self.footprints = [self.robot.footprint(q) for q in qs]
+        self._scenarios: dict[int, object] = {}
+
+    def run(self, key: str) -> dict:
+        """The record of one run (see `run_study`)."""
+        seed, name, arm, planned_arm = key.split("/")
+        seed = int(seed)
+        if seed not in self._scenarios:
+            self._scenarios = {seed: generated_scenario(seed, footprints=self.footprints)}
+        scenario = self._scenarios[seed]
+        driven, planned = arm_schedule(arm), arm_schedule(planned_arm)
+        configurations = planned.provider_configurations
+        provider = make_provider(name, self.robot, scenario.grid, configurations, self.npfield)
+        record = {"key": key, "seed": seed, "provider": name, "arm": arm}
+        record |= {"planned_arm": planned_arm, "build_s": getattr(provider, "build_s", 0.0)}
+        try:
+            run = run_closed_loop(
+                scenario.grid,
+                self.robot,
+                provider,
+                scenario.start,
+                scenario.goal,
+                driven,
+                self.mpc_config,
+                self.loop,
+                planned_schedule=None if driven.moving else planned,
+            )
+        except InputError as error:
+            # The footprint fits no passage to the goal: the planner declines, it does not drive.
+            return record | {**_NO_PATH, "no_global_path": str(error)}
+        return record | {
+            **run.metrics(),
+            "no_global_path": None,
+            "step_ms": np.round(run.step_ms, 4).tolist(),
+            "solve_ms": np.round(run.solve_ms, 4).tolist(),
+            "encode_ms": np.round(run.encode_ms, 4).tolist(),
+        }
 
 
 def _timings(records: list[dict]) -> dict:

@@ -34,6 +34,7 @@ from npfield_wb.bench.planning_runs import (
     timeless_configurations,
 )
 from npfield_wb.bench.records import append_record, read_records
+from npfield_wb.bench.run_keys import checkpoint_bytes, load_checkpoint, make_records
 from npfield_wb.bench.sampling_planners import (
     REEDS_SHEPP_PLANNERS,
     SE2_PLANNERS,
@@ -74,6 +75,9 @@ ARM_CASES = (*DEFAULT_ARM_CASES, "random")
 SWEEP_TIMES_S = (0.0, 8.0, 16.0, 24.0)
 """The `sweep` arm case: folded, side, outstretched, folded at these times, moving
 continuously between them (an arm trajectory) while the base drives."""
+TIMINGS = frozenset({"time_s", "global_time_s", "step_s_p95", "prepare_s", "table_build_s"})
+"""A planning record's wall-clock figures: all else is the same wherever a run is made
+(`bench.records.differing_runs`)."""
 STOW_ROWS = SE2_SEARCH + SE2_MPC_PLANNERS
 """The rows that can stow the arm: the SE(2) planner, alone and under the MPC stacks."""
 # Grid-potential variants, each run without the safety filter: the row and its provider.
@@ -106,12 +110,18 @@ class PlanningBenchConfig:
             `side_stow`, `random_stow` (that carried pose, stowing allowed; the rows of
             `STOW_ROWS` only).
         planners: names from `PLANNERS`.
-        sampling_time_s: time the optimising planners (RRT*, Informed RRT*) get; the others
-            stop at their first solution or at this limit.
-        se2_budget_s: wall-clock seconds of the SE(2) search (the planner row and the
-            global planner of the `_se2` MPC rows).
-        solvable_time_s: a problem no kinematically feasible row solves gets one SE(2) search
-            of this many seconds; it is solvable when that finds a path.
+        sampling_checks: validity checks the optimising planners (RRT*, Informed RRT*)
+            spend; the others stop at their first solution or at this limit (16,000 checks
+            take about 2 s here). None: no such limit (then `sampling_time_s` must be set).
+        sampling_time_s: wall-clock seconds, an optional second limit of the sampling
+            planners (whichever is spent first ends the run).
+        se2_expansions: expansions of the SE(2) search (the planner row and the global
+            planner of the `_se2` MPC rows; 12,000 take 1-10 s here where a path is found,
+            more where none is).
+        se2_budget_s: wall-clock seconds, an optional second limit of the SE(2) search.
+        solvable_expansions: a problem no kinematically feasible row solves gets one SE(2)
+            search of this many expansions; it is solvable when that finds a path.
+        solvable_time_s: wall-clock seconds, an optional second limit of that search.
         time_limit_s: simulated seconds of an MPC run.
         speed: MPC reference speed, m/s.
         ablation: None, or variants run beside the rest: `integral` (grid MPC, potential
@@ -128,9 +138,12 @@ class PlanningBenchConfig:
     crops_per_map: int = 1
     arm_cases: tuple[str, ...] = DEFAULT_ARM_CASES
     planners: tuple[str, ...] = PLANNERS
-    sampling_time_s: float = 2.0
-    se2_budget_s: float = 10.0
-    solvable_time_s: float = 30.0
+    sampling_checks: int | None = 16_000
+    sampling_time_s: float | None = None
+    se2_expansions: int = 12_000
+    se2_budget_s: float | None = None
+    solvable_expansions: int = 36_000
+    solvable_time_s: float | None = None
     time_limit_s: float = 40.0
     speed: float = 0.6
     ablation: str | None = None
@@ -144,22 +157,40 @@ class PlanningBenchConfig:
                 raise InputError(f"unknown arm case '{case}' (known: {', '.join(ARM_CASES)})")
         if self.ablation is not None and self.ablation not in ABLATIONS:
             raise InputError(f"unknown ablation '{self.ablation}' (known: {', '.join(ABLATIONS)})")
-        if self.scenarios < 0 or self.sampling_time_s <= 0:
-            raise InputError("scenarios must be >= 0 and sampling_time_s positive")
+        if self.scenarios < 0:
+            raise InputError("scenarios must be >= 0")
+        if self.sampling_checks is None and self.sampling_time_s is None:
+            raise InputError("the sampling planners need sampling_checks or sampling_time_s")
+        for name in ("sampling_checks", "sampling_time_s", "se2_budget_s", "solvable_time_s"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise InputError(f"{name} must be positive, got {value}")
+        if self.se2_expansions <= 0 or self.solvable_expansions <= 0:
+            raise InputError("se2_expansions and solvable_expansions must be positive")
 
     @classmethod
     def quick(cls, **changes) -> PlanningBenchConfig:
         """A few problems and short budgets, for CI: 2 generated problems, folded and
-        scheduled arms, 0.5 s of sampling, 30 s runs."""
+        scheduled arms, 4,000 sampling checks, 6,000 SE(2) expansions, 30 s runs."""
         settings = {
             "scenarios": 2,
             "arm_cases": ("folded", "schedule"),
-            "sampling_time_s": 0.5,
-            "se2_budget_s": 5.0,
-            "solvable_time_s": 5.0,
+            "sampling_checks": 4_000,
+            "se2_expansions": 6_000,
+            "solvable_expansions": 6_000,
             "time_limit_s": 30.0,
         }
         return cls(**{**settings, **changes})
+
+    def jobs(self, problems: list[Scenario]) -> list[tuple[int, str, str]]:
+        """`(problem index, arm case, planner)` of every run, in the table's order."""
+        return [
+            (k, case, planner)
+            for k in range(len(problems))
+            for case in self.arm_cases
+            for planner in self.all_planners
+            if case not in STOW_CASES or planner in STOW_ROWS
+        ]
 
     @property
     def all_planners(self) -> tuple[str, ...]:
@@ -254,10 +285,17 @@ def run_benchmark(
     model: str | Path | None = None,
     progress: Callable[..., None] | None = None,
     compile_solver: bool = True,
+    ray: str | None = None,
 ) -> dict:
     """Run every (problem, arm case, planner) not yet recorded in `folder`; summarise all.
 
-    `progress(count, total)` is told the number of jobs first, then each finished one."""
+    Each run is a pure function of the config and its key (`PlanningRuns.run`): budgets are
+    counted (expansions, validity checks, solver iterations) and torch uses one thread, so a
+    run's record does not depend on the machine's load or on the process that made it, apart
+    from its timings. `ray`: run them as Ray tasks (`local`, `auto` or `ray://host:port`,
+    see `cluster.ray_session`); the records come back to this process, which writes them, so
+    a folder resumes across local and Ray runs. `progress(count, total)` is told the number
+    of jobs first, then each finished one."""
     if any(p in SAMPLING_PLANNERS for p in config.planners):
         try:
             import ompl  # noqa: F401
@@ -268,74 +306,19 @@ def run_benchmark(
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     done = read_records(folder)
+    shared = RunsSetup(config, checkpoint_bytes(model), compile_solver)
     robot = WholeBodyRobot()
     problems = benchmark_problems(config, robot)
-    npfield = NPField(model) if "npfield_mpc" in config.planners else None
-    jobs = [
-        (k, case, planner)
-        for k in range(len(problems))
-        for case in config.arm_cases
-        for planner in config.all_planners
-        if case not in STOW_CASES or planner in STOW_ROWS
-    ]
-    keys = [f"{problems[k].name}/{case}/{planner}" for k, case, planner in jobs]
+    keys = [f"{problems[k].name}/{case}/{planner}" for k, case, planner in config.jobs(problems)]
     if progress:
         progress(sum(key in done for key in keys), len(keys))
-    for (k, case, planner), key in zip(jobs, keys, strict=True):
-        if key in done:
-            continue
-        problem = problems[k]
-        schedule = arm_schedule(case, problem, robot)
-        stow = case in STOW_CASES
-        if planner in SAMPLING_PLANNERS:
-            checker = ExactChecker(robot, problem.grid, timeless_configurations(robot, schedule))
-            limit = config.sampling_time_s
-            result = run_sampling(planner, problem, checker, limit, k)
-        elif planner in SE2_SEARCH:
-            result = run_se2_search(problem, robot, schedule, config.se2_budget_s, stow)
-        else:
-            # MPC rows: the main two, their unfiltered twins, or a grid-potential ablation.
-            base = planner.removesuffix("_unfiltered").removesuffix("_se2")
-            if base == "npfield_mpc":
-                provider = make_provider("npfield", robot, problem.grid, None, npfield)
-            elif base == "grid_mpc":
-                arms = schedule.provider_configurations
-                if stow:
-                    arms = np.vstack([arms, StowConfig().stow])
-                provider = make_provider("grid", robot, problem.grid, arms)
-            else:
-                variant = dict(GRID_ABLATIONS.values())[planner]
-                provider = GridPotentialProvider(
-                    robot, problem.grid, schedule.configurations, variant
-                )
-            filtered = planner in MPC_PLANNERS
-            global_planner = "hybrid_astar" if planner in SE2_MPC_PLANNERS else "theta_star"
-            result = run_mpc(
-                provider,
-                problem,
-                robot,
-                schedule,
-                config,
-                compile_solver,
-                filtered,
-                global_planner,
-                stow,
-            )
-        record = {
-            "key": key,
-            "problem": problem.name,
-            "arm_case": case,
-            "planner": planner,
-            **evaluate_result(result, problem, robot, schedule),
-        }
-        if case.removesuffix("_stow") == "random":
-            record["q"] = np.round(schedule.configurations[0], 6).tolist()
+    for record in make_records(shared, [key for key in keys if key not in done], ray):
         append_record(folder, record)
-        done[key] = record
+        done[record["key"]] = record
         if progress:
             progress(1)
     records = [done[key] for key in keys]
-    solvable = _solvable_pairs(config, problems, records, done, folder, robot)
+    solvable = _solvable_pairs(config, problems, records, done, folder, shared, ray)
     summary = summarise([r for r in records if r["arm_case"] not in STOW_CASES], solvable)
     summary["arm_cases"] = summarise_arm_cases(records)
     summary["stowing"] = summarise_stowing(
@@ -350,39 +333,126 @@ def run_benchmark(
     return summary
 
 
-def _solvable_pairs(config, problems, records, done, folder, robot) -> set[tuple[str, str]]:
+@dataclass(frozen=True)
+class RunsSetup:
+    """What every run of a planning benchmark shares, sent once to each worker: the config,
+    the checkpoint's bytes (`bench.run_keys.checkpoint_bytes`) and whether the solver is
+    compiled."""
+
+    config: PlanningBenchConfig
+    model: bytes | None
+    compile_solver: bool
+
+    def runner(self) -> PlanningRuns:
+        return PlanningRuns(self)
+
+
+class PlanningRuns:
+    """The runs of one benchmark, by key (`problem/arm case/planner`): the robot, the problems
+    and the model are made once, when the first run needs them."""
+
+    def __init__(self, setup: RunsSetup):
+        self.config = setup.config
+        self.compile_solver = setup.compile_solver
+        self._model = setup.model
+        self.robot = WholeBodyRobot()
+        self.problems = {
+            p.name: (k, p) for k, p in enumerate(benchmark_problems(self.config, self.robot))
+        }
+        self._npfield = None
+
+    @property
+    def npfield(self) -> NPField:
+        if self._npfield is None:
+            self._npfield = load_checkpoint(self._model)
+        return self._npfield
+
+    def run(self, key: str) -> dict:
+        """The record of one run (see `run_benchmark`)."""
+        name, case, planner = key.rsplit("/", 2)
+        k, problem = self.problems[name]
+        config, robot = self.config, self.robot
+        schedule = arm_schedule(case, problem, robot)
+        stow = case in STOW_CASES
+        if planner == SOLVABILITY:
+            result = run_se2_search(
+                problem,
+                robot,
+                schedule,
+                config.solvable_time_s,
+                max_expansions=config.solvable_expansions,
+            )
+        elif planner in SAMPLING_PLANNERS:
+            checker = ExactChecker(robot, problem.grid, timeless_configurations(robot, schedule))
+            result = run_sampling(
+                planner, problem, checker, config.sampling_time_s, k, config.sampling_checks
+            )
+        elif planner in SE2_SEARCH:
+            result = run_se2_search(
+                problem, robot, schedule, config.se2_budget_s, stow, config.se2_expansions
+            )
+        else:
+            result = self._run_mpc(problem, case, planner, schedule, stow)
+        record = {
+            "key": key,
+            "problem": problem.name,
+            "arm_case": case,
+            "planner": planner,
+            **evaluate_result(result, problem, robot, schedule),
+        }
+        if case.removesuffix("_stow") == "random":
+            record["q"] = np.round(schedule.configurations[0], 6).tolist()
+        return record
+
+    def _run_mpc(self, problem, case, planner, schedule, stow) -> dict:
+        """The MPC rows: the main two, their unfiltered twins, or a grid-potential ablation."""
+        robot = self.robot
+        base = planner.removesuffix("_unfiltered").removesuffix("_se2")
+        if base == "npfield_mpc":
+            provider = make_provider("npfield", robot, problem.grid, None, self.npfield)
+        elif base == "grid_mpc":
+            arms = schedule.provider_configurations
+            if stow:
+                arms = np.vstack([arms, StowConfig().stow])
+            provider = make_provider("grid", robot, problem.grid, arms)
+        else:
+            variant = dict(GRID_ABLATIONS.values())[planner]
+            provider = GridPotentialProvider(robot, problem.grid, schedule.configurations, variant)
+        global_planner = "hybrid_astar" if planner in SE2_MPC_PLANNERS else "theta_star"
+        return run_mpc(
+            provider,
+            problem,
+            robot,
+            schedule,
+            self.config,
+            self.compile_solver,
+            planner in MPC_PLANNERS,
+            global_planner,
+            stow,
+        )
+
+
+def _solvable_pairs(config, problems, records, done, folder, setup, ray) -> set[tuple[str, str]]:
     """`(problem, arm case)` pairs some kinematically feasible planner solves: a row that is
-    not holonomic succeeded, or a long SE(2) search (`solvable_time_s`) finds a path."""
+    not holonomic succeeded, or a long SE(2) search (`solvable_expansions`) finds a path."""
     solved = {
         (r["problem"], r["arm_case"])
         for r in records
         if r["success"] and r["planner"] not in SE2_PLANNERS
     }
-    out = set()
     # A stowing case asks whether its carried pose, and the stowed (folded) one, can pass.
     cases = [c for c in config.arm_cases if c not in STOW_CASES]
     for case in config.arm_cases:
         if case in STOW_CASES:
             cases += [case.removesuffix("_stow"), "folded"]
-    for problem in problems:
-        for case in dict.fromkeys(cases):
-            pair = (problem.name, case)
-            if pair in solved:
-                out.add(pair)
-                continue
-            key = f"{problem.name}/{case}/{SOLVABILITY}"
-            if key not in done:
-                schedule = arm_schedule(case, problem, robot)
-                result = run_se2_search(problem, robot, schedule, config.solvable_time_s)
-                record = {
-                    "key": key,
-                    "problem": problem.name,
-                    "arm_case": case,
-                    "planner": SOLVABILITY,
-                    **evaluate_result(result, problem, robot, schedule),
-                }
-                append_record(folder, record)
-                done[key] = record
-            if done[key]["success"]:
-                out.add(pair)
-    return out
+    pairs = [(problem.name, case) for problem in problems for case in dict.fromkeys(cases)]
+    keys = [f"{name}/{case}/{SOLVABILITY}" for name, case in pairs]
+    missing = [key for pair, key in zip(pairs, keys, strict=True) if pair not in solved]
+    for record in make_records(setup, [key for key in missing if key not in done], ray):
+        append_record(folder, record)
+        done[record["key"]] = record
+    return {
+        pair
+        for pair, key in zip(pairs, keys, strict=True)
+        if pair in solved or done[key]["success"]
+    }

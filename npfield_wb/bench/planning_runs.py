@@ -60,10 +60,8 @@ def run_mpc(
                 time_limit_s=config.time_limit_s,
                 safety_filter=SafetyFilterConfig() if safety_filter else None,
                 global_path=GlobalPathConfig(
-                    planner=global_planner,
-                    budget_s=config.se2_budget_s,
-                    stow=StowConfig() if stow else None,
-                ),
+                    planner=global_planner, stow=StowConfig() if stow else None
+                ).with_budget(config.se2_expansions, config.se2_budget_s),
             ),
         )
     except InputError as error:
@@ -92,13 +90,16 @@ def run_se2_search(
     problem: Scenario,
     robot: WholeBodyRobot,
     schedule: ArmSchedule,
-    budget_s: float,
+    budget_s: float | None,
     stow: bool = False,
+    max_expansions: int | None = None,
 ) -> dict:
     """The SE(2) planner alone on one problem, for every arm configuration of the schedule
     (`stow`: its one configuration carried, the arm stowed where that does not fit; the
     path is then measured leg by leg with the arm each leg has, and each arm motion along
-    its joint path every 0.02 rad). Its time is the search's, the pose tables built before."""
+    its joint path every 0.02 rad). Its time is the search's, the pose tables built before.
+    It stops after `max_expansions` (default: the search's own) or `budget_s` seconds
+    (None: no time limit)."""
     boxes = ObstacleBoxes(problem.grid)
     if schedule.moving:
         check = CollisionCheckConfig()
@@ -116,15 +117,23 @@ def run_se2_search(
         carried = schedule.configurations[0]
         modes = ArmModes(robot, problem.grid, carried, carried_checker=checker, boxes=boxes)
     began = time.perf_counter()
-    path = HybridAStar(checker, GlobalPathConfig().hybrid_astar, modes).plan(
-        problem.start, problem.goal, budget_s
-    )
+    search = GlobalPathConfig().hybrid_astar
+    if max_expansions is not None:
+        search = replace(search, max_expansions=int(max_expansions))
+    path = HybridAStar(checker, search, modes).plan(problem.start, problem.goal, budget_s)
     elapsed = time.perf_counter() - began
     if not path.found:
-        return {"reached": False, "time_s": elapsed, "outcome": "no_path", "global_time_s": elapsed}
+        return {
+            "reached": False,
+            "time_s": elapsed,
+            "outcome": "no_path",
+            "global_time_s": elapsed,
+            "expansions": path.expansions,
+        }
     out = {
         "reached": True,
         "time_s": elapsed,
+        "expansions": path.expansions,
         "poses": path.poses,
         "outcome": "reached",
         "global_time_s": elapsed,
@@ -176,7 +185,7 @@ def evaluate_result(result: dict, problem: Scenario, robot, schedule: ArmSchedul
     if "reconfigurations" in result:
         base["reconfigurations"] = result["reconfigurations"]
         base["reconfiguration_s"] = float(result["reconfiguration_s"])
-    for key in ("step_s_p95", "provider"):
+    for key in ("step_s_p95", "provider", "expansions"):
         if key in result:
             base[key] = result[key]
     if "poses" not in result:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 RUNS_FILE = "runs.jsonl"
@@ -28,3 +29,38 @@ def append_record(folder: str | Path, record: dict) -> None:
     with open(Path(folder) / RUNS_FILE, "a") as sink:
         sink.write(json.dumps(record) + "\n")
         sink.flush()
+
+
+def differing_runs(
+    first: dict[str, dict], second: dict[str, dict], timings: frozenset[str], tolerance=1e-6
+) -> list[str]:
+    """Keys of the runs whose records differ between two sets (by key), apart from the
+    wall-clock `timings` (keys, at any depth): the same keys, the same values, and numbers
+    within `tolerance`, relative or absolute (Coal's distances vary at its 1e-10 m
+    tolerance with what the process measured before, docs/benchmarks.md)."""
+    keys = sorted(set(first) | set(second))
+    return [
+        key
+        for key in keys
+        if key not in first
+        or key not in second
+        or not _same(first[key], second[key], timings, tolerance)
+    ]
+
+
+def _same(a, b, timings, tolerance) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        names = (set(a) | set(b)) - timings
+        return all(
+            name in a and name in b and _same(a[name], b[name], timings, tolerance)
+            for name in names
+        )
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(
+            _same(x, y, timings, tolerance) for x, y in zip(a, b, strict=True)
+        )
+    if isinstance(a, bool) or isinstance(b, bool) or not isinstance(a, int | float):
+        return a == b
+    if not isinstance(b, int | float):
+        return False
+    return math.isclose(a, b, rel_tol=tolerance, abs_tol=tolerance)

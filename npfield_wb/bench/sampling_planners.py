@@ -66,11 +66,17 @@ def run_sampling(
     name: str,
     problem: Scenario,
     checker: ExactChecker,
-    time_s: float,
+    time_s: float | None,
     seed: int,
+    checks: int | None = None,
 ) -> dict:
     """One OMPL planner on one problem; poses are checked with the exact distance, motions every
-    5 cm (OMPL's validity resolution; the benchmark checks the result again every 2 cm)."""
+    5 cm (OMPL's validity resolution; the benchmark checks the result again every 2 cm).
+
+    The planner stops at its first solution (RRT*, Informed RRT*: never) or when its budget
+    is spent: `time_s` seconds, or `checks` validity checks, whichever comes first (None: no
+    such limit; one of them must be given). Seeded and bounded by checks alone, a run gives
+    the same path on any machine, however busy."""
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
@@ -102,7 +108,7 @@ def run_sampling(
     si.setStateValidityCheckingResolution(0.05 / space.getMaximumExtent())
     setup.setPlanner(_ompl_planner(name, si))
     began = time.perf_counter()
-    status = setup.solve(time_s)
+    status = setup.solve(_termination(ob, checker, time_s, checks))
     solved = bool(setup.haveExactSolutionPath())
     if solved and name == "rrt_simplified":
         og.PathSimplifier(si).simplifyMax(setup.getSolutionPath())
@@ -120,3 +126,18 @@ def run_sampling(
         ]
     )
     return {"reached": True, "time_s": elapsed, "poses": poses}
+
+
+def _termination(ob, checker: ExactChecker, time_s: float | None, checks: int | None):
+    """OMPL's termination condition for a budget of seconds and/or validity checks."""
+    if time_s is None and checks is None:
+        raise ValueError("a sampling planner needs a time or a check budget")
+    conditions = []
+    if checks is not None:
+        stop_at = checker.calls + int(checks)
+        conditions.append(ob.PlannerTerminationCondition(lambda: checker.calls >= stop_at))
+    if time_s is not None:
+        conditions.append(ob.timedPlannerTerminationCondition(float(time_s)))
+    if len(conditions) == 1:
+        return conditions[0]
+    return ob.plannerOrTerminationCondition(*conditions)

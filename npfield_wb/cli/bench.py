@@ -8,6 +8,7 @@ from pathlib import Path
 from npfield_wb.cli.common import (
     Parser,
     add_json,
+    add_ray,
     config_changes,
     config_from_args,
     config_option,
@@ -76,6 +77,7 @@ def add(sub) -> None:
     mpc.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")
     mpc.add_argument("--no-compile", action="store_true", help="NPField solver in the VM")
     mpc.add_argument("--out", type=Path, default=Path("out/bench_mpc"), help="run folder")
+    add_ray(mpc, "run")
     add_json(mpc)
     mpc.set_defaults(run=_run_bench_mpc)
     plan = bench.add_parser(
@@ -90,7 +92,11 @@ def add(sub) -> None:
         help="folder of real maps to crop problems from (default: ../shared/maps if present)",
     )
     config_option(plan, PlanningBenchConfig, "crops_per_map")
+    config_option(plan, PlanningBenchConfig, "sampling_checks")
     config_option(plan, PlanningBenchConfig, "sampling_time_s", "--sampling-time")
+    config_option(plan, PlanningBenchConfig, "se2_expansions")
+    config_option(plan, PlanningBenchConfig, "se2_budget_s", "--se2-budget")
+    config_option(plan, PlanningBenchConfig, "solvable_expansions")
     config_option(plan, PlanningBenchConfig, "planners", text="comma-separated rows to run")
     config_option(plan, PlanningBenchConfig, "arm_cases", text="comma-separated arm cases")
     plan.add_argument(
@@ -104,6 +110,7 @@ def add(sub) -> None:
     plan.add_argument("--model", type=Path, help="checkpoint (default: the shipped model)")
     plan.add_argument("--no-compile", action="store_true", help="NPField solver in the VM")
     plan.add_argument("--out", type=Path, default=Path("out/bench_planning"), help="run folder")
+    add_ray(plan, "run")
     add_json(plan)
     plan.set_defaults(run=_run_bench_planning)
     from npfield_wb.bench.soak import SoakConfig
@@ -240,7 +247,7 @@ def _run_bench_mpc(args) -> None:
     config = config_from_args(args, MPCStudyConfig, compile=not args.no_compile)
     # Runs already in --out are kept: an interrupted study resumes.
     with tqdm(total=len(config.jobs()), desc="runs", file=sys.stderr, disable=None) as bar:
-        result = run_study(config, args.out, args.model, bar.update)
+        result = run_study(config, args.out, args.model, bar.update, ray=args.ray)
     write_result(result, args.out / "summary.json")
     lines = []
     for name, entry in result["providers"].items():
@@ -310,7 +317,9 @@ def _run_bench_planning(args) -> None:
                 bar.total = total
             bar.update(done)
 
-        result = run_benchmark(config, args.out, args.model, progress, not args.no_compile)
+        result = run_benchmark(
+            config, args.out, args.model, progress, not args.no_compile, ray=args.ray
+        )
     write_result(result, args.out / "summary.json")
     lines = []
     if result["problems"]:

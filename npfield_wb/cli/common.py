@@ -61,6 +61,18 @@ def add_json(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def add_ray(parser: argparse.ArgumentParser, what: str) -> None:
+    """`--ray [ADDRESS]`: run each of `what` as a Ray task (`npfield_wb.cluster`)."""
+    parser.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        metavar="ADDRESS",
+        help=f"make each {what} as a Ray task: alone, a local Ray with this machine's cores; "
+        "'auto' or ray://host:port joins a cluster (needs npfield-wb[ray])",
+    )
+
+
 # ------------------------------------------------------------ options from config dataclasses
 def field_help(cls, name: str) -> str:
     """The first sentence of field `name`'s entry in `cls`'s docstring `Attributes:` section."""

@@ -9,6 +9,7 @@ from pathlib import Path
 from npfield_wb.cli.common import (
     Parser,
     add_json,
+    add_ray,
     config_changes,
     config_option,
     emit,
@@ -53,14 +54,7 @@ def add(sub) -> None:
     config_option(gen, PotentialConfig, "window_size")
     gen.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
     gen.add_argument("--resume", action="store_true", help="continue an interrupted dataset")
-    gen.add_argument(
-        "--ray",
-        nargs="?",
-        const="local",
-        metavar="ADDRESS",
-        help="make each shard as a Ray task: alone, a local Ray with this machine's cores; "
-        "'auto' or ray://host:port joins a cluster (needs npfield-wb[ray])",
-    )
+    add_ray(gen, "shard")
     add_json(gen)
     gen.set_defaults(run=_run_dataset_generate)
     ins = ds.add_parser("inspect", help="summarise a dataset and verify its checksums")

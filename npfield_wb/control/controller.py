@@ -688,7 +688,7 @@ class Controller:
         # in hand, gets a fifth of the search's budget.
         global_path = replace(c.global_path, theta_star_fallback=False)
         if longer_window:
-            global_path = replace(global_path, budget_s=global_path.budget_s / 5)
+            global_path = global_path.shortened(5)
         self._window_tried_at = self._t
         for k, window in enumerate(windows):
             until = tau + window

@@ -41,6 +41,8 @@ class StowConfig:
             weighted search sees no gain in unstowing early).
         carried_first_s: seconds (at most half the search's budget) a search that starts
             carried first spends without switches; where that finds a path, it is the plan.
+        carried_first_expansions: the same in expansions (at most half of the search's),
+            for a search bounded by expansions alone (no wall-clock budget).
         max_planned_motions: per search, at most this many switches may call the joint-space
             planner (OMPL) where the straight motion is not clear; the rest are dropped.
     """
@@ -51,6 +53,7 @@ class StowConfig:
     time_cost_m_per_s: float = 0.6
     stowed_factor: float = 1.5
     carried_first_s: float = 2.0
+    carried_first_expansions: int = 2000
     max_planned_motions: int = 4
 
     def __post_init__(self):
@@ -61,6 +64,8 @@ class StowConfig:
             raise InputError("stowing setting stowed_factor must be at least 1")
         if not (math.isfinite(self.carried_first_s) and self.carried_first_s >= 0):
             raise InputError("stowing setting carried_first_s must be a number >= 0")
+        if self.carried_first_expansions < 0:
+            raise InputError("stowing setting carried_first_expansions must be >= 0")
         if self.max_planned_motions < 0:
             raise InputError("stowing setting max_planned_motions must be >= 0")
 

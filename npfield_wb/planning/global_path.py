@@ -45,7 +45,9 @@ class GlobalPathConfig:
         hybrid_astar: the SE(2) search's settings: its heuristic weighted 2 (fast, not
             optimal), and a clearance term strong enough that the path keeps off walls where
             it can, since the MPC tracks it with some error (docs/benchmarks.md).
-        budget_s: wall-clock seconds the SE(2) search may take.
+        budget_s: wall-clock seconds the SE(2) search may take; None: it is bounded by
+            `hybrid_astar.max_expansions` alone, so its result does not depend on how busy
+            the machine is (what the benchmarks use).
         theta_star_fallback: when the arm takes several configurations on the way and the
             start or goal pose is not clear for all of them (the SE(2) search checks every
             pose with every footprint; a schedule may fold the arm only after the start),
@@ -64,7 +66,7 @@ class GlobalPathConfig:
             heuristic_weight=2.0, clearance_weight=5.0, clearance_m=0.5
         )
     )
-    budget_s: float = 10.0
+    budget_s: float | None = 10.0
     theta_star_fallback: bool = True
     stow: StowConfig | None = None
 
@@ -75,6 +77,22 @@ class GlobalPathConfig:
             raise InputError(
                 f"unknown global planner '{self.planner}' (known: {', '.join(GLOBAL_PLANNERS)})"
             )
+
+    def shortened(self, factor: float) -> GlobalPathConfig:
+        """This config with the SE(2) search's budget divided by `factor`: its seconds, or
+        its expansions where it has no wall-clock budget."""
+        if self.budget_s is not None:
+            return replace(self, budget_s=self.budget_s / factor)
+        search = self.hybrid_astar
+        fewer = replace(search, max_expansions=max(1, int(search.max_expansions / factor)))
+        return replace(self, hybrid_astar=fewer)
+
+    def with_budget(self, expansions: int, seconds: float | None = None) -> GlobalPathConfig:
+        """This config with the SE(2) search bounded by `expansions` and, if not None,
+        `seconds` of wall-clock time. Without seconds a search's result does not depend on
+        the machine's load."""
+        search = replace(self.hybrid_astar, max_expansions=int(expansions))
+        return replace(self, budget_s=seconds, hybrid_astar=search)
 
 
 @dataclass(frozen=True)

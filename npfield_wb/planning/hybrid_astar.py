@@ -398,7 +398,9 @@ class HybridAStar:
     def plan(self, start, goal, budget_s: float | None = None, start_arm=None) -> SE2Path:
         """A path from `start (3,)` to `goal (3,)` (world `x, y` metres, `theta` radians).
 
-        `budget_s`: wall-clock seconds after which the search gives up (outcome `budget`).
+        `budget_s`: wall-clock seconds after which the search gives up (outcome `budget`);
+        None: only `max_expansions` bounds it, so the result does not depend on how busy the
+        machine is.
         `start_arm`: with arm modes, the arm's configuration `(6,)` at the start (default the
         carried one); the path ends carried.
         """
@@ -426,25 +428,31 @@ class HybridAStar:
         if goal_at is None or start_at is None:
             return result("no_path")
         self._fields = {}
-        carried_s, spent = 0.0, 0
+        spent = 0
         if self.modes is not None and start_mode == CARRIED:
             # The carried pose alone first: where it finds a way, the arm is not moved.
-            carried_s = self.modes.config.carried_first_s
-            if budget_s is not None:
-                carried_s = min(carried_s, budget_s / 2)
-        if carried_s > 0:
-            self._in_use = 1
-            path = self._search(start, goal, start_at, goal_at, CARRIED, arm, began, carried_s)
-            if path.found:
-                return path
-            spent = path.expansions
+            stow = self.modes.config
+            if budget_s is None:
+                first = (None, min(stow.carried_first_expansions, self.config.max_expansions // 2))
+            else:
+                first = (min(stow.carried_first_s, budget_s / 2), self.config.max_expansions)
+            if min(v for v in first if v is not None) > 0:
+                self._in_use = 1
+                path = self._search(start, goal, start_at, goal_at, CARRIED, arm, began, *first)
+                if path.found:
+                    return path
+                spent = path.expansions
         self._in_use = len(self.checkers)
-        path = self._search(start, goal, start_at, goal_at, start_mode, arm, began, budget_s)
+        limit = self.config.max_expansions - (spent if budget_s is None else 0)
+        path = self._search(start, goal, start_at, goal_at, start_mode, arm, began, budget_s, limit)
         path.expansions += spent
         return path
 
-    def _search(self, start, goal, start_at, goal_at, start_mode, arm, began, budget_s) -> SE2Path:
-        """The search over the first `self._in_use` arm modes (see `plan`)."""
+    def _search(
+        self, start, goal, start_at, goal_at, start_mode, arm, began, budget_s, max_expansions
+    ) -> SE2Path:
+        """The search over the first `self._in_use` arm modes (see `plan`), at most
+        `max_expansions` expansions and `budget_s` seconds (None: no time limit)."""
         c = self.config
 
         def result(outcome, **kw):
@@ -490,7 +498,7 @@ class HybridAStar:
                     continue
             closed.add(key)
             expansions += 1
-            if expansions > c.max_expansions or (
+            if expansions > max_expansions or (
                 budget_s is not None and time.perf_counter() - began > budget_s
             ):
                 return result("budget", expansions=expansions)
