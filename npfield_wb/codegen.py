@@ -39,16 +39,20 @@ def compile_function(function: ca.Function, folder: str | Path, flags=("-O3",)) 
     stem = f"{function.name()}_{digest}"
     library = folder / f"{stem}.so"
     if not library.exists():
-        generator = ca.CodeGenerator(f"{stem}.c")
+        # Processes that compile the same function at once (Ray or pool workers sharing a
+        # cache) each write their own source and library, then rename them into place.
+        source = f"{stem}_{os.getpid()}.c"
+        generator = ca.CodeGenerator(source)
         generator.add(function)
         generator.generate(str(folder) + "/")
         tmp = folder / f"{stem}.so.tmp{os.getpid()}"
         result = subprocess.run(
-            [compiler, *flags, "-shared", "-fPIC", str(folder / f"{stem}.c"), "-o", str(tmp)],
+            [compiler, *flags, "-shared", "-fPIC", str(folder / source), "-o", str(tmp)],
             capture_output=True,
             text=True,
         )
         if result.returncode != 0:
             raise NPFieldError(f"compiling {stem}.c failed: {result.stderr.strip()[:200]}")
+        os.replace(folder / source, folder / f"{stem}.c")
         os.replace(tmp, library)
     return ca.external(function.name(), str(library))

@@ -18,7 +18,9 @@ def quick_planning_bench(tmp_path_factory):
     `(its folder, its JSON summary)`."""
     folder = tmp_path_factory.mktemp("quick_planning")
     result = subprocess.run(
-        [sys.executable, "-m", "npfield_wb", "bench", "planning", "--quick", "--no-compile"]
+        # The solver compiled (cached by content under `resources.cache_dir`): faster, the
+        # compilation included, than the solver in CasADi's VM.
+        [sys.executable, "-m", "npfield_wb", "bench", "planning", "--quick"]
         + ["--json", "--out", str(folder)],
         capture_output=True,
         text=True,

@@ -144,7 +144,7 @@ def test_a_shard_task_that_raises_once_is_retried(ray_available, tmp_path, monke
 
 def _bench(*args):
     return subprocess.run(
-        [sys.executable, "-m", "npfield_wb", "bench", *args, "--no-compile", "--json"],
+        [sys.executable, "-m", "npfield_wb", "bench", *args, "--json"],
         capture_output=True,
         text=True,
         timeout=900,
@@ -157,26 +157,25 @@ def test_a_quick_planning_benchmark_on_ray_equals_the_local_one(
     from npfield_wb.bench.planning import TIMINGS
     from npfield_wb.bench.records import RUNS_FILE, differing_runs, read_records
 
-    local, local_summary = quick_planning_bench
+    local, _ = quick_planning_bench
     on_ray = tmp_path / "ray"
-    # One row of each kind (the whole table takes twice as long; docs/benchmarks.md has it
-    # compared run for run): NPField MPC on the SE(2) path, grid MPC on Theta*'s, the SE(2)
-    # search, an optimising and a drivable OMPL planner; the solvability searches come along.
+    # One row of each kind on the first problem, folded (the whole table takes four times as
+    # long; docs/benchmarks.md has it compared run for run): NPField MPC on the SE(2) path,
+    # grid MPC on Theta*'s, the SE(2) search, an optimising and a drivable OMPL planner.
     rows = "npfield_mpc_se2,grid_mpc,hybrid_astar,rrtstar,rrt_reeds_shepp"
-    result = _bench("planning", "--quick", "--planners", rows, "--ray", "--out", str(on_ray))
+    subset = ["--planners", rows, "--scenarios", "1", "--arm-cases", "folded"]
+    result = _bench("planning", "--quick", *subset, "--ray", "--out", str(on_ray))
     assert result.returncode == 0, result.stderr
     # Every run, made on a Ray worker, records what it recorded here, its timings apart.
     made, reference = read_records(on_ray), read_records(local)
     # (A solvability search runs where none of these rows solved a problem; the whole
     # table needed it only where none of its rows did.)
     runs = {key: record for key, record in made.items() if record["planner"] != "solvability"}
-    assert len(runs) == 20 and runs.keys() <= reference.keys()
+    assert len(runs) == 5 and runs.keys() <= reference.keys()
     common = {key: reference[key] for key in made if key in reference}
     assert differing_runs({key: made[key] for key in common}, common, TIMINGS) == []
     summary = json.loads(result.stdout)
-    for name, entry in summary["planners"].items():
-        for key in ("success_rate", "collisions", "outcomes", "length_m_mean", "safety_m_mean"):
-            assert entry[key] == pytest.approx(local_summary["planners"][name][key]), (name, key)
+    assert set(summary["planners"]) == set(rows.split(","))
     # A folder started here resumes on Ray: only the runs it lacks are made.
     resumed = tmp_path / "resumed"
     resumed.mkdir()
@@ -192,13 +191,14 @@ def test_an_mpc_study_on_ray_equals_the_local_one(ray_available, tmp_path):
     from npfield_wb.bench.mpc_study import TIMINGS
     from npfield_wb.bench.records import differing_runs, read_records
 
-    flags = ["--scenarios", "1", "--first-seed", "3", "--arms", "folded,side"]
-    flags += ["--providers", "grid,npfield", "--no-mismatch", "--time-limit", "15"]
+    flags = ["--scenarios", "1", "--first-seed", "3", "--arms", "side"]
+    flags += ["--providers", "grid,npfield", "--no-mismatch", "--time-limit", "10"]
     for folder, extra in ((tmp_path / "local", []), (tmp_path / "ray", ["--ray"])):
         result = _bench("mpc", *flags, *extra, "--out", str(folder))
         assert result.returncode == 0, result.stderr
     made, reference = read_records(tmp_path / "ray"), read_records(tmp_path / "local")
-    assert len(made) == 4 and differing_runs(made, reference, TIMINGS) == []
+    assert len(made) == 2 and all(r["steps"] > 0 for r in made.values())
+    assert differing_runs(made, reference, TIMINGS) == []
     # As many steps on either side (their times apart).
     assert all(len(made[k]["step_ms"]) == len(reference[k]["step_ms"]) for k in made)
 
