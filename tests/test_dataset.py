@@ -197,3 +197,45 @@ def test_samples_hold_what_they_claim(robot, reference):
         assert labeller.distance([pose], q).distance[0] == pytest.approx(
             arrays["distance"][k], abs=1e-9
         )
+
+
+def test_evaluation_maps_can_not_be_training_maps(reference):
+    from npfield_wb.learning.dataset import TRAINING_MAP_SEEDS
+    from npfield_wb.learning.evaluation import UNSEEN_MAP_SEEDS, default_eval_maps
+
+    # Training draws its seeds below TRAINING_MAP_SEEDS (the shards name them); evaluation
+    # starts at it.
+    assert UNSEEN_MAP_SEEDS >= TRAINING_MAP_SEEDS
+    seeds = []
+    for index in range(5):
+        names = read_npz(reference / shard_name(index))["map_ids"]
+        seeds += [int(str(name).rsplit("-", 1)[1]) for name in names]
+    assert seeds and all(0 <= seed < TRAINING_MAP_SEEDS for seed in seeds)
+    evaluation = [int(grid.name.rsplit("-", 1)[1]) for grid in default_eval_maps(8)]
+    assert min(evaluation) >= TRAINING_MAP_SEEDS
+
+
+def _slice_of(grid, centre, size):
+    """The map's cells under a `size`-cell window centred at `centre`, blocked beyond its
+    edge; None where the window's cells are not the map's cells."""
+    corner = (np.asarray(centre) - np.asarray(grid.origin)) / grid.resolution - size / 2
+    if not np.allclose(corner, np.round(corner), atol=1e-6):
+        return None
+    col, row = np.round(corner).astype(int) + size
+    padded = np.pad(grid.blocked, size, constant_values=True)
+    return padded[row : row + size, col : col + size]
+
+
+def test_every_training_window_is_a_slice_of_its_map(reference):
+    # Placed as at run time (`OccupancyGrid.aligned_center`), so thin walls are neither
+    # dropped nor doubled by cells sampled on their borders.
+    checked = 0
+    for index in range(5):
+        arrays = read_npz(reference / shard_name(index))
+        for w, window in enumerate(arrays["windows"]):
+            source, kind, name = str(arrays["map_ids"][arrays["window_map"][w]]).split(":")
+            grid = generate_map(int(name.split("-")[1]), MapGeneratorConfig(kind=kind))
+            piece = _slice_of(grid, arrays["window_centers"][w], 50)
+            assert piece is not None and np.array_equal(window, piece), (index, w)
+            checked += 1
+    assert checked == 10

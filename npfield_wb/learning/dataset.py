@@ -28,6 +28,11 @@ from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 LABEL_METHODS = ("exact", "grid")
 
 
+TRAINING_MAP_SEEDS = 2**31
+"""Generated training maps draw their seeds from `[0, TRAINING_MAP_SEEDS)`; evaluation maps
+use seeds from here on (`learning.evaluation.UNSEEN_MAP_SEEDS`), so the two never meet."""
+
+
 @dataclass(frozen=True)
 class DatasetConfig:
     """What a dataset holds and how it is drawn.
@@ -150,14 +155,17 @@ class ShardMaker:
                 size_m=(self.config.map_size_m, self.config.map_size_m),
                 resolution=self.config.potential.resolution,
             )
-            return generate_map(int(rng.integers(2**31)), generator)
+            return generate_map(int(rng.integers(TRAINING_MAP_SEEDS)), generator)
         if value not in self._loaded:
             self._loaded[value] = load_map(value, self.config.potential.resolution)
         return self._loaded[value]
 
     def _window_centres(self, grid: OccupancyGrid, count: int, rng) -> np.ndarray:
-        # Centres on free cells within 2 m of an obstacle, so that most windows hold some.
-        return sample_free_near_obstacles(grid, count, rng, within_m=2.0)
+        # Near free cells within 2 m of an obstacle, so that most windows hold some; snapped
+        # as at run time, so that each window's cells are the map's cells.
+        points = sample_free_near_obstacles(grid, count, rng, within_m=2.0)
+        size = self.config.potential.window_size
+        return np.array([grid.aligned_center(p, size) for p in points])
 
     def _arms(self, rng) -> tuple[np.ndarray, list[str]]:
         c = self.config

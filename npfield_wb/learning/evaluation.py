@@ -5,19 +5,22 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
+import shapely.affinity
 
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset, sample_arm_configurations
 from npfield_wb.footprint.robot import WholeBodyRobot
+from npfield_wb.learning.dataset import TRAINING_MAP_SEEDS
 from npfield_wb.maps.generate import MAP_KINDS, MapGeneratorConfig, generate_map
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.sdf import sample_free_near_obstacles
 from npfield_wb.potential.npfield import NPField
-from npfield_wb.potential.whole_body_distance import WholeBodyDistance
+from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
 
-UNSEEN_MAP_SEEDS = 10**9
-"""Generated evaluation maps use seeds from here on; training draws its map seeds at random
-below 2**31, and shares none of these windows."""
+UNSEEN_MAP_SEEDS = TRAINING_MAP_SEEDS
+"""Generated evaluation maps use seeds from here on: above every seed a training map draws
+(`learning.dataset.TRAINING_MAP_SEEDS`), so no evaluation map is a training map."""
 
 
 @dataclass(frozen=True)
@@ -63,7 +66,26 @@ def _poses(grid: OccupancyGrid, count: int, within: float, rng) -> np.ndarray:
     return np.column_stack([xy, rng.uniform(-np.pi, np.pi, count)])
 
 
-def metrics(potential, gradient, distance, ascent, config) -> dict:
+def base_clear(robot: WholeBodyRobot, boxes: ObstacleBoxes, poses: np.ndarray) -> np.ndarray:
+    """`(N,) bool`: the base alone (chassis, wheels, bumpers, top plate: `robot.base_outline`)
+    overlaps no obstacle at each of `poses (N, 3)` (world metres, radians). Obstacles are
+    boxes taller than the base, so this is the plan view's overlap."""
+    outline = robot.base_outline
+    radius = float(np.linalg.norm(np.concatenate(outline.pieces), axis=1).max())
+    out = np.ones(len(poses), dtype=bool)
+    for k, (x, y, theta) in enumerate(np.atleast_2d(poses)):
+        near = boxes.near(x, y, radius)
+        if not len(near):
+            continue
+        c, s = np.cos(theta), np.sin(theta)
+        placed = shapely.affinity.affine_transform(outline.polygon, [c, -s, s, c, x, y])
+        b = boxes.boxes[near]
+        cells = shapely.box(b[:, 0], b[:, 1], b[:, 2], b[:, 3])
+        out[k] = not np.any(shapely.area(shapely.intersection(cells, placed)) > 1e-12)
+    return out
+
+
+def metrics(potential, gradient, distance, ascent, config, arm_only=None) -> dict:
     """The evaluation figures from predictions and exact truth.
 
     Args:
@@ -72,6 +94,8 @@ def metrics(potential, gradient, distance, ascent, config) -> dict:
         distance: `(N,)` exact signed distance.
         ascent: `(N, 2)` direction in which J_o(d) rises fastest (minus grad d), NaN if unused.
         config: the potential config.
+        arm_only: `(N,) bool`, the contacts (distance <= 0) where the base is clear, so that
+            only the arm touches (`base_clear`); None: not reported.
     """
     truth = config.potential(distance)
     error = potential - truth
@@ -101,6 +125,16 @@ def metrics(potential, gradient, distance, ascent, config) -> dict:
         "grad_cosine": float(cos.mean()) if len(cos) else None,
         "grad_cosine_median": float(np.median(cos)) if len(cos) else None,
         "grad_samples": len(cos),
+        **({} if arm_only is None else _arm_only(unsafe, positive & arm_only)),
+    }
+
+
+def _arm_only(unsafe: np.ndarray, arm_only: np.ndarray) -> dict:
+    count = int(arm_only.sum())
+    return {
+        "arm_only_contacts": count,
+        # Of the poses where only the arm touches, the share the field calls unsafe.
+        "arm_only_recall": float((unsafe & arm_only).sum() / count) if count else None,
     }
 
 
@@ -129,9 +163,10 @@ def evaluate(
         "potential_config": pc.to_dict(),
     }
     for label, arms in arm_sets.items():
-        collected = {k: [] for k in ("J", "dJ", "d", "ascent")}
+        collected = {k: [] for k in ("J", "dJ", "d", "ascent", "arm_only")}
         for grid in grids:
-            exact = WholeBodyDistance(robot, grid)
+            boxes = ObstacleBoxes(grid)
+            exact = WholeBodyDistance(robot, boxes)
             for q in arms:
                 poses = _poses(grid, config.poses_per_arm, config.within_m, rng)
                 image = robot.footprint(q).image(npfield.resolution, npfield.image_size)
@@ -154,6 +189,10 @@ def evaluate(
                 collected["dJ"].append(dJ)
                 collected["d"].append(d)
                 collected["ascent"].append(ascent)
+                arm_only = np.zeros(len(poses), dtype=bool)
+                contacts = np.flatnonzero(d <= 0)
+                arm_only[contacts] = base_clear(robot, boxes, poses[contacts])
+                collected["arm_only"].append(arm_only)
                 if progress is not None:
                     progress(1)
         report[label] = metrics(
@@ -162,6 +201,7 @@ def evaluate(
             np.concatenate(collected["d"]),
             np.concatenate(collected["ascent"]),
             pc,
+            np.concatenate(collected["arm_only"]),
         )
         report[label]["arm_configs"] = len(arms)
     return report

@@ -143,6 +143,17 @@ class OccupancyGrid:
             name=self.name,
         )
 
+    def aligned_center(self, point, size: int) -> np.ndarray:
+        """`(2,)` world metres: the centre nearest `point (2,)` of a `size`-cell window at the
+        map's resolution whose cells are the map's cells (an even size centres it on a cell
+        corner, an odd one on a cell centre), so `window` takes a slice of `blocked`. NPField
+        places its run-time windows (`WindowPlacement`) and its training windows so."""
+        res = self.resolution
+        offset = 0.0 if size % 2 == 0 else 0.5
+        origin = np.array(self.origin[:2], dtype=float)
+        steps = np.round((np.asarray(point, dtype=float) - origin) / res - offset) + offset
+        return origin + steps * res
+
     def window(
         self,
         center: tuple[float, float],

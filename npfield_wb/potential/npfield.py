@@ -47,11 +47,7 @@ class WindowPlacement:
     ) -> np.ndarray:
         cx = x + self.lookahead_m * math.cos(theta)
         cy = y + self.lookahead_m * math.sin(theta)
-        res = grid.resolution
-        # A window of even size is centred on a cell corner, of odd size on a cell centre.
-        offset = 0.0 if size % 2 == 0 else 0.5
-        snap = np.array([grid.origin[0], grid.origin[1]])
-        return snap + (np.round((np.array([cx, cy]) - snap) / res - offset) + offset) * res
+        return grid.aligned_center((cx, cy), size)
 
 
 class NPField:
