@@ -233,9 +233,25 @@ def test_every_training_window_is_a_slice_of_its_map(reference):
     for index in range(5):
         arrays = read_npz(reference / shard_name(index))
         for w, window in enumerate(arrays["windows"]):
-            source, kind, name = str(arrays["map_ids"][arrays["window_map"][w]]).split(":")
+            _, kind, name = str(arrays["map_ids"][arrays["window_map"][w]]).split(":")
             grid = generate_map(int(name.split("-")[1]), MapGeneratorConfig(kind=kind))
             piece = _slice_of(grid, arrays["window_centers"][w], 50)
             assert piece is not None and np.array_equal(window, piece), (index, w)
             checked += 1
     assert checked == 10
+
+
+def test_every_sampled_footprint_lies_inside_its_window(robot, reference):
+    # So a label depends only on obstacles the window shows (the outstretched arm reaches
+    # 1.26 m from the base origin, in a 5 m window).
+    import shapely
+    import shapely.affinity
+
+    window = shapely.box(-2.5, -2.5, 2.5, 2.5)
+    for index in range(5):
+        arrays = read_npz(reference / shard_name(index))
+        polygons = [robot.footprint(q).polygon for q in arrays["arm_q"]]
+        for (x, y, theta), a in zip(arrays["pose"], arrays["arm_index"], strict=True):
+            c, s = np.cos(theta), np.sin(theta)
+            placed = shapely.affinity.affine_transform(polygons[a], [c, -s, s, c, x, y])
+            assert window.contains(placed), (index, x, y, theta)

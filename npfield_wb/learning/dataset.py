@@ -48,7 +48,10 @@ class DatasetConfig:
         band_fraction: share of poses whose label lies in `band` (paper: 0.8); the rest uniform.
         band: `(low, high)` J_o values counted as intermediate (the paper's "intermediate
             potential values"; J_o spans (0, w1 * pi)).
-        pose_margin_m: base positions are drawn at least this far inside the window's edge.
+        pose_margin_m: base positions are drawn at least this far inside the window's edge,
+            and at least the footprint's radius (its farthest point from the base origin), so
+            that every footprint lies inside its window at any heading: a label then depends
+            only on obstacles the window shows.
         label: `exact` (Coal whole-body signed distance) or `grid` (footprint-max SDF).
         map_kinds: generated map kinds, taken in turn.
         map_files: map files to crop windows from, taken in turn after the generated kinds.
@@ -187,6 +190,12 @@ class ShardMaker:
         arm_q, arm_kind = self._arms(rng)
         footprints = [self.robot.footprint(q) for q in arm_q]
         footprint_images = np.array([f.image(res, size) for f in footprints], dtype=np.uint8)
+        radii = [f.radius_m for f in footprints]
+        if max(radii) >= size * res / 2.0:
+            raise InputError(
+                f"a footprint of radius {max(radii):.2f} m does not fit the "
+                f"{size * res:.1f} m window"
+            )
 
         map_ids, windows, centres, window_map = [], [], [], []
         columns = {
@@ -214,8 +223,9 @@ class ShardMaker:
                 centres.append(centre)
                 window_map.append(m)
                 for a in rng.choice(len(arm_q), size=c.arms_per_window, replace=False):
+                    inside = min(half, size * res / 2.0 - radii[a])
                     poses, d, grad, band = self._draw_poses(
-                        rng, centre, half, arm_q[a], footprints[a], grid_labeller, exact
+                        rng, centre, inside, arm_q[a], footprints[a], grid_labeller, exact
                     )
                     n = len(poses)
                     columns["window_index"].append(np.full(n, w, dtype=np.int32))
