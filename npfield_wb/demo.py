@@ -76,7 +76,7 @@ def run_demo(out: Path, seed: int = 0, model: Path | None = None) -> dict:
     centre = sample_free_near_obstacles(grid, 1, rng, within_m=0.8, beyond_m=0.4)[0]
     for name in ("folded", "outstretched"):
         q = poses[name]
-        image = robot.footprint(q).image(npfield.resolution, npfield.image_size)
+        image = npfield.footprint_image(robot.footprint(q))
         picture = plot_potential_comparison(
             npfield,
             labeller,

@@ -137,3 +137,49 @@ def test_placed_footprint_is_rotated_and_translated(robot):
     points = np.concatenate(placed)
     # Forward (+x in the base frame) becomes +y in the world.
     assert points[:, 1].max() == pytest.approx(1.0 + footprint.bbox[2], abs=1e-9)
+
+
+def test_a_thin_link_between_cell_centres_still_shows_in_the_overlap_raster():
+    # A 3 cm sliver along x between two rows of cell centres (centres at y = 0.05, 0.15).
+    sliver = np.array([[0.0, 0.085], [0.6, 0.085], [0.6, 0.115], [0.0, 0.115]])
+    assert not rasterize_convex([sliver], 0.1, 20).any()
+    marked = rasterize_convex([sliver], 0.1, 20, raster="overlap")
+    # Rows 10 (y 0-0.1) and 11 (0.1-0.2), columns 10-15 (x 0-0.6): the cells it overlaps.
+    expected = np.zeros((20, 20), dtype=bool)
+    expected[10:12, 10:16] = True
+    np.testing.assert_array_equal(marked, expected)
+
+
+@pytest.mark.parametrize("swept", [False, True])
+def test_the_overlap_raster_marks_exactly_the_cells_the_footprint_overlaps(robot, swept):
+    from npfield_wb.footprint.footprint import swept_footprint
+
+    qs = sample_arm_configurations(robot, 40, np.random.default_rng(5))
+    res, size = 0.1, 50
+    centres = (np.arange(size) - size / 2 + 0.5) * res
+    x, y = np.meshgrid(centres, centres)
+    cells = shapely.box(x - res / 2, y - res / 2, x + res / 2, y + res / 2)
+    footprints = [swept_footprint([robot.footprint(q) for q in qs])] if swept else []
+    footprints += [robot.footprint(q) for q in qs[:8]]
+    for footprint in footprints:
+        image = footprint.image(res, size, "overlap")
+        overlapped = shapely.intersects(cells, footprint.polygon)
+        np.testing.assert_array_equal(image, overlapped)
+        assert np.all(image >= footprint.image(res, size))  # it contains the centre raster
+
+
+def test_thin_arm_links_cover_no_cell_centre_and_the_overlap_raster_shows_each(robot):
+    # The links that reach beyond the base, over 40 random valid configurations.
+    qs = sample_arm_configurations(robot, 40, np.random.default_rng(11))
+    missed = {"centre": 0, "overlap": 0}
+    pieces = 0
+    for q in qs:
+        footprint = robot.footprint(q)
+        base = footprint.base.polygon
+        for piece in footprint.arm_pieces:
+            if len(piece) < 3 or base.contains(shapely.Polygon(piece)):
+                continue
+            pieces += 1
+            for raster in missed:
+                missed[raster] += not rasterize_convex([piece], 0.1, 50, raster).any()
+    assert pieces > 100 and missed["centre"] > 10 and missed["overlap"] == 0

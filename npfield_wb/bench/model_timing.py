@@ -32,9 +32,7 @@ def bench_model(npfield: NPField, repeats: int = 200, compiled: bool = True) -> 
     robot = WholeBodyRobot()
     grid = generate_map(0)
     window = npfield.window(grid, (10.0, 10.0, 0.0)).blocked
-    footprint = robot.footprint(preset("outstretched")).image(
-        npfield.resolution, npfield.image_size
-    )
+    footprint = npfield.footprint_image(robot.footprint(preset("outstretched")))
     for _ in range(5):
         npfield.encode(window[None], footprint[None])
     encode_us = _median_us(lambda: npfield.encode(window[None], footprint[None]), repeats)
@@ -90,14 +88,13 @@ def _stage_footprint_timings(npfield, robot, grid, repeats: int) -> dict:
 
     folded, out = preset("folded"), preset("outstretched")
     window = npfield.window(grid, (10.0, 10.0, 0.0)).blocked
-    size, res = npfield.image_size, npfield.resolution
 
     def configurations(k):
         # New configurations every repeat: footprints are kept per configuration.
         return folded + np.linspace(0.0, 1.0, 30)[:, None] * (out - folded) + 1e-7 * k
 
     def images(k):
-        return np.stack([robot.footprint(q).image(res, size) for q in configurations(k)])
+        return np.stack([npfield.footprint_image(robot.footprint(q)) for q in configurations(k)])
 
     counter = iter(range(1, 10**9))
     images_ms = _median_us(lambda: images(next(counter)), repeats) / 1e3

@@ -52,6 +52,7 @@ def add(sub) -> None:
     gen.add_argument("--maps", nargs="+", type=Path, default=None, help="map files to crop")
     config_option(gen, PotentialConfig, "resolution")
     config_option(gen, PotentialConfig, "window_size")
+    config_option(gen, PotentialConfig, "footprint_raster")
     gen.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
     gen.add_argument("--resume", action="store_true", help="continue an interrupted dataset")
     add_ray(gen, "shard")

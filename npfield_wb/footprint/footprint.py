@@ -15,13 +15,21 @@ from npfield_wb.se2 import transform_points
 MANY_PIECES = 32  # beyond this many arm pieces, an image is rasterised from their union
 
 
-def rasterize_convex(pieces, resolution: float, size: int) -> np.ndarray:
-    """Cells of a centred `size x size` grid whose centres lie in any of the convex polygons.
+RASTERS = ("centre", "overlap")
+"""How a footprint image marks a cell: `centre`, when the cell's centre lies in a piece (the
+shipped model's); `overlap`, when any piece overlaps the cell (conservative: a thin link that
+covers no cell centre still shows)."""
+
+
+def rasterize_convex(pieces, resolution: float, size: int, raster: str = "centre") -> np.ndarray:
+    """Cells of a centred `size x size` grid that the convex polygons mark (`RASTERS`): whose
+    centres lie in one of them, or (`overlap`) that one of them overlaps or touches.
 
     Args:
         pieces: iterable of counter-clockwise convex polygons, each `(K, 2)` metres.
         resolution: metres per cell.
         size: cells per side.
+        raster: `centre` or `overlap`.
 
     Returns:
         `(size, size) bool`; row 0 is the bottom row (smallest y), column 0 the leftmost, and
@@ -31,6 +39,8 @@ def rasterize_convex(pieces, resolution: float, size: int) -> np.ndarray:
         raise InputError(
             f"an image needs a positive resolution and cell count, got {resolution} m, {size}"
         )
+    if raster not in RASTERS:
+        raise InputError(f"unknown footprint raster '{raster}' (known: {', '.join(RASTERS)})")
     image = np.zeros((size, size), dtype=bool)
     half = size / 2.0
     for ring in pieces:
@@ -48,6 +58,13 @@ def rasterize_convex(pieces, resolution: float, size: int) -> np.ndarray:
         cross = edge[:, 0, None, None] * (py[None, :, None] - ring[:, 1, None, None]) - edge[
             :, 1, None, None
         ] * (px[None, None, :] - ring[:, 0, None, None])
+        if raster == "overlap":
+            # Separating axes: a cell (in the piece's bounding box) misses a convex piece only
+            # when all its corners lie right of one edge; its farthest corner to the left
+            # lies this much beyond its centre.
+            cross = cross + (np.abs(edge[:, 0]) + np.abs(edge[:, 1]))[:, None, None] * (
+                resolution / 2
+            )
         image[lo[1] : hi[1], lo[0] : hi[0]] |= np.all(cross >= 0.0, axis=0)
     return image
 
@@ -93,8 +110,8 @@ class BaseOutline:
         return bool(inside.any())
 
     @lru_cache(maxsize=8)  # noqa: B019 - the outline lives as long as its robot
-    def image(self, resolution: float, size: int) -> np.ndarray:
-        image = rasterize_convex(self.pieces, resolution, size)
+    def image(self, resolution: float, size: int, raster: str = "centre") -> np.ndarray:
+        image = rasterize_convex(self.pieces, resolution, size, raster)
         image.setflags(write=False)
         return image
 
@@ -170,26 +187,33 @@ class Footprint:
             rings.extend(np.asarray(r.coords).tolist() for r in geom.interiors)
         return rings
 
-    def image(self, resolution: float = 0.10, size: int = 50) -> np.ndarray:
+    def image(self, resolution: float = 0.10, size: int = 50, raster: str = "centre") -> np.ndarray:
         """Rasterise into a square image centred on the base origin (see `rasterize_convex`).
 
-        A cell is occupied when its centre lies inside the footprint.
+        A cell is occupied when its centre lies inside the footprint (`raster="centre"`) or
+        when the footprint overlaps it (`overlap`, see `RASTERS`).
 
         Args:
             resolution: metres per cell (paper: 0.10 or 0.02).
             size: cells per side (paper: 50 or 256).
+            raster: `centre` or `overlap`.
 
         Returns:
             `(size, size) bool`, row 0 at the bottom (smallest y).
         """
         if len(self._protruding) <= MANY_PIECES:
-            arm = rasterize_convex(self._protruding, resolution, size)
+            arm = rasterize_convex(self._protruding, resolution, size, raster)
         else:
             # A swept footprint: its union tested at once beats a pass per piece.
             centres = (np.arange(int(size)) - size / 2.0 + 0.5) * resolution
             x, y = np.meshgrid(centres, centres)
-            arm = shapely.intersects_xy(self.polygon, x, y)
-        return self.base.image(float(resolution), int(size)) | arm
+            if raster == "overlap":
+                h = resolution / 2
+                cells = shapely.box(x - h, y - h, x + h, y + h)
+                arm = shapely.intersects(cells, self.polygon)
+            else:
+                arm = shapely.intersects_xy(self.polygon, x, y)
+        return self.base.image(float(resolution), int(size), raster) | arm
 
     def cells(self, resolution: float = 0.10, size: int = 50) -> list[list[int]]:
         """Occupied cells of :meth:`image` as `[row, col]` pairs."""

@@ -15,13 +15,17 @@ class FootprintImages:
         robot: the robot.
         resolution: metres per pixel.
         size: pixels per side.
+        raster: how cells are marked (`footprint.footprint.RASTERS`).
     """
 
-    def __init__(self, robot: WholeBodyRobot, resolution: float, size: int):
+    def __init__(self, robot: WholeBodyRobot, resolution: float, size: int, raster: str = "centre"):
         self.robot = robot
         self.resolution = resolution
         self.size = size
-        self._images = PerConfiguration(lambda q: robot.footprint(q).image(resolution, size))
+        self.raster = raster
+        self._images = PerConfiguration(
+            lambda q: robot.footprint(q).image(resolution, size, raster)
+        )
 
     def __call__(self, q: np.ndarray) -> np.ndarray:
         """`(size, size) bool` image of configuration `q (6,)`."""

@@ -189,7 +189,9 @@ class ShardMaker:
         half = size * res / 2.0 - c.pose_margin_m
         arm_q, arm_kind = self._arms(rng)
         footprints = [self.robot.footprint(q) for q in arm_q]
-        footprint_images = np.array([f.image(res, size) for f in footprints], dtype=np.uint8)
+        footprint_images = np.array(
+            [f.image(res, size, pc.footprint_raster) for f in footprints], dtype=np.uint8
+        )
         radii = [f.radius_m for f in footprints]
         if max(radii) >= size * res / 2.0:
             raise InputError(

@@ -169,7 +169,7 @@ def evaluate(
             exact = WholeBodyDistance(robot, boxes)
             for q in arms:
                 poses = _poses(grid, config.poses_per_arm, config.within_m, rng)
-                image = robot.footprint(q).image(npfield.resolution, npfield.image_size)
+                image = npfield.footprint_image(robot.footprint(q))
                 J, dJ = npfield.query(grid, poses, np.repeat(image[None], len(poses), axis=0))
                 d = exact.distance(poses, q).distance
                 ascent = np.full((len(poses), 2), np.nan)

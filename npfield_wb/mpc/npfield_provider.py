@@ -62,7 +62,9 @@ class NPFieldProvider(PotentialProvider):
         self.recenter_m = recenter_m
         self._window = None  # (grid, centre, window, the window's map bias)
         self._footprint_bias: dict[bytes, np.ndarray] = {}  # per arm configuration
-        self.footprints = FootprintImages(robot, npfield.resolution, npfield.image_size)
+        self.footprints = FootprintImages(
+            robot, npfield.resolution, npfield.image_size, npfield.footprint_raster
+        )
         self.prepare_s, self.prepared = 0.0, 0
         raw = npfunction_casadi(npfield.weights, npfield.scale)
         pose = ca.SX.sym("pose", 3)

@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from npfield_wb.errors import InputError
+from npfield_wb.footprint.footprint import RASTERS
 
 AGGREGATIONS = ("max", "integral")
 
@@ -26,6 +27,10 @@ class PotentialConfig:
         aggregation: `max` over the footprint (paper), or `integral` (an ablation).
         resolution: metres per cell of the local windows and footprint images.
         window_size: cells per side of the local windows (paper: 50 at 0.10 m).
+        footprint_raster: how footprint images mark cells (`footprint.footprint.RASTERS`):
+            `centre` (a cell whose centre the footprint covers; the shipped model's) or
+            `overlap` (a cell the footprint overlaps). A model is queried with the raster its
+            dataset was made with.
     """
 
     w1: float = 15.0
@@ -34,6 +39,7 @@ class PotentialConfig:
     aggregation: str = "max"
     resolution: float = 0.10
     window_size: int = 50
+    footprint_raster: str = "centre"
 
     def __post_init__(self):
         for name in ("w1", "w2", "resolution"):
@@ -46,6 +52,10 @@ class PotentialConfig:
             raise InputError(f"aggregation must be one of {AGGREGATIONS}, got {self.aggregation!r}")
         if self.window_size <= 0:
             raise InputError("window_size must be positive")
+        if self.footprint_raster not in RASTERS:
+            raise InputError(
+                f"footprint_raster must be one of {RASTERS}, got {self.footprint_raster!r}"
+            )
 
     @property
     def scale(self) -> float:
@@ -67,7 +77,15 @@ class PotentialConfig:
     def from_dict(cls, data: dict) -> PotentialConfig:
         known = {
             k: data[k]
-            for k in ("w1", "w2", "s", "aggregation", "resolution", "window_size")
+            for k in (
+                "w1",
+                "w2",
+                "s",
+                "aggregation",
+                "resolution",
+                "window_size",
+                "footprint_raster",
+            )
             if k in data
         }
         return cls(**known)

@@ -77,6 +77,15 @@ class NPField:
     def image_size(self) -> int:
         return self.config.image_size
 
+    @property
+    def footprint_raster(self) -> str:
+        """How this model's footprint images mark cells (its dataset's raster)."""
+        return self.potential_config.footprint_raster
+
+    def footprint_image(self, footprint) -> np.ndarray:
+        """`(S, S) bool`: a `Footprint`'s image as this model was trained on it."""
+        return footprint.image(self.resolution, self.image_size, self.footprint_raster)
+
     def encode(self, windows: np.ndarray, footprints: np.ndarray) -> np.ndarray:
         """Scene biases `(B, H1)` for `(B, S, S)` window and footprint images: `map_bias` plus
         `footprint_bias`, the first layer evaluated in float64."""

@@ -135,7 +135,9 @@ def query_model(grid: OccupancyGrid, table: np.ndarray, model=None, robot=None) 
     npfield = model if isinstance(model, NPField) else NPField(model)
     robot = robot or WholeBodyRobot()
     check_arm_configurations(robot, table)
-    images = FootprintImages(robot, npfield.resolution, npfield.image_size)
+    images = FootprintImages(
+        robot, npfield.resolution, npfield.image_size, npfield.footprint_raster
+    )
     potential, gradient = npfield.query(grid, table[:, :3], images.of(table[:, 3:]))
     return {
         "config": npfield.potential_config.to_dict(),
