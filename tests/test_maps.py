@@ -15,6 +15,7 @@ from npfield_wb.maps import (
     load_movingai_scenarios,
     merge_rectangles,
 )
+from npfield_wb.maps.generate import MAP_KINDS
 from npfield_wb.maps.load import save_numpy_map
 from npfield_wb.maps.map_server import occupancy_from_pixels
 
@@ -241,7 +242,7 @@ def test_merge_rectangles_covers_exactly_once():
     assert merge_rectangles(block).tolist() == [[2, 3, 6, 9]]
 
 
-@pytest.mark.parametrize("kind", ["city", "corridors"])
+@pytest.mark.parametrize("kind", MAP_KINDS)
 def test_generator_is_seeded_closed_and_has_narrow_passages(kind):
     config = MapGeneratorConfig(kind=kind)
     a, b, c = generate_map(5, config), generate_map(5, config), generate_map(6, config)
@@ -249,6 +250,43 @@ def test_generator_is_seeded_closed_and_has_narrow_passages(kind):
     assert not np.array_equal(a.blocked, c.blocked)
     assert a.blocked[0].all() and a.blocked[-1].all() and a.blocked[:, 0].all()
     assert 0.05 < a.blocked.mean() < 0.6
+
+
+def _oblique_share(blocked: np.ndarray) -> float:
+    """Share of a map's edge strength (of the image blurred over 5 x 5 cells) whose direction
+    lies more than 15 degrees from both axes: near 0 for axis-aligned walls, whose pixel
+    staircases a blur does not turn."""
+    kernel = np.ones(5) / 5
+    image = blocked.astype(float)
+    for axis in (0, 1):
+        image = np.apply_along_axis(lambda v: np.convolve(v, kernel, mode="same"), axis, image)
+    gy, gx = np.gradient(image[3:-3, 3:-3])
+    strength = np.hypot(gx, gy)
+    angle = np.degrees(np.arctan2(np.abs(gy), np.abs(gx)))  # 0..90
+    oblique = (angle > 15) & (angle < 75)
+    return float(strength[oblique].sum() / strength.sum())
+
+
+def _thin_cells(blocked: np.ndarray) -> int:
+    """Blocked cells with free cells on both sides along a row or a column."""
+    inner = blocked[1:-1, 1:-1]
+    across = ~blocked[1:-1, :-2] & ~blocked[1:-1, 2:]
+    along = ~blocked[:-2, 1:-1] & ~blocked[2:, 1:-1]
+    return int(np.sum(inner & (across | along)))
+
+
+def test_the_generator_draws_diagonal_curved_and_one_cell_walls():
+    # Over 6 seeds: every map of the new kinds has a larger share of oblique edges than any
+    # axis-aligned one (whose corners alone give it some), and cluttered maps have one-cell
+    # walls, as real maps do and the axis-aligned kinds do not.
+    def maps(kind):
+        return [generate_map(seed, MapGeneratorConfig(kind=kind)).blocked for seed in range(6)]
+
+    straight = [_oblique_share(m) for kind in ("city", "corridors") for m in maps(kind)]
+    turned = [_oblique_share(m) for kind in ("rotated", "cluttered") for m in maps(kind)]
+    assert min(turned) > max(straight) + 0.1
+    assert all(_thin_cells(m) == 0 for m in maps("corridors"))
+    assert all(_thin_cells(m) > 100 for m in maps("cluttered"))
 
 
 def test_generator_refuses_unknown_kind():

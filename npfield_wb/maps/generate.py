@@ -1,16 +1,20 @@
-"""Generated maps with narrow passages: city blocks and corridors (the embedded default)."""
+"""Generated maps with narrow passages: city blocks and corridors (the embedded default), the
+same layouts turned to a random angle, and cluttered ground with curved and one-cell walls."""
 
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from npfield_wb.errors import InputError
 from npfield_wb.maps.grid import OccupancyGrid
 
-MAP_KINDS = ("city", "corridors")
+MAP_KINDS = ("city", "corridors", "rotated", "cluttered")
+"""`city` and `corridors` are axis-aligned; `rotated` and `cluttered` carry what real maps
+(MovingAI cities, SLAM maps) have and those lack: diagonal walls, curves, one-cell walls,
+clutter and ragged borders, so that no real map is needed for training."""
 
 
 @dataclass(frozen=True)
@@ -18,8 +22,11 @@ class MapGeneratorConfig:
     """Settings of the map generator.
 
     Attributes:
-        kind: `city` (blocks between streets, some streets narrow, poles) or `corridors`
-            (rooms split by walls with doorways).
+        kind: `city` (blocks between streets, some streets narrow, poles), `corridors`
+            (rooms split by walls with doorways), `rotated` (a city or corridors layout turned
+            by 10-80 degrees and rasterised again, so its walls run diagonally with stepped
+            edges, some one cell thin) or `cluttered` (curved walls, one-cell walls at any
+            angle, small blobs of clutter, and a ragged border as a SLAM map's unknown edge).
         size_m: `(width, height)` metres.
         resolution: metres per cell.
         narrow_m: `(min, max)` metres, width of narrow passages (the Husky is 0.69 m wide).
@@ -139,7 +146,8 @@ def generate_map(seed: int, config: MapGeneratorConfig | None = None) -> Occupan
     rng = np.random.default_rng(seed)
     res = config.resolution
     shape = (_cells(config.size_m[1], res), _cells(config.size_m[0], res))
-    occupied = (_city if config.kind == "city" else _corridors)(config, rng, shape)
+    make = {"city": _city, "corridors": _corridors, "rotated": _rotated, "cluttered": _cluttered}
+    occupied = make[config.kind](config, rng, shape)
     free_rows, free_cols = np.nonzero(~occupied)
     for _ in range(config.poles if len(free_rows) else 0):
         k = rng.integers(len(free_rows))
@@ -149,3 +157,64 @@ def generate_map(seed: int, config: MapGeneratorConfig | None = None) -> Occupan
     occupied[:border, :] = occupied[-border:, :] = True
     occupied[:, :border] = occupied[:, -border:] = True
     return OccupancyGrid(occupied, res, (0.0, 0.0), name=f"{config.kind}-{seed}")
+
+
+def _rotated(config: MapGeneratorConfig, rng: np.random.Generator, shape) -> np.ndarray:
+    # An axis-aligned layout large enough to cover the map at any angle, sampled at the map's
+    # cell centres turned about the centre; walls are sometimes one cell thin.
+    height, width = shape
+    side = int(np.ceil(np.hypot(height, width))) + 2
+    base = _city if rng.random() < 0.5 else _corridors
+    thin = replace(config, wall_m=config.resolution) if rng.random() < 0.4 else config
+    layout = base(thin, rng, (side, side))
+    angle = np.radians(rng.uniform(10.0, 80.0)) * rng.choice([-1.0, 1.0])
+    rows, cols = np.mgrid[0:height, 0:width]
+    y, x = rows - (height - 1) / 2, cols - (width - 1) / 2
+    c, s = np.cos(angle), np.sin(angle)
+    src_c = np.round(c * x - s * y + (side - 1) / 2).astype(int).clip(0, side - 1)
+    src_r = np.round(s * x + c * y + (side - 1) / 2).astype(int).clip(0, side - 1)
+    return layout[src_r, src_c]
+
+
+def _cluttered(config: MapGeneratorConfig, rng: np.random.Generator, shape) -> np.ndarray:
+    height, width = shape
+    res = config.resolution
+    rows, cols = np.mgrid[0:height, 0:width]
+    x, y = (cols + 0.5) * res, (rows + 0.5) * res
+    occupied = np.zeros(shape, dtype=bool)
+    w_m, h_m = width * res, height * res
+    for _ in range(int(rng.integers(3, 7))):  # curved walls: arcs of circles, 1-2 cells thick
+        cx, cy = rng.uniform(0, w_m), rng.uniform(0, h_m)
+        radius = rng.uniform(1.5, 5.0)
+        thick = rng.choice([1, 2]) * res
+        start = rng.uniform(-np.pi, np.pi)
+        span = rng.uniform(np.pi / 3, 1.6 * np.pi)
+        r = np.hypot(x - cx, y - cy)
+        a = np.mod(np.arctan2(y - cy, x - cx) - start, 2 * np.pi)
+        occupied |= (np.abs(r - radius) <= thick / 2) & (a <= span)
+    for _ in range(int(rng.integers(4, 9))):  # one-cell walls at any angle
+        p = rng.uniform([0, 0], [w_m, h_m])
+        direction = rng.uniform(-np.pi, np.pi)
+        length = rng.uniform(1.5, 6.0)
+        ts = np.arange(0.0, length, res / 3)
+        px = ((p[0] + ts * np.cos(direction)) / res).astype(int)
+        py = ((p[1] + ts * np.sin(direction)) / res).astype(int)
+        keep = (px >= 0) & (px < width) & (py >= 0) & (py < height)
+        occupied[py[keep], px[keep]] = True
+    for _ in range(int(rng.integers(15, 40))):  # clutter: small blobs of a few cells
+        cx, cy = rng.uniform(0, w_m), rng.uniform(0, h_m)
+        a, b = rng.uniform(0.05, 0.35, size=2)
+        angle = rng.uniform(0, np.pi)
+        u = (x - cx) * np.cos(angle) + (y - cy) * np.sin(angle)
+        v = -(x - cx) * np.sin(angle) + (y - cy) * np.cos(angle)
+        occupied |= (u / a) ** 2 + (v / b) ** 2 <= 1.0
+    # A ragged border, as where a SLAM map's scans end: a band of random-walk depth.
+    depth = np.cumsum(rng.integers(-1, 2, size=(4, max(height, width))), axis=1)
+    depth = np.clip(depth - depth.min(axis=1, keepdims=True), 0, _cells(1.0, res))
+    for k in range(width):
+        occupied[: depth[0, k], k] = True
+        occupied[height - depth[1, k] :, k] = True
+    for k in range(height):
+        occupied[k, : depth[2, k]] = True
+        occupied[k, width - depth[3, k] :] = True
+    return occupied
