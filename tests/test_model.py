@@ -237,3 +237,25 @@ def test_metrics_on_a_known_case():
     assert m["positives"] == 4 and m["negatives"] == 4 and m["samples"] == 10
     exact = config.potential(distance)
     assert m["mae"] == pytest.approx(np.mean(np.abs(potential - exact)))
+
+
+def test_a_model_is_queried_with_the_footprint_raster_its_dataset_used(robot, tmp_path):
+    from npfield_wb.footprint import sample_arm_configurations
+    from npfield_wb.footprint.images import FootprintImages
+    from npfield_wb.mpc.npfield_provider import NPFieldProvider
+
+    assert NPField().footprint_raster == "centre"  # the shipped model's
+    path = save_checkpoint(
+        tmp_path / "m.pt", NPFieldModel(TINY), PotentialConfig(footprint_raster="overlap")
+    )
+    npfield = NPField(path)
+    assert npfield.footprint_raster == "overlap"
+    q = sample_arm_configurations(robot, 1, np.random.default_rng(2))[0]
+    footprint = robot.footprint(q)
+    image = npfield.footprint_image(footprint)
+    np.testing.assert_array_equal(image, footprint.image(0.1, 50, "overlap"))
+    assert image.sum() > footprint.image(0.1, 50).sum()
+    # The MPC's provider encodes the images the model was trained on.
+    provider = NPFieldProvider(npfield, robot)
+    assert isinstance(provider.footprints, FootprintImages)
+    np.testing.assert_array_equal(provider.footprints(q), image)
