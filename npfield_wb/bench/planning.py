@@ -289,10 +289,11 @@ def run_benchmark(
 ) -> dict:
     """Run every (problem, arm case, planner) not yet recorded in `folder`; summarise all.
 
-    Each run is a pure function of the config and its key (`PlanningRuns.run`): budgets are
+    Each run is a function of the config and its key (`PlanningRuns.run`): budgets are
     counted (expansions, validity checks, solver iterations) and torch uses one thread, so a
     run's record does not depend on the machine's load or on the process that made it, apart
-    from its timings. `ray`: run them as Ray tasks (`local`, `auto` or `ray://host:port`,
+    from its timings (and Coal's distances, which vary at its 1e-10 m tolerance with what
+    the process measured before: `bench.records.differing_runs` compares to 1e-6). `ray`: run them as Ray tasks (`local`, `auto` or `ray://host:port`,
     see `cluster.ray_session`); the records come back to this process, which writes them, so
     a folder resumes across local and Ray runs. `progress(count, total)` is told the number
     of jobs first, then each finished one."""
