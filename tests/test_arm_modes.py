@@ -220,3 +220,21 @@ def test_the_closed_loop_stows_to_pass_and_the_trajectory_follows_the_arm_motion
     wall = (run.states[:, 0] > 3.9) & (run.states[:, 0] < 6.1)
     assert all(same_arm_pose(q, preset("folded")) for q in run.arm[wall])
     assert math.isclose(run.metrics()["reconfiguration_s"], 5.6, abs_tol=0.5)
+
+
+def test_a_joint_space_search_bounded_by_checks_repeats_exactly(robot):
+    # The two-pillar case, bounded by validity checks instead of seconds, as the benchmarks
+    # are: the same motion each time, whatever the machine's load.
+    grid, pose = sweep_pillar_map()
+    occ = grid.blocked.copy()
+    occ[30, 38] = True
+    grid = OccupancyGrid(occ, 0.1, name="two pillars")
+    config = ArmMotionConfig(planner_budget_s=None, planner_checks=2000)
+    motions = [
+        ArmMotionPlanner(robot, grid, config).searched(pose, preset("side"), preset("folded"))
+        for _ in range(2)
+    ]
+    assert motions[0] is not None and len(motions[0].configurations) > 2
+    np.testing.assert_array_equal(motions[0].configurations, motions[1].configurations)
+    with pytest.raises(InputError, match="planner_budget_s or planner_checks"):
+        ArmMotionConfig(planner_budget_s=None)

@@ -28,6 +28,7 @@ from npfield_wb.bench.planning_report import (
     write_report,
 )
 from npfield_wb.bench.planning_runs import (
+    STOWING,
     evaluate_result,
     run_mpc,
     run_se2_search,
@@ -49,7 +50,6 @@ from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.load import load_map
 from npfield_wb.mpc.grid_provider import GridPotentialProvider, GridProviderConfig
 from npfield_wb.mpc.provider_factory import make_provider
-from npfield_wb.planning.arm_modes import StowConfig
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.npfield import NPField
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
@@ -293,9 +293,11 @@ def run_benchmark(
     counted (expansions, validity checks, solver iterations) and torch uses one thread, so a
     run's record does not depend on the machine's load or on the process that made it, apart
     from its timings (and Coal's distances, which vary at its 1e-10 m tolerance with what
-    the process measured before: `bench.records.differing_runs` compares to 1e-6). `ray`: run them as Ray tasks (`local`, `auto` or `ray://host:port`,
-    see `cluster.ray_session`); the records come back to this process, which writes them, so
-    a folder resumes across local and Ray runs. `progress(count, total)` is told the number
+    the process measured before: `bench.records.differing_runs` compares to 1e-6).
+
+    `ray`: run them as Ray tasks (`local`, `auto` or `ray://host:port`, see
+    `cluster.ray_session`); the records come back to this process, which writes them, so a
+    folder resumes across local and Ray runs. `progress(count, total)` is told the number
     of jobs first, then each finished one."""
     if any(p in SAMPLING_PLANNERS for p in config.planners):
         try:
@@ -414,7 +416,7 @@ class PlanningRuns:
         elif base == "grid_mpc":
             arms = schedule.provider_configurations
             if stow:
-                arms = np.vstack([arms, StowConfig().stow])
+                arms = np.vstack([arms, STOWING.stow])
             provider = make_provider("grid", robot, problem.grid, arms)
         else:
             variant = dict(GRID_ABLATIONS.values())[planner]

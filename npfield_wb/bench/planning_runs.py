@@ -15,6 +15,7 @@ from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.safety_filter import SafetyFilterConfig
 from npfield_wb.planning.arm_modes import ArmModes, StowConfig
+from npfield_wb.planning.arm_motion import ArmMotionConfig
 from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.planning.hybrid_astar import HybridAStar
 from npfield_wb.planning.path_metrics import path_metrics, resample
@@ -27,6 +28,11 @@ from npfield_wb.planning.swept_arm import SWEPT_STEP_M, swept_configurations
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.scenarios import Scenario
+
+STOWING = StowConfig(motion=ArmMotionConfig(planner_budget_s=None, planner_checks=2000))
+"""The benchmark's stowing: the joint-space planner bounded by 2,000 validity checks, not
+0.3 s, so an arm motion does not depend on the machine's load (2,000 checks find the test's
+two-pillar motion in about 0.5 s here)."""
 
 
 def run_mpc(
@@ -60,7 +66,7 @@ def run_mpc(
                 time_limit_s=config.time_limit_s,
                 safety_filter=SafetyFilterConfig() if safety_filter else None,
                 global_path=GlobalPathConfig(
-                    planner=global_planner, stow=StowConfig() if stow else None
+                    planner=global_planner, stow=STOWING if stow else None
                 ).with_budget(config.se2_expansions, config.se2_budget_s),
             ),
         )
@@ -115,7 +121,9 @@ def run_se2_search(
     modes = None
     if stow:
         carried = schedule.configurations[0]
-        modes = ArmModes(robot, problem.grid, carried, carried_checker=checker, boxes=boxes)
+        modes = ArmModes(
+            robot, problem.grid, carried, STOWING, carried_checker=checker, boxes=boxes
+        )
     began = time.perf_counter()
     search = GlobalPathConfig().hybrid_astar
     if max_expansions is not None:

@@ -60,7 +60,11 @@ class ArmMotionConfig:
         min_step: the continuous check gives up (not clear) where its steps along a segment
             fall below this fraction of it.
         planner_budget_s: seconds OMPL's RRT-Connect may search when the straight segment is
-            not clear (0: straight segments only).
+            not clear (0: straight segments only; None: no time limit, `planner_checks`
+            bounds it).
+        planner_checks: validity checks that search may spend (None: no such limit); bounded
+            by checks alone, a plan does not depend on how busy the machine is (what the
+            benchmarks use).
         planner_window_rad: OMPL searches each joint within this much beyond the range
             spanned by the two configurations (and within its limits).
         seed: OMPL's random seed, so a plan is repeatable.
@@ -71,7 +75,8 @@ class ArmMotionConfig:
     self_margin_m: float = 0.001
     map_slack_m: float = 0.005
     min_step: float = 1e-4
-    planner_budget_s: float = 0.3
+    planner_budget_s: float | None = 0.3
+    planner_checks: int | None = None
     planner_window_rad: float = 1.0
     seed: int = 0
 
@@ -80,8 +85,14 @@ class ArmMotionConfig:
         names = ("margin_m", "self_margin_m", "map_slack_m", "planner_budget_s")
         for name in (*names, "planner_window_rad"):
             value = getattr(self, name)
+            if value is None and name == "planner_budget_s":
+                continue
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise InputError(f"arm motion setting {name} must be a number >= 0, got {value}")
+        if self.planner_checks is not None and not self.planner_checks > 0:
+            raise InputError("arm motion setting planner_checks must be positive or None")
+        if self.planner_budget_s is None and self.planner_checks is None:
+            raise InputError("arm motion needs planner_budget_s or planner_checks")
 
 
 @dataclass(frozen=True)
@@ -268,7 +279,7 @@ class ArmMotionPlanner:
     def searched(self, pose, q_from, q_to) -> ArmMotion | None:
         """OMPL's RRT-Connect path (see `plan`), checked segment by segment; None where it
         finds none within `planner_budget_s` or its path is not clear."""
-        if self.config.planner_budget_s <= 0:
+        if self.config.planner_budget_s is not None and self.config.planner_budget_s <= 0:
             return None
         pose = np.asarray(pose, dtype=float)
         q_from = self.robot.validate_q(q_from)
@@ -296,7 +307,10 @@ class ArmMotionPlanner:
         space.setBounds(bounds)
         setup = og.SimpleSetup(space)
 
+        checks = [0]
+
         def valid(state) -> bool:
+            checks[0] += 1
             q = np.array([state[j] for j in range(6)])
             slack_map, slack_pairs, slack_ground = self._slacks(pose, q)
             return bool(slack_map >= 0 and slack_ground >= 0 and np.all(slack_pairs >= 0))
@@ -309,7 +323,16 @@ class ArmMotionPlanner:
         si = setup.getSpaceInformation()
         si.setStateValidityCheckingResolution(0.02 / space.getMaximumExtent())
         setup.setPlanner(og.RRTConnect(si))
-        if not setup.solve(c.planner_budget_s) or not setup.haveExactSolutionPath():
+        conditions = []
+        if c.planner_checks is not None:
+            limit = c.planner_checks
+            conditions.append(ob.PlannerTerminationCondition(lambda: checks[0] >= limit))
+        if c.planner_budget_s is not None:
+            conditions.append(ob.timedPlannerTerminationCondition(float(c.planner_budget_s)))
+        stop = (
+            conditions[0] if len(conditions) == 1 else ob.plannerOrTerminationCondition(*conditions)
+        )
+        if not setup.solve(stop) or not setup.haveExactSolutionPath():
             return None
         path = setup.getSolutionPath()
         states = [path.getState(i) for i in range(path.getStateCount())]
