@@ -157,25 +157,20 @@ def test_a_quick_planning_benchmark_on_ray_equals_the_local_one(
     from npfield_wb.bench.planning import TIMINGS
     from npfield_wb.bench.records import RUNS_FILE, differing_runs, read_records
 
-    local, _ = quick_planning_bench
+    local, local_summary = quick_planning_bench
     on_ray = tmp_path / "ray"
-    # One row of each kind on the first problem, folded (the whole table takes four times as
-    # long; docs/benchmarks.md has it compared run for run): NPField MPC on the SE(2) path,
-    # grid MPC on Theta*'s, the SE(2) search, an optimising and a drivable OMPL planner.
-    rows = "npfield_mpc_se2,grid_mpc,hybrid_astar,rrtstar,rrt_reeds_shepp"
-    subset = ["--planners", rows, "--scenarios", "1", "--arm-cases", "folded"]
-    result = _bench("planning", "--quick", *subset, "--ray", "--out", str(on_ray))
+    result = _bench("planning", "--quick", "--ray", "--out", str(on_ray))
     assert result.returncode == 0, result.stderr
     # Every run, made on a Ray worker, records what it recorded here, its timings apart.
     made, reference = read_records(on_ray), read_records(local)
-    # (A solvability search runs where none of these rows solved a problem; the whole
-    # table needed it only where none of its rows did.)
-    runs = {key: record for key, record in made.items() if record["planner"] != "solvability"}
-    assert len(runs) == 5 and runs.keys() <= reference.keys()
-    common = {key: reference[key] for key in made if key in reference}
-    assert differing_runs({key: made[key] for key in common}, common, TIMINGS) == []
+    assert len(made) == len(reference) >= 44
+    assert differing_runs(made, reference, TIMINGS) == []
+    # And so the table: the same figures, row for row, but for the wall-clock columns.
     summary = json.loads(result.stdout)
-    assert set(summary["planners"]) == set(rows.split(","))
+    assert summary["planners"].keys() == local_summary["planners"].keys()
+    for name, entry in summary["planners"].items():
+        for key in ("success_rate", "collisions", "outcomes", "length_m_mean", "safety_m_mean"):
+            assert entry[key] == pytest.approx(local_summary["planners"][name][key]), (name, key)
     # A folder started here resumes on Ray: only the runs it lacks are made.
     resumed = tmp_path / "resumed"
     resumed.mkdir()
