@@ -218,9 +218,12 @@ def test_eval_and_bench_model_report_their_keys(tmp_path):
             "false_alarm_rate",
             "grad_cosine",
             "samples",
+            "arm_only_contacts",
+            "arm_only_recall",
         }
         assert keys <= report[part].keys()
         assert 0.0 <= report[part]["collision_f1"] <= 1.0
+        assert report[part]["arm_only_contacts"] <= report[part]["positives"]
     bench = run("bench", "model", "--repeats", "5", "--no-compile", "--json")
     assert bench.returncode == 0, bench.stderr
     figures = json.loads(bench.stdout)

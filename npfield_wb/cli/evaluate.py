@@ -51,11 +51,14 @@ def _run_eval(args) -> None:
     with tqdm(total=total, desc="map x arm", file=sys.stderr, disable=None) as bar:
         report = evaluate(npfield, robot, grids, config, progress=bar.update)
     write_result(report, args.out)
-    seen, unseen = report["seen_arms"], report["unseen_arms"]
-    emit(
-        report,
-        args.json,
-        f"seen arms: F1 {seen['collision_f1']:.3f}, grad cos {seen['grad_cosine']:.3f}, "
-        f"RMSE {seen['rmse']:.2f}; unseen arms: F1 {unseen['collision_f1']:.3f}, "
-        f"grad cos {unseen['grad_cosine']:.3f}, RMSE {unseen['rmse']:.2f}",
+    emit(report, args.json, "; ".join(_summary(k, report[f"{k}_arms"]) for k in ("seen", "unseen")))
+
+
+def _summary(which: str, m: dict) -> str:
+    arm_only = m["arm_only_recall"]
+    arm_only = "-" if arm_only is None else f"{arm_only:.3f}"
+    return (
+        f"{which} arms: F1 {m['collision_f1']:.3f}, false alarms {m['false_alarm_rate']:.3f}, "
+        f"grad cos {m['grad_cosine']:.3f}, RMSE {m['rmse']:.2f}, "
+        f"arm-only recall {arm_only} of {m['arm_only_contacts']}"
     )
