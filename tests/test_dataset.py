@@ -255,3 +255,27 @@ def test_every_sampled_footprint_lies_inside_its_window(robot, reference):
             c, s = np.cos(theta), np.sin(theta)
             placed = shapely.affinity.affine_transform(polygons[a], [c, -s, s, c, x, y])
             assert window.contains(placed), (index, x, y, theta)
+
+
+def test_without_the_fixes_windows_miss_their_slices_and_footprints_their_windows(robot, tmp_path):
+    # The ablation's switches give back the old data path, whose defects the two tests above
+    # would catch.
+    import shapely
+    import shapely.affinity
+
+    old = DatasetConfig(**{**SMALL, "shards": 2}, align_windows=False, footprints_in_window=False)
+    generate_dataset(old, tmp_path, workers=1)
+    off_grid = outside = 0
+    window = shapely.box(-2.5, -2.5, 2.5, 2.5)
+    for index in range(2):
+        arrays = read_npz(tmp_path / shard_name(index))
+        for w, centre in enumerate(arrays["window_centers"]):
+            _, kind, name = str(arrays["map_ids"][arrays["window_map"][w]]).split(":")
+            grid = generate_map(int(name.split("-")[1]), MapGeneratorConfig(kind=kind))
+            off_grid += _slice_of(grid, centre, 50) is None
+        polygons = [robot.footprint(q).polygon for q in arrays["arm_q"]]
+        for (x, y, theta), a in zip(arrays["pose"], arrays["arm_index"], strict=True):
+            c, s = np.cos(theta), np.sin(theta)
+            placed = shapely.affinity.affine_transform(polygons[a], [c, -s, s, c, x, y])
+            outside += not window.contains(placed)
+    assert off_grid > 0 and outside > 0

@@ -32,6 +32,8 @@ OPTIONS = {
     "band_fraction": None,
     "map_kinds": None,
     "map_size_m": "--map-size",
+    "align_windows": "--no-align-windows",
+    "footprints_in_window": "--no-footprints-in-window",
 }
 
 

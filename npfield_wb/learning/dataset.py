@@ -52,6 +52,11 @@ class DatasetConfig:
             and at least the footprint's radius (its farthest point from the base origin), so
             that every footprint lies inside its window at any heading: a label then depends
             only on obstacles the window shows.
+        align_windows: centre windows so that their cells are the map's cells, as at run
+            time (`OccupancyGrid.aligned_center`); False: on the sampled free cell's centre,
+            as datasets were made before (kept for the ablation in docs/benchmarks.md).
+        footprints_in_window: keep every sampled footprint inside its window (see
+            `pose_margin_m`); False: only `pose_margin_m`, as before (for the ablation).
         label: `exact` (Coal whole-body signed distance) or `grid` (footprint-max SDF).
         map_kinds: generated map kinds, taken in turn.
         map_files: map files to crop windows from, taken in turn after the generated kinds.
@@ -70,6 +75,8 @@ class DatasetConfig:
     band_fraction: float = 0.8
     band: tuple[float, float] = (1.0, 46.0)
     pose_margin_m: float = 0.5
+    align_windows: bool = True
+    footprints_in_window: bool = True
     label: str = "exact"
     map_kinds: tuple[str, ...] = MAP_KINDS
     map_files: tuple[str, ...] = ()
@@ -167,6 +174,8 @@ class ShardMaker:
         # Near free cells within 2 m of an obstacle, so that most windows hold some; snapped
         # as at run time, so that each window's cells are the map's cells.
         points = sample_free_near_obstacles(grid, count, rng, within_m=2.0)
+        if not self.config.align_windows:
+            return points
         size = self.config.potential.window_size
         return np.array([grid.aligned_center(p, size) for p in points])
 
@@ -193,7 +202,7 @@ class ShardMaker:
             [f.image(res, size, pc.footprint_raster) for f in footprints], dtype=np.uint8
         )
         radii = [f.radius_m for f in footprints]
-        if max(radii) >= size * res / 2.0:
+        if c.footprints_in_window and max(radii) >= size * res / 2.0:
             raise InputError(
                 f"a footprint of radius {max(radii):.2f} m does not fit the "
                 f"{size * res:.1f} m window"
@@ -225,7 +234,9 @@ class ShardMaker:
                 centres.append(centre)
                 window_map.append(m)
                 for a in rng.choice(len(arm_q), size=c.arms_per_window, replace=False):
-                    inside = min(half, size * res / 2.0 - radii[a])
+                    inside = half
+                    if c.footprints_in_window:
+                        inside = min(half, size * res / 2.0 - radii[a])
                     poses, d, grad, band = self._draw_poses(
                         rng, centre, inside, arm_q[a], footprints[a], grid_labeller, exact
                     )
