@@ -351,8 +351,8 @@ class RunsSetup:
 
 
 class PlanningRuns:
-    """The runs of one benchmark, by key (`problem/arm case/planner`): the robot, the problems
-    and the model are made once, when the first run needs them."""
+    """The runs of one benchmark, by key (`problem/arm case/planner`): the robot and the
+    problems are made once per process, the model when a run first needs it."""
 
     def __init__(self, setup: RunsSetup):
         self.config = setup.config
