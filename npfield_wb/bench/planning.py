@@ -312,16 +312,18 @@ def run_benchmark(
     shared = RunsSetup(config, checkpoint_bytes(model), compile_solver)
     robot = WholeBodyRobot()
     problems = benchmark_problems(config, robot)
+    # Made here, the runs share this process's robot and problems.
+    runner = PlanningRuns(shared, robot, problems) if ray is None else None
     keys = [f"{problems[k].name}/{case}/{planner}" for k, case, planner in config.jobs(problems)]
     if progress:
         progress(sum(key in done for key in keys), len(keys))
-    for record in make_records(shared, [key for key in keys if key not in done], ray):
+    for record in make_records(shared, [key for key in keys if key not in done], ray, runner):
         append_record(folder, record)
         done[record["key"]] = record
         if progress:
             progress(1)
     records = [done[key] for key in keys]
-    solvable = _solvable_pairs(config, problems, records, done, folder, shared, ray)
+    solvable = _solvable_pairs(config, problems, records, done, folder, shared, ray, runner)
     summary = summarise([r for r in records if r["arm_case"] not in STOW_CASES], solvable)
     summary["arm_cases"] = summarise_arm_cases(records)
     summary["stowing"] = summarise_stowing(
@@ -352,16 +354,22 @@ class RunsSetup:
 
 class PlanningRuns:
     """The runs of one benchmark, by key (`problem/arm case/planner`): the robot and the
-    problems are made once per process, the model when a run first needs it."""
+    problems are made once per process (or given, by a driver that has them), the model when
+    a run first needs it."""
 
-    def __init__(self, setup: RunsSetup):
+    def __init__(
+        self,
+        setup: RunsSetup,
+        robot: WholeBodyRobot | None = None,
+        problems: list[Scenario] | None = None,
+    ):
         self.config = setup.config
         self.compile_solver = setup.compile_solver
         self._model = setup.model
-        self.robot = WholeBodyRobot()
-        self.problems = {
-            p.name: (k, p) for k, p in enumerate(benchmark_problems(self.config, self.robot))
-        }
+        self.robot = robot or WholeBodyRobot()
+        if problems is None:
+            problems = benchmark_problems(self.config, self.robot)
+        self.problems = {p.name: (k, p) for k, p in enumerate(problems)}
         self._npfield = None
 
     @property
@@ -435,7 +443,9 @@ class PlanningRuns:
         )
 
 
-def _solvable_pairs(config, problems, records, done, folder, setup, ray) -> set[tuple[str, str]]:
+def _solvable_pairs(
+    config, problems, records, done, folder, setup, ray, runner
+) -> set[tuple[str, str]]:
     """`(problem, arm case)` pairs some kinematically feasible planner solves: a row that is
     not holonomic succeeded, or a long SE(2) search (`solvable_expansions`) finds a path."""
     solved = {
@@ -451,7 +461,7 @@ def _solvable_pairs(config, problems, records, done, folder, setup, ray) -> set[
     pairs = [(problem.name, case) for problem in problems for case in dict.fromkeys(cases)]
     keys = [f"{name}/{case}/{SOLVABILITY}" for name, case in pairs]
     missing = [key for pair, key in zip(pairs, keys, strict=True) if pair not in solved]
-    for record in make_records(setup, [key for key in missing if key not in done], ray):
+    for record in make_records(setup, [key for key in missing if key not in done], ray, runner):
         append_record(folder, record)
         done[record["key"]] = record
     return {

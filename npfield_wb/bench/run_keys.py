@@ -21,15 +21,17 @@ class Setup(Protocol):
     def runner(self) -> Runner: ...
 
 
-def make_records(setup: Setup, keys: list[str], ray: str | None) -> Iterator[dict]:
-    """The records of `keys`: made here in turn, or with `ray` (`local`, `auto`,
-    `ray://host:port`) as Ray tasks, yielded in the order they finish. torch uses one thread
-    in both, so a run rounds the same wherever it is made."""
+def make_records(
+    setup: Setup, keys: list[str], ray: str | None, runner: Runner | None = None
+) -> Iterator[dict]:
+    """The records of `keys`: made here in turn (by `runner`, default `setup.runner()`), or
+    with `ray` (`local`, `auto`, `ray://host:port`) as Ray tasks, yielded in the order they
+    finish. torch uses one thread in both, so a run rounds the same wherever it is made."""
     if not keys:
         return
     if ray is None:
         with one_torch_thread():
-            runner = setup.runner()
+            runner = runner or setup.runner()
             for key in keys:
                 yield runner.run(key)
         return

@@ -9,6 +9,7 @@ import numpy as np
 
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.planning.ompl_budget import termination
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
 from npfield_wb.se2 import poses_between
 from npfield_wb.sim.scenarios import Scenario
@@ -108,7 +109,7 @@ def run_sampling(
     si.setStateValidityCheckingResolution(0.05 / space.getMaximumExtent())
     setup.setPlanner(_ompl_planner(name, si))
     began = time.perf_counter()
-    status = setup.solve(_termination(ob, checker, time_s, checks))
+    status = setup.solve(termination(lambda: checker.calls, checks, time_s))
     solved = bool(setup.haveExactSolutionPath())
     if solved and name == "rrt_simplified":
         og.PathSimplifier(si).simplifyMax(setup.getSolutionPath())
@@ -126,18 +127,3 @@ def run_sampling(
         ]
     )
     return {"reached": True, "time_s": elapsed, "poses": poses}
-
-
-def _termination(ob, checker: ExactChecker, time_s: float | None, checks: int | None):
-    """OMPL's termination condition for a budget of seconds and/or validity checks."""
-    if time_s is None and checks is None:
-        raise ValueError("a sampling planner needs a time or a check budget")
-    conditions = []
-    if checks is not None:
-        stop_at = checker.calls + int(checks)
-        conditions.append(ob.PlannerTerminationCondition(lambda: checker.calls >= stop_at))
-    if time_s is not None:
-        conditions.append(ob.timedPlannerTerminationCondition(float(time_s)))
-    if len(conditions) == 1:
-        return conditions[0]
-    return ob.plannerOrTerminationCondition(*conditions)

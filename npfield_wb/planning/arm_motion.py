@@ -40,6 +40,7 @@ import pinocchio as pin
 from npfield_wb.errors import InputError, require_positive
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.planning.ompl_budget import termination
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
 
 
@@ -323,15 +324,7 @@ class ArmMotionPlanner:
         si = setup.getSpaceInformation()
         si.setStateValidityCheckingResolution(0.02 / space.getMaximumExtent())
         setup.setPlanner(og.RRTConnect(si))
-        conditions = []
-        if c.planner_checks is not None:
-            limit = c.planner_checks
-            conditions.append(ob.PlannerTerminationCondition(lambda: checks[0] >= limit))
-        if c.planner_budget_s is not None:
-            conditions.append(ob.timedPlannerTerminationCondition(float(c.planner_budget_s)))
-        stop = (
-            conditions[0] if len(conditions) == 1 else ob.plannerOrTerminationCondition(*conditions)
-        )
+        stop = termination(lambda: checks[0], c.planner_checks, c.planner_budget_s)
         if not setup.solve(stop) or not setup.haveExactSolutionPath():
             return None
         path = setup.getSolutionPath()
