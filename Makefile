@@ -21,7 +21,7 @@ demo: $(STAMP)
 	$(BIN)/npfield-wb demo --out out/demo
 
 test: $(STAMP) browser
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=12
 
 # The Meshcat test renders the exported page in Debian's Chromium; install it where apt can
 # (as root, with a package index), otherwise that one test skips and says why.

@@ -51,6 +51,10 @@ from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDis
 from npfield_wb.se2 import wrap_angle
 
 _BUCKET_CELLS = 3  # certificates are looked up in the 3 x 3 buckets around a pose
+# Heading sectors of the certificate buckets. A certificate a sector or more away in heading is
+# off by at least `radius * 2 pi / sectors` (about 0.25 m for the folded arm), which decides
+# only poses far from the margin, and those the table already settles.
+_BUCKET_SECTORS = 16
 
 
 @dataclass(frozen=True)
@@ -124,9 +128,7 @@ class FootprintCollisionChecker:
         c = self.config
         self.motion_slack_m = c.step_m / 2.0 + self.radius_m * c.step_rad / 2.0
         self._exact = WholeBodyDistance(robot, boxes or ObstacleBoxes(grid))
-        # Exact distances measured so far, by bucket of position: (x, y, theta, distance).
-        self._certificates: dict[tuple[int, int], list[tuple[float, float, float, float]]] = {}
-        self._arrays: dict[tuple[int, int], np.ndarray] = {}
+        self._certificates = _Certificates(grid.resolution * _BUCKET_CELLS, _BUCKET_SECTORS)
         self.exact_calls = 0
 
     def table_distance(self, poses: np.ndarray) -> np.ndarray:
@@ -208,52 +210,17 @@ class FootprintCollisionChecker:
         for i, pose in enumerate(poses.tolist()):
             verdict = None if last is None else _verdict(pose, last, self.radius_m, margin)
             if verdict is None:
-                verdict = self._certified(pose, margin)
+                verdict = self._certificates.verdict(pose, self.radius_m, margin)
             if verdict is None:
                 d = float(self.clearance(np.array([pose]))[0])
                 self.exact_calls += 1
                 last = (*pose, d)
-                self._certify(last)
+                self._certificates.add(last)
                 verdict = d >= margin
             ok[i] = verdict
             if stop_early and not verdict:
                 break
         return ok
-
-    def _bucket(self, x: float, y: float) -> tuple[int, int]:
-        size = self.grid.resolution * _BUCKET_CELLS
-        return math.floor(x / size), math.floor(y / size)
-
-    def _certified(self, pose, margin: float) -> bool | None:
-        """The verdict the kept exact distances give for `pose`, or None where they give none."""
-        x, y, theta = pose
-        bx, by = self._bucket(x, y)
-        found = [
-            self._certificate_array(key)
-            for key in ((bx + dx, by + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1))
-            if key in self._certificates
-        ]
-        if not found:
-            return None
-        kept = np.concatenate(found)
-        turn = np.abs((theta - kept[:, 2] + np.pi) % (2 * np.pi) - np.pi)
-        e = np.hypot(x - kept[:, 0], y - kept[:, 1]) + self.radius_m * turn
-        if np.any(kept[:, 3] - e >= margin):
-            return True
-        if np.any(kept[:, 3] + e < margin):
-            return False
-        return None
-
-    def _certificate_array(self, key) -> np.ndarray:
-        rows = self._certificates[key]
-        cached = self._arrays.get(key)
-        if cached is None or len(cached) != len(rows):
-            cached = self._arrays[key] = np.array(rows)
-        return cached
-
-    def _certify(self, certificate: tuple[float, float, float, float]) -> None:
-        key = self._bucket(certificate[0], certificate[1])
-        self._certificates.setdefault(key, []).append(certificate)
 
     def clearance(self, poses: np.ndarray) -> np.ndarray:
         """`(N,)` metres: the exact whole-body distance of the poses (Coal)."""
@@ -283,6 +250,69 @@ def _verdict(pose, certificate, radius: float, margin: float) -> bool | None:
     if d - e >= margin:
         return True
     if d + e < margin:
+        return False
+    return None
+
+
+class _Certificates:
+    """Exact distances measured so far, `(x, y, theta, distance)`, kept in buckets of position
+    (`bucket_m` square) and heading (`sectors` of the circle). A lookup scans the 3 x 3 x 3
+    buckets around a pose. Each bucket is an array that grows by doubling, so adding and
+    looking up cost no copy of what is kept."""
+
+    def __init__(self, bucket_m: float, sectors: int):
+        self.bucket_m = bucket_m
+        self.sectors = sectors
+        self._rows: dict[tuple[int, int, int], np.ndarray] = {}
+        self._count: dict[tuple[int, int, int], int] = {}
+
+    def _key(self, x: float, y: float, theta: float) -> tuple[int, int, int]:
+        sector = math.floor((theta + math.pi) / (2 * math.pi) * self.sectors) % self.sectors
+        return math.floor(x / self.bucket_m), math.floor(y / self.bucket_m), sector
+
+    def add(self, certificate: tuple[float, float, float, float]) -> None:
+        key = self._key(*certificate[:3])
+        rows = self._rows.get(key)
+        n = self._count.get(key, 0)
+        if rows is None or n == len(rows):
+            grown = np.empty((max(8, 2 * n), 4))
+            if rows is not None:
+                grown[:n] = rows
+            rows = self._rows[key] = grown
+        rows[n] = certificate
+        self._count[key] = n + 1
+
+    def verdict(self, pose, radius: float, margin: float) -> bool | None:
+        """What the kept distances say of `pose`: clear (True), not (False), or None. The
+        pose's own bucket first, which usually decides, then the 26 around it."""
+        x, y, theta = pose
+        bx, by, bs = self._key(x, y, theta)
+        own = self._count.get((bx, by, bs))
+        if own:
+            verdict = _kept_verdict(self._rows[(bx, by, bs)][:own], pose, radius, margin)
+            if verdict is not None:
+                return verdict
+        found = []
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for ds in (-1, 0, 1):
+                    key = (bx + dx, by + dy, (bs + ds) % self.sectors)
+                    n = self._count.get(key)
+                    if n and (dx or dy or ds):
+                        found.append(self._rows[key][:n])
+        if not found:
+            return None
+        return _kept_verdict(np.concatenate(found), pose, radius, margin)
+
+
+def _kept_verdict(kept: np.ndarray, pose, radius: float, margin: float) -> bool | None:
+    """What the certificates `kept (K, 4)` say of `pose`, as `_verdict` for each."""
+    x, y, theta = pose
+    turn = np.abs((theta - kept[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+    e = np.hypot(x - kept[:, 0], y - kept[:, 1]) + radius * turn
+    if (kept[:, 3] - e).max() >= margin:
+        return True
+    if (kept[:, 3] + e).min() < margin:
         return False
     return None
 
