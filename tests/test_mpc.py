@@ -252,3 +252,61 @@ def test_the_safety_check_sees_the_simulated_motion_not_the_planned_states():
     gaps = np.diff(driven, axis=0)
     assert np.all(np.hypot(gaps[:, 0], gaps[:, 1]) <= 0.02 + 1e-12)
     assert np.all(np.abs(gaps[:, 3]) <= 0.02 + 1e-12)
+
+
+@pytest.mark.parametrize("model", ["diff_drive", "bicycle"])
+def test_hpipm_solves_the_controllers_qps_at_least_as_well_as_qrqp(robot, model):
+    # HPIPM needs the QP in stage order, qrqp takes any layout. Driven past a block with the
+    # potential active, each step's QPs (both SQP iterations, full steps): HPIPM's solution
+    # is feasible, and no worse than qrqp's wherever qrqp's is feasible. (qrqp has been seen
+    # to report success with a bound broken by 0.07: docs/benchmarks.md, "Step time".)
+    import casadi as ca
+
+    from npfield_wb.mpc.provider_factory import make_provider
+
+    blocked = np.zeros((40, 60), dtype=bool)
+    blocked[[0, -1], :] = blocked[:, [0, -1]] = True
+    blocked[14:26, 28:34] = True
+    grid = OccupancyGrid(blocked, 0.1)
+    provider = make_provider("grid", robot, grid, preset("folded")[None])
+    mpc = MPC(provider, MPCConfig(model=model))
+    assert mpc.config.qp_solver == "hpipm"
+    n = mpc.config.horizon
+    path = np.array([[0.8, 1.9], [5.2, 2.1]])
+    state = np.array([0.8, 1.9, 0.0, 0.0])
+    arm = np.tile(preset("folded"), (n, 1))
+
+    def violation(x, a, g, lo, hi):
+        return max(np.abs(a @ x + g).max(), (lo - x).max(), (x - hi).max())
+
+    near, compared, worst = 0, 0, 0.0
+    for _ in range(30):
+        ref = reference_states(path, state[:2], 0.8, mpc.config.dt, n)
+        params = provider.step_parameters(grid, state[[0, 1, 3]], arm)
+        lbw, ubw = mpc._bounds(state)
+        w = np.clip(mpc._joined(*mpc._initial_guess(state)), lbw, ubw)
+        p = ca.DM(np.concatenate([state, ref.ravel(), np.ravel(params.stage), np.ones(n)]))
+        for _ in range(2):
+            h, grad, g, a, _, potential = mpc._linearise(w, p)
+            g = np.asarray(g).ravel()
+            qp = {"h": h, "g": grad, "a": a, "lba": -g, "uba": -g, "lbx": lbw - w, "ubx": ubw - w}
+            fast = np.asarray(mpc._qp(**qp)["x"]).ravel()
+            if not mpc._qp.stats()["success"]:
+                continue  # the controller then asks qrqp
+            exact = np.asarray(mpc._qrqp(**qp)["x"]).ravel()
+            H, G, A = np.array(h), np.array(grad).ravel(), np.array(a)
+
+            def objective(x, H=H, G=G):
+                return 0.5 * x @ H @ x + G @ x
+
+            assert violation(fast, A, g, lbw - w, ubw - w) < 1e-8
+            if violation(exact, A, g, lbw - w, ubw - w) < 1e-8:
+                compared += 1
+                assert objective(fast) <= objective(exact) + 1e-7
+                worst = max(worst, float(np.abs(fast - exact).max()))
+            near += bool(np.asarray(potential).max() > 1.0)
+            w = w + fast
+        plan = mpc.solve(state, ref, params)
+        state = simulate(mpc.config.vehicle(), state, plan.controls[:1], mpc.config.dt)[-1]
+    assert near > 10  # the potential shaped these QPs
+    assert compared >= 50 and worst < 1e-4

@@ -22,6 +22,8 @@ def configuration_key(q) -> bytes:
 def group_by_configuration(arm: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     """`(q (6,), rows)` for each distinct configuration of `arm (T, 6)`: the rows that have it."""
     arm = np.atleast_2d(np.asarray(arm, dtype=float))
+    if np.all(arm == arm[0]):  # an arm that holds still: one group, without sorting
+        return [(arm[0].copy(), np.arange(len(arm)))]
     qs, inverse = np.unique(arm, axis=0, return_inverse=True)
     order = np.argsort(inverse.ravel(), kind="stable")  # rows of each group in their order
     bounds = np.searchsorted(inverse.ravel()[order], np.arange(len(qs) + 1))

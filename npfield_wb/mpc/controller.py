@@ -27,6 +27,11 @@ from npfield_wb.resources import cache_dir
 
 MODELS = ("diff_drive", "bicycle")
 _EPS = 1e-3  # keeps sqrt(w J + eps) differentiable where J = 0
+QP_SOLVERS = ("hpipm", "qrqp")
+# HPIPM's "speed" mode: its fastest, "speed_abs", returns no multipliers, which the line search's
+# penalty is set from. It ran out of iterations on 1 QP in 200 of a closed-loop run, where qrqp
+# solves it again.
+_HPIPM_OPTIONS = {"mode": "speed"}
 
 
 @dataclass(frozen=True)
@@ -52,6 +57,10 @@ class MPCConfig:
         a_max: |a| bound, m/s^2 (Husky: 3.0).
         delta_max: |delta| bound for the bicycle, rad.
         max_iter: Gauss-Newton SQP iterations per control step (warm-started, 1-2 suffice).
+        qp_solver: `hpipm` (default): the structure-exploiting interior point of acados,
+            with qrqp solving again any QP it leaves unsolved; `qrqp`: CasADi's active-set
+            solver alone, about twice as slow on the 30-stage QP (docs/benchmarks.md,
+            "Step time").
         line_search: `take_last` (default): steps of 1, 1/2, 1/4 and 1/8, the first that
             lowers the merit, else the last (1/8) all the same; `monotone`: down to 1/128,
             and a step that lowers the merit at none is rejected (on the first iteration
@@ -88,6 +97,7 @@ class MPCConfig:
     a_max: float = 3.0
     delta_max: float = 0.6
     max_iter: int = 2
+    qp_solver: str = "hpipm"
     line_search: str = "take_last"
     step_tol: float = 1e-3
     budget_s: float | None = None
@@ -102,6 +112,10 @@ class MPCConfig:
             raise InputError("horizon and dt must be positive")
         if self.max_iter < 1:
             raise InputError("max_iter must be at least 1")
+        if self.qp_solver not in QP_SOLVERS:
+            raise InputError(
+                f"unknown QP solver '{self.qp_solver}' (known: {', '.join(QP_SOLVERS)})"
+            )
         if self.line_search not in ("take_last", "monotone"):
             raise InputError(f"line_search is take_last or monotone, not '{self.line_search}'")
         if self.budget_s is not None and not self.budget_s >= 0:
@@ -180,14 +194,17 @@ class MPC:
         n = c.horizon
         step = rk4_function(c.vehicle(), c.dt)
 
-        X = ca.MX.sym("X", 4, n + 1)
-        U = ca.MX.sym("U", 2, n)
+        # The decision variables stage by stage, [x0 u0 x1 u1 ... x_N-1 u_N-1 x_N], and the
+        # constraints the dynamics only (x0 is pinned by its bounds): the layout of an
+        # optimal-control QP, which HPIPM solves by a Riccati recursion in time linear in N.
+        w = ca.MX.sym("w", 6 * n + 4)
+        X = ca.horzcat(*[w[6 * k : 6 * k + 4] for k in range(n + 1)])
+        U = ca.horzcat(*[w[6 * k + 4 : 6 * k + 6] for k in range(n)])
         x0 = ca.MX.sym("x0", 4)
         XR = ca.MX.sym("XR", 4, n + 1)
         stage_p = ca.MX.sym("P", provider.size, n)
         # Per-stage factor on the potential weight (1 unless the caller relaxes it).
         potential_factor = ca.MX.sym("S", 1, n)
-        w = ca.vertcat(ca.vec(X), ca.vec(U))
         p = ca.vertcat(x0, ca.vec(XR), ca.vec(stage_p), ca.vec(potential_factor))
 
         # Tracking residuals: sqrt-weighted state errors (heading wrapped) and controls.
@@ -215,38 +232,66 @@ class MPC:
         residual = ca.vertcat(tracking, obstacle.T)
         jac = ca.vertcat(ca.jacobian(tracking, w), d_obstacle)
         cost = ca.sumsqr(tracking) + ca.sum2(scaled)
-        dynamics = step.map(n)(X[:, :n], U) - X[:, 1:]
-        g = ca.vertcat(X[:, 0] - x0, ca.vec(dynamics))
+        g = ca.vec(step.map(n)(X[:, :n], U) - X[:, 1:])
         hessian = 2 * ca.mtimes(jac.T, jac)
+        # The linearisation also gives the merit's terms at `w`, so an iteration needs no
+        # separate merit call where it starts.
         linearise = ca.Function(
             "mpc_linearise",
             [w, p],
-            [hessian, 2 * ca.mtimes(jac.T, residual), g, ca.jacobian(g, w)],
+            [hessian, 2 * ca.mtimes(jac.T, residual), g, ca.jacobian(g, w), cost, value],
             ["w", "p"],
-            ["H", "grad", "g", "A"],
+            ["H", "grad", "g", "A", "f", "potential"],
         )
+        # The merit needs no gradient: its potential from a function of the value alone.
+        symbol = ca.SX if self.provider_function.is_a("SXFunction") else ca.MX
+        pose_in = symbol.sym("pose", *self.provider_function.size_in(0))
+        params_in = symbol.sym("p", *self.provider_function.size_in(1))
+        value_only = ca.Function(
+            "potential_value", [pose_in, params_in], [self.provider_function(pose_in, params_in)[0]]
+        )
+        merit_value = value_only.map(n)(poses, stage_params)
+        merit_scaled = weight * merit_value
         merit = ca.Function(
-            "mpc_merit", [w, p], [cost, g, value], ["w", "p"], ["f", "g", "potential"]
+            "mpc_merit",
+            [w, p],
+            [ca.sumsqr(tracking) + ca.sum2(merit_scaled), g, merit_value],
+            ["w", "p"],
+            ["f", "g", "potential"],
         )
         if c.compile and provider.compilable:
             folder = Path(c.cache_dir) if c.cache_dir else cache_dir()
             linearise = compile_function(linearise, folder)
             merit = compile_function(merit, folder)
         self._linearise, self._merit = linearise, merit
-        self._qp = ca.conic(
-            "mpc_qp",
-            "qrqp",
-            {"h": hessian.sparsity(), "a": linearise.sparsity_out(3)},
-            {"print_iter": False, "print_header": False, "error_on_fail": False},
+        qp = {"h": hessian.sparsity(), "a": linearise.sparsity_out(3)}
+        quiet = {"error_on_fail": False}
+        self._qrqp = ca.conic(
+            "mpc_qrqp", "qrqp", qp, {**quiet, "print_iter": False, "print_header": False}
         )
+        self._qp = self._qrqp
+        if c.qp_solver == "hpipm":
+            structure = {"N": n, "nx": [4] * (n + 1), "nu": [2] * n + [0], "ng": [0] * (n + 1)}
+            self._qp = ca.conic(
+                "mpc_hpipm", "hpipm", qp, {**quiet, **structure, "hpipm": _HPIPM_OPTIONS}
+            )
         lo_u, hi_u = c.control_bounds
         state_lo = np.array([-np.inf, -np.inf, -c.v_max, -np.inf])
-        state_hi = -state_lo
-        self._lbw = np.concatenate([np.tile(state_lo, n + 1), np.tile(lo_u, n)])
-        self._ubw = np.concatenate([np.tile(state_hi, n + 1), np.tile(hi_u, n)])
-        # The initial state is fixed by the equality constraint, whatever its speed.
-        self._lbw[:4], self._ubw[:4] = -np.inf, np.inf
+        self._lbw = np.concatenate([np.tile(np.r_[state_lo, lo_u], n), state_lo])
+        self._ubw = np.concatenate([np.tile(np.r_[-state_lo, hi_u], n), -state_lo])
         self._previous: Plan | None = None
+        self.qp_retries = 0  # QPs HPIPM left unsolved and qrqp solved again
+
+    def _split(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`(states (N + 1, 4), controls (N, 2))` of a vector of decision variables."""
+        n = self.config.horizon
+        stages = w[: 6 * n].reshape(n, 6)
+        return np.vstack([stages[:, :4], w[6 * n :]]), stages[:, 4:].copy()
+
+    @staticmethod
+    def _joined(states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """The decision variables of `states (N + 1, 4)` and `controls (N, 2)`."""
+        return np.concatenate([np.hstack([states[:-1], controls]).ravel(), states[-1]])
 
     def reset(self) -> None:
         self._previous = None
@@ -273,7 +318,8 @@ class MPC:
         # a cut-short SQP can leave the plan's dynamics slightly inconsistent.
         c = self.config
         lbw, ubw = self._lbw.copy(), self._ubw.copy()
-        k = 4 * (c.horizon + 1)
+        lbw[:4] = ubw[:4] = state  # the initial state, whatever its speed
+        k = 4
         lo = max(-c.a_max, (-c.v_max - state[2]) / c.dt)
         hi = min(c.a_max, (c.v_max - state[2]) / c.dt)
         lbw[k], ubw[k] = min(lo, hi), max(min(lo, hi), hi)
@@ -292,18 +338,24 @@ class MPC:
         potentials (the merit function's third output, already evaluated at it).
         """
         c = self.config
-        f, g, potential = (np.asarray(v).ravel() for v in self._merit(w, p))
         mu = 10.0
         iterations = 0
         for _ in range(c.max_iter):
-            h, grad, g, a = self._linearise(w, p)
-            g = np.asarray(g).ravel()
-            sol = self._qp(h=h, g=grad, a=a, lba=-g, uba=-g, lbx=lbw - w, ubx=ubw - w)
-            if not self._qp.stats().get("success", False):
-                return w, float(f[0]), iterations, False, potential
+            h, grad, g, a, f, potential = self._linearise(w, p)
+            f, g, potential = float(f), np.asarray(g).ravel(), np.asarray(potential).ravel()
+            qp = {"h": h, "g": grad, "a": a, "lba": -g, "uba": -g, "lbx": lbw - w, "ubx": ubw - w}
+            sol = self._qp(**qp)
+            solved = self._qp.stats().get("success", False)
+            if not solved and self._qp is not self._qrqp:
+                # The interior point ran out of iterations: the active-set solver instead.
+                self.qp_retries += 1
+                sol = self._qrqp(**qp)
+                solved = self._qrqp.stats().get("success", False)
+            if not solved:
+                return w, f, iterations, False, potential
             dw = np.asarray(sol["x"]).ravel()
             mu = max(mu, 2.0 * float(np.max(np.abs(np.asarray(sol["lam_a"])))))
-            phi = float(f[0]) + mu * float(np.abs(g).sum())
+            phi = f + mu * float(np.abs(g).sum())
 
             def merit(trial, mu=mu):
                 f_t, g_t, pot_t = (np.asarray(v).ravel() for v in self._merit(trial, p))
@@ -312,17 +364,18 @@ class MPC:
             if c.line_search == "monotone":
                 found = backtrack(merit, w, dw, phi)
                 if found is None:
-                    return w, float(f[0]), iterations, iterations > 0, potential
+                    return w, f, iterations, iterations > 0, potential
             else:
                 found = backtrack(merit, w, dw, phi, min_alpha=1 / 8)
                 if found is None:  # the last trial, 1/8 of the step, as the merit rose
                     trial = w + dw / 8
                     found = (1 / 8, trial, merit(trial)[1])
-            alpha, w, (f, potential) = found
+            alpha, w, (f_trial, potential) = found
+            f = float(f_trial[0])
             iterations += 1
             if alpha * float(np.max(np.abs(dw))) < c.step_tol:
                 break
-        return w, float(f[0]), iterations, True, potential
+        return w, f, iterations, True, potential
 
     def solve(
         self,
@@ -369,7 +422,7 @@ class MPC:
         # Unwrap the reference heading around the current one, so the cost sees the short way.
         reference[:, 3] = state[3] + np.angle(np.exp(1j * (reference[:, 3] - state[3])))
         guess_x, guess_u = self._initial_guess(state)
-        w0 = np.concatenate([guess_x.ravel(), guess_u.ravel()])
+        w0 = self._joined(guess_x, guess_u)
         scale = np.ones(n) if potential_scale is None else np.asarray(potential_scale, float)
         if scale.shape != (n,) or not np.all(np.isfinite(scale)) or np.any(scale < 0):
             raise InputError(f"potential_scale must be {n} finite values >= 0")
@@ -391,8 +444,7 @@ class MPC:
         elapsed = time.perf_counter() - start
         in_time = fault != "overrun" and (c.budget_s is None or elapsed <= c.budget_s)
         if ok and in_time:
-            states = solution[: 4 * (n + 1)].reshape(n + 1, 4)
-            controls = solution[4 * (n + 1) :].reshape(n, 2)
+            states, controls = self._split(solution)
             plan = Plan(states, controls, True, False, elapsed, cost, iterations, potential)
             unsafe = self._runs_into_contact(state, potential)
         else:
@@ -429,8 +481,7 @@ class MPC:
 
     def _plan_potential(self, plan: Plan, p: ca.DM) -> np.ndarray:
         """`(N,)` stage potentials of a plan the solver did not produce (one merit call)."""
-        w = np.concatenate([plan.states.ravel(), plan.controls.ravel()])
-        return np.asarray(self._merit(w, p)[2]).ravel()
+        return np.asarray(self._merit(self._joined(plan.states, plan.controls), p)[2]).ravel()
 
     def _simulated(self, state: np.ndarray, controls: np.ndarray) -> dict:
         c = self.config
@@ -452,13 +503,14 @@ class MPC:
 
     def _braking(self, state: np.ndarray) -> np.ndarray:
         """`(N, 2)` controls that brake as hard as allowed until standing, then hold."""
-        lo, hi = self.config.control_bounds
-        dt = self.config.dt
-        v = state[2]
-        controls = np.zeros((self.config.horizon, 2))
-        for k in range(self.config.horizon):
-            controls[k, 0] = np.clip(-v / dt, lo[0], hi[0])
-            v += controls[k, 0] * dt
+        c = self.config
+        lo, hi = (float(bound[0]) for bound in c.control_bounds)
+        v = float(state[2])
+        controls = np.zeros((c.horizon, 2))
+        for k in range(c.horizon):
+            a = min(max(-v / c.dt, lo), hi)
+            controls[k, 0] = a
+            v += a * c.dt
         return controls
 
     def _braking_stages(self, state: np.ndarray) -> int:

@@ -64,13 +64,16 @@ class Bicycle:
 
 
 def _math(like):
-    """The module whose cos, sin and tan act on `like`: CasADi's for symbols, numpy's else."""
+    """The module whose cos, sin and tan act on `like`: CasADi's for symbols, numpy's else
+    (for a tuple of floats too, so that `simulate` rounds as `motion_between` does)."""
     return ca if isinstance(like, (ca.SX, ca.MX, ca.DM)) else np
 
 
 def _vector(items, like):
     if isinstance(like, (ca.SX, ca.MX, ca.DM)):
         return ca.vertcat(*items)
+    if isinstance(like, tuple):
+        return tuple(float(v) for v in items)
     if np.ndim(like) > 1:  # states as columns `(4, P)`
         return np.stack(np.broadcast_arrays(*items))
     return np.array([float(v) for v in items])
@@ -83,6 +86,21 @@ def rk4_step(model, state, control, dt: float):
     k3 = model.derivative(state + dt / 2 * k2, control)
     k4 = model.derivative(state + dt * k3, control)
     return state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _rk4_floats(model, state: tuple, control: tuple, dt: float) -> tuple:
+    """`rk4_step` on a state of plain floats, with the same operations in the same order (so
+    the same result to the bit), at a fraction of the cost of numpy on 4-vectors."""
+    h = dt / 2
+    k1 = model.derivative(state, control)
+    k2 = model.derivative(tuple(s + h * k for s, k in zip(state, k1, strict=True)), control)
+    k3 = model.derivative(tuple(s + h * k for s, k in zip(state, k2, strict=True)), control)
+    k4 = model.derivative(tuple(s + dt * k for s, k in zip(state, k3, strict=True)), control)
+    sixth = dt / 6
+    return tuple(
+        s + sixth * (((a + 2 * b) + 2 * c) + d)
+        for s, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
+    )
 
 
 def rk4_function(model, dt: float) -> ca.Function:
@@ -98,12 +116,13 @@ def simulate(
     model, state: np.ndarray, controls: np.ndarray, dt: float, substeps: int = 1
 ) -> np.ndarray:
     """Integrate a control sequence `(T, 2)` from `state (4,)`; returns states `(T + 1, 4)`."""
-    states = [np.asarray(state, dtype=float)]
+    s = tuple(float(v) for v in np.asarray(state, dtype=float))
+    states = [s]
     h = dt / substeps
-    for u in np.atleast_2d(controls):
-        s = states[-1]
+    for u in np.atleast_2d(np.asarray(controls, dtype=float)).tolist():
+        u = tuple(u)
         for _ in range(substeps):
-            s = rk4_step(model, s, np.asarray(u, dtype=float), h)
+            s = _rk4_floats(model, s, u, h)
         states.append(s)
     return np.array(states)
 
