@@ -29,8 +29,12 @@ MODELS = ("diff_drive", "bicycle")
 _EPS = 1e-3  # keeps sqrt(w J + eps) differentiable where J = 0
 QP_SOLVERS = ("hpipm", "qrqp")
 # HPIPM's "speed" mode: its fastest, "speed_abs", returns no multipliers, which the line search's
-# penalty is set from. It ran out of iterations on 1 QP in 200 of a closed-loop run, where qrqp
-# solves it again.
+# penalty is set from. Unbounded variables (x, y, theta) get bounds of +-_HPIPM_INF on their
+# step: with CasADi's default of 1e8 the complementarity of those far bounds kept HPIPM from
+# converging on most QPs of a robot standing in front of a passage (docs/benchmarks.md, "Step
+# time"), and a step of 1e4 m or rad is never taken. A QP it leaves unsolved, or whose step
+# reaches those bounds, qrqp solves again.
+_HPIPM_INF = 1e4
 _HPIPM_OPTIONS = {"mode": "speed"}
 
 
@@ -273,7 +277,10 @@ class MPC:
         if c.qp_solver == "hpipm":
             structure = {"N": n, "nx": [4] * (n + 1), "nu": [2] * n + [0], "ng": [0] * (n + 1)}
             self._qp = ca.conic(
-                "mpc_hpipm", "hpipm", qp, {**quiet, **structure, "hpipm": _HPIPM_OPTIONS}
+                "mpc_hpipm",
+                "hpipm",
+                qp,
+                {**quiet, **structure, "inf": _HPIPM_INF, "hpipm": _HPIPM_OPTIONS},
             )
         lo_u, hi_u = c.control_bounds
         state_lo = np.array([-np.inf, -np.inf, -c.v_max, -np.inf])
@@ -346,7 +353,9 @@ class MPC:
             qp = {"h": h, "g": grad, "a": a, "lba": -g, "uba": -g, "lbx": lbw - w, "ubx": ubw - w}
             sol = self._qp(**qp)
             solved = self._qp.stats().get("success", False)
-            if not solved and self._qp is not self._qrqp:
+            if self._qp is not self._qrqp and not (
+                solved and np.max(np.abs(np.asarray(sol["x"]))) < _HPIPM_INF / 2
+            ):
                 # The interior point ran out of iterations: the active-set solver instead.
                 self.qp_retries += 1
                 sol = self._qrqp(**qp)
