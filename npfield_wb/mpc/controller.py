@@ -163,23 +163,39 @@ class Plan:
     braked: bool = False
 
 
-def backtrack(merit, w: np.ndarray, dw: np.ndarray, phi: float, min_alpha: float = 1 / 128):
+def _values(dm: ca.DM) -> np.ndarray:
+    """`(K,)` the entries of a CasADi vector (faster than `np.asarray` where it is dense)."""
+    if dm.nnz() == dm.numel():
+        return np.array(dm.nonzeros())
+    return np.asarray(dm).ravel()  # structural zeros (a potential that is zero everywhere)
+
+
+def backtrack(
+    merit,
+    w: np.ndarray,
+    dw: np.ndarray,
+    phi: float,
+    min_alpha: float = 1 / 128,
+    take_last: bool = False,
+):
     """Backtracking line search: the first `alpha` of 1, 1/2, 1/4, ... (down to `min_alpha`)
     whose trial `w + alpha dw` has a merit below `phi`. (Stopping at 1/8 made an MPC whose
     arm had changed unannounced fall back at two steps in three: docs/benchmarks.md,
     "Reliability".)
 
     `merit(trial)` returns the merit and anything the caller wants back for the accepted
-    trial. Returns `(alpha, trial, extra)`, or None when no trial decreases the merit.
+    trial. Returns `(alpha, trial, extra)`, or None when no trial decreases the merit; with
+    `take_last`, the last trial (`min_alpha`) instead, its merit already evaluated.
     """
     alpha = 1.0
-    while alpha >= min_alpha:
+    while True:
         trial = w + alpha * dw
         value, extra = merit(trial)
-        if value <= phi:
+        if value <= phi or (take_last and alpha * 0.5 < min_alpha):
             return alpha, trial, extra
         alpha *= 0.5
-    return None
+        if alpha < min_alpha:
+            return None
 
 
 class MPC:
@@ -349,12 +365,12 @@ class MPC:
         iterations = 0
         for _ in range(c.max_iter):
             h, grad, g, a, f, potential = self._linearise(w, p)
-            f, g, potential = float(f), np.asarray(g).ravel(), np.asarray(potential).ravel()
+            f, g, potential = _values(f)[0], _values(g), _values(potential)
             qp = {"h": h, "g": grad, "a": a, "lba": -g, "uba": -g, "lbx": lbw - w, "ubx": ubw - w}
             sol = self._qp(**qp)
             solved = self._qp.stats().get("success", False)
             if self._qp is not self._qrqp and not (
-                solved and np.max(np.abs(np.asarray(sol["x"]))) < _HPIPM_INF / 2
+                solved and np.max(np.abs(_values(sol["x"]))) < _HPIPM_INF / 2
             ):
                 # The interior point ran out of iterations: the active-set solver instead.
                 self.qp_retries += 1
@@ -362,12 +378,12 @@ class MPC:
                 solved = self._qrqp.stats().get("success", False)
             if not solved:
                 return w, f, iterations, False, potential
-            dw = np.asarray(sol["x"]).ravel()
-            mu = max(mu, 2.0 * float(np.max(np.abs(np.asarray(sol["lam_a"])))))
+            dw = _values(sol["x"])
+            mu = max(mu, 2.0 * float(np.max(np.abs(_values(sol["lam_a"])))))
             phi = f + mu * float(np.abs(g).sum())
 
             def merit(trial, mu=mu):
-                f_t, g_t, pot_t = (np.asarray(v).ravel() for v in self._merit(trial, p))
+                f_t, g_t, pot_t = (_values(v) for v in self._merit(trial, p))
                 return float(f_t[0]) + mu * float(np.abs(g_t).sum()), (f_t, pot_t)
 
             if c.line_search == "monotone":
@@ -375,10 +391,8 @@ class MPC:
                 if found is None:
                     return w, f, iterations, iterations > 0, potential
             else:
-                found = backtrack(merit, w, dw, phi, min_alpha=1 / 8)
-                if found is None:  # the last trial, 1/8 of the step, as the merit rose
-                    trial = w + dw / 8
-                    found = (1 / 8, trial, merit(trial)[1])
+                # The last trial, 1/8 of the step, where the merit rose at every one.
+                found = backtrack(merit, w, dw, phi, min_alpha=1 / 8, take_last=True)
             alpha, w, (f_trial, potential) = found
             f = float(f_trial[0])
             iterations += 1
@@ -439,7 +453,9 @@ class MPC:
         if fault not in (None, "solver", "overrun"):
             raise InputError(f"unknown injected fault '{fault}' (known: solver, overrun)")
         start = time.perf_counter()
-        p_dm = ca.DM(p)  # once: the parameters (thousands of values) go to every call
+        # Once: the parameters (thousands of values) go to every call. From a list, which
+        # CasADi converts faster than an array.
+        p_dm = ca.DM(p.tolist())
         finite = bool(np.all(np.isfinite(stage)))
         ok, solution, cost, iterations, potential = False, None, math.nan, 0, None
         if finite and fault != "solver":
