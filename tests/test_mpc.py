@@ -294,9 +294,11 @@ def test_hpipm_solves_the_controllers_qps_at_least_as_well_as_qrqp(robot, model)
         params = provider.step_parameters(grid, state[[0, 1, 3]], arm)
         lbw, ubw = mpc._bounds(state)
         w = np.clip(mpc._joined(*mpc._initial_guess(state)), lbw, ubw)
-        p = ca.DM(np.concatenate([state, ref.ravel(), np.ravel(params.stage), np.ones(n)]))
+        p = ca.DM(np.concatenate([ref.ravel(), np.ones(n)]))
+        rows = mpc._stage_rows(params.stage)
         for _ in range(2):
-            h, grad, g, a, _, potential = mpc._linearise(w, p)
+            potential, slope = provider.values_and_gradients(mpc._stage_poses(w), rows)
+            h, grad, g, a, _ = mpc._linearise(w, p, potential.reshape(1, n), slope.T)
             g = np.asarray(g).ravel()
             qp = {"h": h, "g": grad, "a": a, "lba": -g, "uba": -g, "lbx": lbw - w, "ubx": ubw - w}
             fast = np.asarray(mpc._qp(**qp)["x"]).ravel()
@@ -313,7 +315,7 @@ def test_hpipm_solves_the_controllers_qps_at_least_as_well_as_qrqp(robot, model)
                 compared += 1
                 assert objective(fast) <= objective(exact) + 1e-7
                 worst = max(worst, float(np.abs(fast - exact).max()))
-            near += bool(np.asarray(potential).max() > 1.0)
+            near += bool(potential.max() > 1.0)
             w = w + fast
         plan = mpc.solve(state, ref, params)
         state = simulate(mpc.config.vehicle(), state, plan.controls[:1], mpc.config.dt)[-1]

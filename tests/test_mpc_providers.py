@@ -179,6 +179,25 @@ def test_npfield_provider_matches_the_model_and_tells_arms_apart(robot):
     )
 
 
+def test_npfield_values_for_the_solver_equal_its_casadi_function(robot):
+    # The MPC evaluates the potential of all stages through `values_and_gradients` and
+    # `values` (numpy matrix products); they must be the provider's function.
+    provider = NPFieldProvider(NPField(), robot)
+    grid = generate_map(12)
+    arm = np.array([preset("folded")] * 10 + [preset("side")] * 10 + [preset("outstretched")] * 10)
+    rng = np.random.default_rng(4)
+    poses = np.column_stack([rng.uniform(4.0, 10.0, (30, 2)), rng.uniform(-np.pi, np.pi, 30)])
+    stage = provider.step_parameters(grid, np.array([7.0, 7.0, 0.3]), arm).stage
+    value, gradient = provider.values_and_gradients(poses, stage)
+    exact = [provider.function()(pose, row) for pose, row in zip(poses, stage, strict=True)]
+    j = np.array([float(e[0]) for e in exact])
+    dj = np.array([np.asarray(e[1]).ravel() for e in exact])
+    assert np.ptp(j) > 1.0  # poses near obstacles and far from them
+    np.testing.assert_allclose(value, j, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(gradient, dj, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(provider.values(poses, stage), j, rtol=1e-10, atol=1e-10)
+
+
 def test_a_start_inside_an_obstacle_still_leaves_it(robot):
     # A wall above y = 1.2 m; the base's left side (half-width 0.34 m) starts 0.14 m inside.
     blocked = np.zeros((40, 80), dtype=bool)

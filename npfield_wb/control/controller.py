@@ -356,8 +356,8 @@ class Controller:
             self._arm_checker = ArmMotionPlanner(
                 self.robot, self.exact.obstacles, self._arm_checker.config
             )
-        if self.provider.update_map(grid):
-            self.mpc = MPC(self.provider, self.mpc_config)
+        # The solver evaluates the potential through the provider, so it keeps its warm start.
+        self.provider.update_map(grid)
         blocked = False
         if self._path_check is not None:
             poses, path_arms = self._path_check
@@ -491,10 +491,6 @@ class Controller:
         distinct = len(np.unique(stage_arm, axis=0))
         self.distinct_stage_arms = max(self.distinct_stage_arms, distinct)
         params = self.provider.step_parameters(self.grid, pose, stage_arm)
-        if self.provider.function() is not self.mpc.provider_function:
-            # The provider built what a new arm configuration needed (a grid table): the
-            # solver is built again on it, from the same warm start.
-            self.mpc = self.mpc.rebuilt(self.provider)
         reference = self.follower.next(seen, self._hold_lead)
         relax = self._relax(seen, reference)
         check, check_step = None, (0.02, 0.02)

@@ -5,6 +5,11 @@ errors and controls, and `sqrt(w J + eps)` for the potential of each stage), so 
 approximated by `2 Jr' Jr`, which needs only first derivatives of the potential. The exact
 Hessian of a network is what made exact-Hessian SQP slow (and indefinite); Gauss-Newton is
 positive semi-definite by construction and cheap to evaluate.
+
+The potential and its gradient at the stages' poses are inputs of the solver's functions: the
+provider evaluates them for all stages at once (`PotentialProvider.values_and_gradients`), so
+the generated code is the same for every provider, map and arm, and a network runs as a few
+matrix products instead of generated code that spells out each of its multiply-adds.
 """
 
 from __future__ import annotations
@@ -83,8 +88,9 @@ class MPCConfig:
             local solution) pays; this keeps the robot from paying it with a collision.
             Default: 85% of J_o's maximum `w1 pi` with the paper's w1 = 15 (40; with
             s = 0.1 m the potential 0.08 m from contact). None: send every solved plan.
-        compile: generate C code for the problem's functions and compile it (once per problem,
-            cached on disk under `cache_dir`); about 10x faster per step.
+        compile: generate C code for the solver's functions and compile it (once per
+            setting of this config, whatever the provider; cached on disk under
+            `cache_dir`).
         cache_dir: folder for compiled code (None: `npfield_wb.resources.cache_dir()`).
     """
 
@@ -208,7 +214,6 @@ class MPC:
 
     def __init__(self, provider: PotentialProvider, config: MPCConfig | None = None):
         self.provider = provider
-        self.provider_function = provider.function()  # the potential the solver is built on
         self.config = config or MPCConfig()
         c = self.config
         n = c.horizon
@@ -220,12 +225,10 @@ class MPC:
         w = ca.MX.sym("w", 6 * n + 4)
         X = ca.horzcat(*[w[6 * k : 6 * k + 4] for k in range(n + 1)])
         U = ca.horzcat(*[w[6 * k + 4 : 6 * k + 6] for k in range(n)])
-        x0 = ca.MX.sym("x0", 4)
         XR = ca.MX.sym("XR", 4, n + 1)
-        stage_p = ca.MX.sym("P", provider.size, n)
         # Per-stage factor on the potential weight (1 unless the caller relaxes it).
         potential_factor = ca.MX.sym("S", 1, n)
-        p = ca.vertcat(x0, ca.vec(XR), ca.vec(stage_p), ca.vec(potential_factor))
+        p = ca.vertcat(ca.vec(XR), ca.vec(potential_factor))
 
         # Tracking residuals: sqrt-weighted state errors (heading wrapped) and controls.
         err = X - XR
@@ -235,10 +238,13 @@ class MPC:
         r = np.sqrt(np.asarray(c.control_weights, dtype=float))[:, None]
         tracking = ca.vertcat(ca.vec(ca.DM(weights) * err), ca.vec(ca.DM(np.tile(r, (1, n))) * U))
 
-        # Potential of states 1..N (state 0 is fixed), stage k's parameters for state k.
+        # The potential of states 1..N (state 0 is fixed) and its gradient come in as inputs,
+        # evaluated by the provider outside these functions (`PotentialProvider.evaluate`):
+        # a network runs there as a few matrix products over all stages at once, where
+        # generated code would spell out every multiply-add of every stage.
         poses = ca.vertcat(X[0, 1:], X[1, 1:], X[3, 1:])
-        stage_params = ca.horzcat(stage_p[:, 1:], stage_p[:, n - 1])
-        value, gradient = self.provider_function.map(n)(poses, stage_params)
+        value = ca.MX.sym("J", 1, n)
+        gradient = ca.MX.sym("dJ", 3, n)
         weight = c.potential_weight * potential_factor
         scaled = weight * value
         obstacle = ca.sqrt(scaled + _EPS)
@@ -258,28 +264,13 @@ class MPC:
         # separate merit call where it starts.
         linearise = ca.Function(
             "mpc_linearise",
-            [w, p],
-            [hessian, 2 * ca.mtimes(jac.T, residual), g, ca.jacobian(g, w), cost, value],
-            ["w", "p"],
-            ["H", "grad", "g", "A", "f", "potential"],
+            [w, p, value, gradient],
+            [hessian, 2 * ca.mtimes(jac.T, residual), g, ca.jacobian(g, w), cost],
+            ["w", "p", "J", "dJ"],
+            ["H", "grad", "g", "A", "f"],
         )
-        # The merit needs no gradient: its potential from a function of the value alone.
-        symbol = ca.SX if self.provider_function.is_a("SXFunction") else ca.MX
-        pose_in = symbol.sym("pose", *self.provider_function.size_in(0))
-        params_in = symbol.sym("p", *self.provider_function.size_in(1))
-        value_only = ca.Function(
-            "potential_value", [pose_in, params_in], [self.provider_function(pose_in, params_in)[0]]
-        )
-        merit_value = value_only.map(n)(poses, stage_params)
-        merit_scaled = weight * merit_value
-        merit = ca.Function(
-            "mpc_merit",
-            [w, p],
-            [ca.sumsqr(tracking) + ca.sum2(merit_scaled), g, merit_value],
-            ["w", "p"],
-            ["f", "g", "potential"],
-        )
-        if c.compile and provider.compilable:
+        merit = ca.Function("mpc_merit", [w, p, value], [cost, g], ["w", "p", "J"], ["f", "g"])
+        if c.compile:
             folder = Path(c.cache_dir) if c.cache_dir else cache_dir()
             linearise = compile_function(linearise, folder)
             merit = compile_function(merit, folder)
@@ -319,13 +310,6 @@ class MPC:
     def reset(self) -> None:
         self._previous = None
 
-    def rebuilt(self, provider: PotentialProvider) -> MPC:
-        """An MPC on `provider`'s present function (which changed), warm-started from this
-        one's last plan."""
-        mpc = MPC(provider, self.config)
-        mpc._previous = self._previous
-        return mpc
-
     def _initial_guess(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = self.config.horizon
         if self._previous is None:
@@ -348,10 +332,18 @@ class MPC:
         lbw[k], ubw[k] = min(lo, hi), max(min(lo, hi), hi)
         return lbw, ubw
 
+    def _stage_poses(self, w: np.ndarray) -> np.ndarray:
+        """`(N, 3)` world `(x, y, theta)` of states 1..N of the decision variables `w`."""
+        n = self.config.horizon
+        states = np.vstack([w[6 : 6 * n].reshape(n - 1, 6)[:, :4], w[6 * n :][None]])
+        return states[:, [0, 1, 3]]
+
     def _iterate(
-        self, w: np.ndarray, p: ca.DM, lbw: np.ndarray, ubw: np.ndarray
+        self, w: np.ndarray, p: ca.DM, stage: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
     ) -> tuple[np.ndarray, float, int, bool, np.ndarray]:
         """Gauss-Newton SQP from `w` with a backtracking line search on an L1 merit.
+
+        `stage (N, size)`: the provider's parameters for states 1..N, row by row.
 
         A step whose line search finds no decrease of the merit is rejected: on the first
         iteration the step fails (the caller falls back), on a later one the last accepted
@@ -361,11 +353,14 @@ class MPC:
         potentials (the merit function's third output, already evaluated at it).
         """
         c = self.config
+        n = c.horizon
+        provider = self.provider
         mu = 10.0
         iterations = 0
         for _ in range(c.max_iter):
-            h, grad, g, a, f, potential = self._linearise(w, p)
-            f, g, potential = _values(f)[0], _values(g), _values(potential)
+            potential, slope = provider.values_and_gradients(self._stage_poses(w), stage)
+            h, grad, g, a, f = self._linearise(w, p, potential.reshape(1, n), slope.T)
+            f, g = _values(f)[0], _values(g)
             qp = {"h": h, "g": grad, "a": a, "lba": -g, "uba": -g, "lbx": lbw - w, "ubx": ubw - w}
             sol = self._qp(**qp)
             solved = self._qp.stats().get("success", False)
@@ -383,7 +378,8 @@ class MPC:
             phi = f + mu * float(np.abs(g).sum())
 
             def merit(trial, mu=mu):
-                f_t, g_t, pot_t = (_values(v) for v in self._merit(trial, p))
+                pot_t = provider.values(self._stage_poses(trial), stage)
+                f_t, g_t = (_values(v) for v in self._merit(trial, p, pot_t.reshape(1, n)))
                 return float(f_t[0]) + mu * float(np.abs(g_t).sum()), (f_t, pot_t)
 
             if c.line_search == "monotone":
@@ -449,20 +445,19 @@ class MPC:
         scale = np.ones(n) if potential_scale is None else np.asarray(potential_scale, float)
         if scale.shape != (n,) or not np.all(np.isfinite(scale)) or np.any(scale < 0):
             raise InputError(f"potential_scale must be {n} finite values >= 0")
-        p = np.concatenate([state, reference.ravel(), stage.ravel(), scale])
+        p = np.concatenate([reference.ravel(), scale])
+        rows = self._stage_rows(stage)
         if fault not in (None, "solver", "overrun"):
             raise InputError(f"unknown injected fault '{fault}' (known: solver, overrun)")
         start = time.perf_counter()
-        # Once: the parameters (thousands of values) go to every call. From a list, which
-        # CasADi converts faster than an array.
-        p_dm = ca.DM(p.tolist())
+        p_dm = ca.DM(p)  # once: the parameters go to every call
         finite = bool(np.all(np.isfinite(stage)))
         ok, solution, cost, iterations, potential = False, None, math.nan, 0, None
         if finite and fault != "solver":
             try:
                 lbw, ubw = self._bounds(state)
                 w0 = np.clip(w0, lbw, ubw)
-                solution, cost, iterations, ok, potential = self._iterate(w0, p_dm, lbw, ubw)
+                solution, cost, iterations, ok, potential = self._iterate(w0, p_dm, rows, lbw, ubw)
                 ok = ok and bool(np.all(np.isfinite(solution)))
             except RuntimeError:
                 ok = False
@@ -500,13 +495,19 @@ class MPC:
             braking = self._simulated(state, self._braking(state))
             plan = dataclasses.replace(plan, **braking, braked=True)
         if (plan.braked or plan.fallback) and finite:
-            plan = dataclasses.replace(plan, potential=self._plan_potential(plan, p_dm))
+            plan = dataclasses.replace(plan, potential=self._plan_potential(plan, rows))
         self._previous = plan
         return plan
 
-    def _plan_potential(self, plan: Plan, p: ca.DM) -> np.ndarray:
-        """`(N,)` stage potentials of a plan the solver did not produce (one merit call)."""
-        return np.asarray(self._merit(self._joined(plan.states, plan.controls), p)[2]).ravel()
+    def _plan_potential(self, plan: Plan, rows: np.ndarray) -> np.ndarray:
+        """`(N,)` stage potentials of a plan the solver did not produce."""
+        return self.provider.values(plan.states[1:, [0, 1, 3]], rows)
+
+    @staticmethod
+    def _stage_rows(stage: np.ndarray) -> np.ndarray:
+        """`(N, size)` the parameters of states 1..N: stage k's for state k, the last stage's
+        for state N."""
+        return np.vstack([stage[1:], stage[-1:]])
 
     def _simulated(self, state: np.ndarray, controls: np.ndarray) -> dict:
         c = self.config

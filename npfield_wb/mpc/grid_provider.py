@@ -182,9 +182,6 @@ class GridPotentialProvider(PotentialProvider):
     """
 
     name = "grid"
-    # The coefficients (millions, new for every map and arm) would become C constants: compiling
-    # would take longer than the run, while the VM evaluates a spline natively in microseconds.
-    compilable = False
 
     def __init__(
         self,

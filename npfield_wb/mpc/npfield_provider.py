@@ -12,6 +12,7 @@ from npfield_wb.footprint.images import FootprintImages
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
 from npfield_wb.potential.export import npfunction_casadi
+from npfield_wb.potential.head import head_value, head_value_and_gradient
 from npfield_wb.potential.npfield import NPField
 
 FOOTPRINT_BATCH = 64  # footprint images encoded together
@@ -66,6 +67,7 @@ class NPFieldProvider(PotentialProvider):
             robot, npfield.resolution, npfield.image_size, npfield.footprint_raster
         )
         self.prepare_s, self.prepared = 0.0, 0
+        self.floor, self.dead_zone = floor, dead_zone
         raw = npfunction_casadi(npfield.weights, npfield.scale)
         pose = ca.SX.sym("pose", 3)
         p = ca.SX.sym("p", 2 + raw.size1_in(1))
@@ -82,6 +84,25 @@ class NPFieldProvider(PotentialProvider):
 
     def function(self) -> ca.Function:
         return self._function
+
+    def values_and_gradients(self, poses, params):
+        # The same function as `function()`, in numpy: the head over all rows at once.
+        local = self._local(poses, params)
+        value, gradient = head_value_and_gradient(self.npfield.weights, local, params[:, 2:])
+        j, scale = self.npfield.scale * value - self.dead_zone, self.npfield.scale
+        root = np.sqrt(j**2 + self.floor**2)
+        return 0.5 * (j + root), (0.5 * (1.0 + j / root) * scale)[:, None] * gradient
+
+    def values(self, poses, params):
+        local = self._local(poses, params)
+        j = self.npfield.scale * head_value(self.npfield.weights, local, params[:, 2:])
+        j = j - self.dead_zone
+        return 0.5 * (j + np.sqrt(j**2 + self.floor**2))
+
+    @staticmethod
+    def _local(poses: np.ndarray, params: np.ndarray) -> np.ndarray:
+        """`(K, 3)` world poses in the frame of their rows' window centres (`params[:, :2]`)."""
+        return np.column_stack([poses[:, :2] - params[:, :2], poses[:, 2]])
 
     def reset(self) -> None:
         self._window = None

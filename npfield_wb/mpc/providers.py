@@ -36,12 +36,9 @@ class PotentialProvider(ABC):
 
     Attributes:
         name: a label.
-        compilable: whether compiling the solver's functions pays (the MPC's `compile` setting
-            is ignored otherwise).
     """
 
     name: str = "provider"
-    compilable: bool = True
 
     @property
     @abstractmethod
@@ -58,10 +55,30 @@ class PotentialProvider(ABC):
     ) -> StepParameters:
         """Parameters for a step from world `pose (3,)`, the arm of each stage given `(N, 6)`."""
 
+    def values_and_gradients(
+        self, poses: np.ndarray, params: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`(J (K,), dJ (K, 3))`: what `function()` gives at world `poses (K, 3)`, pose k with
+        the parameters `params (K, size)` row k. The MPC evaluates its stages' potential
+        through this (and `values`), all stages at once. The default calls `function()`
+        mapped over the rows; a provider with a faster way overrides both (NPField: the
+        head's matrix products)."""
+        cached = getattr(self, "_mapped", None)
+        function = self.function()
+        if cached is None or cached[0] is not function or cached[1] != len(poses):
+            cached = self._mapped = (function, len(poses), function.map(len(poses)))
+        value, gradient = cached[2](poses.T, params.T)
+        return np.asarray(value).ravel(), np.asarray(gradient).T
+
+    def values(self, poses: np.ndarray, params: np.ndarray) -> np.ndarray:
+        """`(K,)` the potential alone, as `values_and_gradients` gives it."""
+        return self.values_and_gradients(poses, params)[0]
+
     def update_map(self, grid) -> bool:
         """Take a changed map (the same shape, resolution and origin as before). Returns
-        whether `function()` changed, so that an MPC built on it must be rebuilt. The default
-        keeps nothing of the map: parameters come from the grid each step is given."""
+        whether `function()` changed (the MPC evaluates the potential through the provider,
+        so it needs nothing rebuilt either way). The default keeps nothing of the map:
+        parameters come from the grid each step is given."""
         self.reset()
         return False
 

@@ -41,6 +41,23 @@ def head_weights(model) -> HeadWeights:
     )
 
 
+def _features(weights: HeadWeights, poses: np.ndarray) -> np.ndarray:
+    """`(N, 4)` the head's input features of window-frame poses `(N, 3)`."""
+    L = weights.half_extent
+    th = poses[:, 2]
+    return np.stack([poses[:, 0] / L, poses[:, 1] / L, np.sin(th), np.cos(th)], axis=1)
+
+
+def head_value(weights: HeadWeights, poses: np.ndarray, bias: np.ndarray) -> np.ndarray:
+    """`(N,)` the potential (network units) of window-frame `poses (N, 3)`, without its
+    gradient (`head_value_and_gradient`), with the scene bias `(H1,)` or `(N, H1)`."""
+    h = np.tanh(_features(weights, np.atleast_2d(poses)) @ weights.pose_w.T + weights.pose_b)
+    h = np.tanh(h @ weights.first_pose_w.T + bias)
+    for w, b in weights.hidden:
+        h = np.tanh(h @ w.T + b)
+    return h @ weights.out_w[0] + weights.out_b[0]
+
+
 def head_value_and_gradient(weights: HeadWeights, poses: np.ndarray, bias: np.ndarray):
     """Potential (network units) and its gradient over `(x, y, theta)` for window-frame poses.
 
@@ -57,9 +74,9 @@ def head_value_and_gradient(weights: HeadWeights, poses: np.ndarray, bias: np.nd
     """
     poses = np.atleast_2d(poses)
     n = len(poses)
-    x, y, th = poses[:, 0], poses[:, 1], poses[:, 2]
+    th = poses[:, 2]
     L = weights.half_extent
-    feat = np.stack([x / L, y / L, np.sin(th), np.cos(th)], axis=1)
+    feat = _features(weights, poses)
     tangents = np.zeros((3, n, 4))  # d feat / d (x, y, theta)
     tangents[0, :, 0] = 1.0 / L
     tangents[1, :, 1] = 1.0 / L

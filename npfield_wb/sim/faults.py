@@ -211,7 +211,6 @@ class FaultyPotential(PotentialProvider):
         self.inner = inner
         self.faults = faults
         self.name = inner.name
-        self.compilable = inner.compilable
 
     @property
     def size(self) -> int:
@@ -219,6 +218,12 @@ class FaultyPotential(PotentialProvider):
 
     def function(self):
         return self.inner.function()
+
+    def values_and_gradients(self, poses, params):
+        return self.inner.values_and_gradients(poses, params)
+
+    def values(self, poses, params):
+        return self.inner.values(poses, params)
 
     def step_parameters(self, grid, pose, arm) -> StepParameters:
         params = self.inner.step_parameters(grid, pose, arm)
