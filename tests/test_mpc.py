@@ -226,9 +226,9 @@ def test_the_line_search_rejects_a_step_that_does_not_decrease_the_merit():
     alpha, trial, _ = backtrack(merit, w, np.full(3, 3.0), phi)
     assert alpha == 0.5 and merit(trial)[0] < phi
     # Uphill: every trial down to the smallest raises the merit, and the step is rejected
-    # (MPCConfig(line_search="monotone") then falls back; the default takes 1/8 regardless).
+    # (the default, MPCConfig(line_search="monotone"), then falls back; take_last takes 1/8).
     assert backtrack(merit, w, -np.ones(3), phi) is None
-    # The default's rule: the last trial all the same, each trial's merit evaluated once.
+    # take_last's rule: the last trial all the same, each trial's merit evaluated once.
     trials = []
 
     def counted(w):
@@ -237,6 +237,7 @@ def test_the_line_search_rejects_a_step_that_does_not_decrease_the_merit():
 
     alpha, trial, _ = backtrack(counted, w, -np.ones(3), phi, min_alpha=1 / 8, take_last=True)
     assert alpha == 1 / 8 and np.allclose(trial, -1 / 8) and len(trials) == 4
+    assert MPCConfig().line_search == "monotone"
     with pytest.raises(InputError, match="line_search"):
         MPCConfig(line_search="armijo")
 

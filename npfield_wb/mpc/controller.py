@@ -70,14 +70,11 @@ class MPCConfig:
             with qrqp solving again any QP it leaves unsolved; `qrqp`: CasADi's active-set
             solver alone, about twice as slow on the 30-stage QP (docs/benchmarks.md,
             "Step time").
-        line_search: `take_last` (default): steps of 1, 1/2, 1/4 and 1/8, the first that
-            lowers the merit, else the last (1/8) all the same; `monotone`: down to 1/128,
-            and a step that lowers the merit at none is rejected (on the first iteration
-            the control step falls back). Monotone is the textbook rule, but it left the
-            robot of `make demo`'s passage comparison stalled in front of the passage
-            (stalled against reached with 0.059 m, grid MPC, generated problem 1; and
-            stopping it at 1/8 fell back at 335 of 547 steps: docs/benchmarks.md,
-            "Reliability"), so it is not the default.
+        line_search: `monotone` (default): steps of 1, 1/2, ... down to 1/128, the first
+            that lowers the merit; a step that lowers it at none is rejected (on the first
+            iteration the control step falls back). `take_last`: steps of 1, 1/2, 1/4 and
+            1/8, else the last (1/8) all the same, which the qrqp solver needed in front of
+            passages (docs/benchmarks.md, "Reliability", "The line search").
         step_tol: stop iterating once the largest step component is below this.
         budget_s: wall-clock budget of one solve, for real-time use: past it the step falls
             back. None (default): the step is bounded by `max_iter` alone, so a simulated run
@@ -108,7 +105,7 @@ class MPCConfig:
     delta_max: float = 0.6
     max_iter: int = 2
     qp_solver: str = "hpipm"
-    line_search: str = "take_last"
+    line_search: str = "monotone"
     step_tol: float = 1e-3
     budget_s: float | None = None
     contact_potential: float | None = 0.85 * 15.0 * math.pi
