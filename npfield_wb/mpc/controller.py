@@ -236,7 +236,8 @@ class MPC:
         tracking = ca.vertcat(ca.vec(ca.DM(weights) * err), ca.vec(ca.DM(np.tile(r, (1, n))) * U))
 
         # The potential of states 1..N (state 0 is fixed) and its gradient come in as inputs,
-        # evaluated by the provider outside these functions (`PotentialProvider.evaluate`):
+        # evaluated by the provider outside these functions (`PotentialProvider.
+        # values_and_gradients`):
         # a network runs there as a few matrix products over all stages at once, where
         # generated code would spell out every multiply-add of every stage.
         poses = ca.vertcat(X[0, 1:], X[1, 1:], X[3, 1:])
@@ -347,7 +348,7 @@ class MPC:
         iterate is returned.
 
         Returns the iterate, its cost, the iterations, success, and the iterate's stage
-        potentials (the merit function's third output, already evaluated at it).
+        potentials (the provider's, already evaluated at it).
         """
         c = self.config
         n = c.horizon
