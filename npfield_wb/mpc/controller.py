@@ -294,11 +294,15 @@ class MPC:
         self._previous: Plan | None = None
         self.qp_retries = 0  # QPs HPIPM left unsolved and qrqp solved again
 
+    def _states(self, w: np.ndarray) -> np.ndarray:
+        """`(N + 1, 4)` the states of a vector of decision variables."""
+        n = self.config.horizon
+        return np.vstack([w[: 6 * n].reshape(n, 6)[:, :4], w[6 * n :]])
+
     def _split(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`(states (N + 1, 4), controls (N, 2))` of a vector of decision variables."""
         n = self.config.horizon
-        stages = w[: 6 * n].reshape(n, 6)
-        return np.vstack([stages[:, :4], w[6 * n :]]), stages[:, 4:].copy()
+        return self._states(w), w[: 6 * n].reshape(n, 6)[:, 4:].copy()
 
     @staticmethod
     def _joined(states: np.ndarray, controls: np.ndarray) -> np.ndarray:
@@ -332,9 +336,7 @@ class MPC:
 
     def _stage_poses(self, w: np.ndarray) -> np.ndarray:
         """`(N, 3)` world `(x, y, theta)` of states 1..N of the decision variables `w`."""
-        n = self.config.horizon
-        states = np.vstack([w[6 : 6 * n].reshape(n - 1, 6)[:, :4], w[6 * n :][None]])
-        return states[:, [0, 1, 3]]
+        return self._states(w)[1:, [0, 1, 3]]
 
     def _iterate(
         self, w: np.ndarray, p: ca.DM, stage: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
@@ -361,17 +363,16 @@ class MPC:
             f, g = _values(f)[0], _values(g)
             qp = {"h": h, "g": grad, "a": a, "lba": -g, "uba": -g, "lbx": lbw - w, "ubx": ubw - w}
             sol = self._qp(**qp)
+            dw = _values(sol["x"])
             solved = self._qp.stats().get("success", False)
-            if self._qp is not self._qrqp and not (
-                solved and np.max(np.abs(_values(sol["x"]))) < _HPIPM_INF / 2
-            ):
+            if self._qp is not self._qrqp and not (solved and np.abs(dw).max() < _HPIPM_INF / 2):
                 # The interior point ran out of iterations: the active-set solver instead.
                 self.qp_retries += 1
                 sol = self._qrqp(**qp)
+                dw = _values(sol["x"])
                 solved = self._qrqp.stats().get("success", False)
             if not solved:
                 return w, f, iterations, False, potential
-            dw = _values(sol["x"])
             mu = max(mu, 2.0 * float(np.max(np.abs(_values(sol["lam_a"])))))
             phi = f + mu * float(np.abs(g).sum())
 

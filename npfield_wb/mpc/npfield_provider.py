@@ -85,19 +85,23 @@ class NPFieldProvider(PotentialProvider):
     def function(self) -> ca.Function:
         return self._function
 
+    # The same function as `function()`, in numpy: the head over all rows at once.
     def values_and_gradients(self, poses, params):
-        # The same function as `function()`, in numpy: the head over all rows at once.
         local = self._local(poses, params)
         value, gradient = head_value_and_gradient(self.npfield.weights, local, params[:, 2:])
-        j, scale = self.npfield.scale * value - self.dead_zone, self.npfield.scale
-        root = np.sqrt(j**2 + self.floor**2)
-        return 0.5 * (j + root), (0.5 * (1.0 + j / root) * scale)[:, None] * gradient
+        clamped, slope = self._clamped(value)
+        return clamped, (slope * self.npfield.scale)[:, None] * gradient
 
     def values(self, poses, params):
         local = self._local(poses, params)
-        j = self.npfield.scale * head_value(self.npfield.weights, local, params[:, 2:])
-        j = j - self.dead_zone
-        return 0.5 * (j + np.sqrt(j**2 + self.floor**2))
+        return self._clamped(head_value(self.npfield.weights, local, params[:, 2:]))[0]
+
+    def _clamped(self, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`(J, dJ/dj)` of network outputs `value (K,)`: scaled, less the dead zone, and
+        smoothly clamped at zero, as `function()` does it."""
+        j = self.npfield.scale * value - self.dead_zone
+        root = np.sqrt(j**2 + self.floor**2)
+        return 0.5 * (j + root), 0.5 * (1.0 + j / root)
 
     @staticmethod
     def _local(poses: np.ndarray, params: np.ndarray) -> np.ndarray:
