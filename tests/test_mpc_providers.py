@@ -138,7 +138,7 @@ def test_table_spline_gradient_periodicity_and_no_overshoot(robot, small_map):
         assert table.potential.min() - 1e-9 <= value[0] <= table.potential.max() + 1e-9
 
 
-def test_grid_provider_table_choice_and_unknown_arm(robot, small_map):
+def test_grid_provider_table_choice_and_an_arm_it_was_not_built_for(robot, small_map):
     qs = [preset("folded"), preset("outstretched")]
     provider = GridPotentialProvider(robot, small_map, qs)
     arm = np.array([qs[1]] * 3 + [qs[0]] * 2)
@@ -153,8 +153,16 @@ def test_grid_provider_table_choice_and_unknown_arm(robot, small_map):
         table = table_spline(GridProviderConfig().table(small_map, robot.footprint(qs[k])))
         j = float(provider.function()(pose, [k])[0])
         assert j == pytest.approx(float(table(pose)[0]), rel=1e-12)
-    with pytest.raises(InputError, match="not among"):
-        provider.step_parameters(small_map, np.zeros(3), [preset("side")])
+    # An arm it was not built for gets a table of its own, built in the step that meets it.
+    side = preset("side")
+    slot = int(provider.step_parameters(small_map, np.zeros(3), [side, side]).stage[0, 0])
+    assert slot == 2 and provider.stats()["tables_built"] == 1
+    table = table_spline(GridProviderConfig().table(small_map, robot.footprint(side)))
+    j = float(provider.function()(pose, [slot])[0])
+    assert j == pytest.approx(float(table(pose)[0]), rel=1e-12)
+    # Met again, it is not built again.
+    provider.step_parameters(small_map, np.zeros(3), [side])
+    assert provider.stats()["tables_built"] == 1
 
 
 def test_npfield_provider_matches_the_model_and_tells_arms_apart(robot):

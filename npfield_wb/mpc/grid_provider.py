@@ -168,8 +168,14 @@ class GridPotentialProvider(PotentialProvider):
     of arm motion; each stage uses the table of the smallest key whose footprint contains
     the stage's (so its potential is never below the stage's own: conservative), and where
     no key does, that of the nearest key (in arm motion), which `stats()` counts
-    (`stages_nearest`). A key's table is built the first time a stage uses it, so
-    `function()` changes then and the solver is built again on it (`MPC.rebuilt`);
+    (`stages_nearest`).
+
+    An arm configuration the provider was not told of (neither built for nor prepared: an
+    arm the robot reports that the plan did not expect) becomes a key of its own, unless
+    the footprint of a key it already has contains its footprint. Its potential is then
+    exact, at the cost of one table build in the step that first meets it.
+
+    A key's table is built the first time a stage uses it, so `function()` changes then;
     `stats()` gives the tables built and the seconds they took. At most `KEPT_KEY_TABLES`
     key tables are kept (tens of megabytes each on a 14 m map): the least recently used is
     dropped, and built again should a stage need it again.
@@ -211,6 +217,7 @@ class GridPotentialProvider(PotentialProvider):
         self._keys = np.empty((0, 6))  # a moving arm's key configurations
         self._key_of: dict[bytes, tuple[int, bool]] = {}  # stage arm -> (slot, contained)
         self._key_polygons: list = []
+        self._prepared = False  # keys from `prepare` (else from arms met unannounced)
         self.tables_built, self.table_s = 0, 0.0
         self._used: dict[int, int] = {}  # key slot -> the step that last used it
         self._steps = 0
@@ -266,6 +273,7 @@ class GridPotentialProvider(PotentialProvider):
         self._splines = self._splines[:fixed] + [None] * len(keys)
         self._function = self._combined(self._splines)
         self._key_of, self._used = {}, {}  # an earlier trajectory's slots are not these
+        self._prepared = True
         for q, _ in group_by_configuration(qs):
             self._slot(q)
 
@@ -281,11 +289,6 @@ class GridPotentialProvider(PotentialProvider):
         same = np.all(np.abs((turns + np.pi) % (2 * np.pi) - np.pi) <= 1e-9, axis=1)
         if same.any():
             found = (int(np.argmax(same)), True)
-        elif len(self._keys) == 0:
-            raise InputError(
-                f"arm configuration {q.tolist()} is not among the {len(self.configurations)} "
-                "the grid provider was built for"
-            )
         else:
             polygon = self._robot.footprint(q).polygon
             inside = [
@@ -295,12 +298,22 @@ class GridPotentialProvider(PotentialProvider):
             ]
             if inside:
                 k = min(inside, key=lambda k: self._key_polygons[k].area)
-            else:
+            elif self._prepared:
                 reach = joint_reaches(self._robot)[0]
                 k = int(np.argmin(np.abs(self._keys - q) @ reach))
+            else:
+                k, inside = self._new_key(q, polygon), True
             found = (len(self.configurations) + k, bool(inside))
         self._key_of[key] = found
         return found
+
+    def _new_key(self, q: np.ndarray, polygon) -> int:
+        """Add `q (6,)` as a key (its table built when first used); returns its index."""
+        shapely.prepare(polygon)
+        self._keys = np.vstack([self._keys, q])
+        self._key_polygons.append(polygon)
+        self._splines.append(None)
+        return len(self._keys) - 1
 
     def stats(self) -> dict:
         """Tables built for a moving arm's keys, the seconds they took, and how many stages
