@@ -145,7 +145,7 @@ def test_query_exact_and_grid(tmp_path):
         "aggregation": "max",
         "resolution": 0.1,
         "window_size": 50,
-        "footprint_raster": "centre",
+        "footprint_raster": "overlap",
     }
     assert data["distance_m"][0] == pytest.approx(0.3, abs=1e-6)
     assert len(data["potential"]) == 2 and len(data["gradient"]) == 2

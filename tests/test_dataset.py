@@ -175,7 +175,7 @@ def test_samples_hold_what_they_claim(robot, reference):
     np.testing.assert_allclose(arrays["arm_q"][0], preset("folded"))
     for q, image in zip(arrays["arm_q"], arrays["footprints"], strict=True):
         assert robot.is_valid(q)
-        np.testing.assert_array_equal(image, robot.footprint(q).image(0.1, 50))
+        np.testing.assert_array_equal(image, robot.footprint(q).image(0.1, 50, pc.footprint_raster))
     half = 2.5 - config.pose_margin_m
     assert np.all(np.abs(arrays["pose"][:, :2]) <= half + 1e-9)
     # 80% of each (window, arm) group lies in the band.

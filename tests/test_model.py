@@ -244,17 +244,21 @@ def test_a_model_is_queried_with_the_footprint_raster_its_dataset_used(robot, tm
     from npfield_wb.footprint.images import FootprintImages
     from npfield_wb.mpc.npfield_provider import NPFieldProvider
 
-    assert NPField().footprint_raster == "centre"  # the shipped model's
+    assert NPField().footprint_raster == "overlap"  # the shipped model's
+    # A model trained on the other raster is queried with that one, not the default.
     path = save_checkpoint(
-        tmp_path / "m.pt", NPFieldModel(TINY), PotentialConfig(footprint_raster="overlap")
+        tmp_path / "m.pt", NPFieldModel(TINY), PotentialConfig(footprint_raster="centre")
     )
     npfield = NPField(path)
-    assert npfield.footprint_raster == "overlap"
+    assert npfield.footprint_raster == "centre"
+    # A record made before the setting existed was made with the centre raster.
+    before = {k: v for k, v in PotentialConfig().to_dict().items() if k != "footprint_raster"}
+    assert PotentialConfig.from_dict(before).footprint_raster == "centre"
     q = sample_arm_configurations(robot, 1, np.random.default_rng(2))[0]
     footprint = robot.footprint(q)
     image = npfield.footprint_image(footprint)
-    np.testing.assert_array_equal(image, footprint.image(0.1, 50, "overlap"))
-    assert image.sum() > footprint.image(0.1, 50).sum()
+    np.testing.assert_array_equal(image, footprint.image(0.1, 50, "centre"))
+    assert image.sum() < footprint.image(0.1, 50, "overlap").sum()
     # The MPC's provider encodes the images the model was trained on.
     provider = NPFieldProvider(npfield, robot)
     assert isinstance(provider.footprints, FootprintImages)

@@ -105,7 +105,9 @@ def test_prepared_footprint_embeddings_equal_the_direct_encoding(robot):
     arm = trajectory.sampled(0.1)[:30]
     stage = provider.step_parameters(grid, pose, arm).stage
     window = npfield.window(grid, pose).blocked
-    images = FootprintImages(robot, npfield.resolution, npfield.image_size)
+    images = FootprintImages(
+        robot, npfield.resolution, npfield.image_size, npfield.footprint_raster
+    )
     for k in (0, 7, 29):
         direct = npfield.encode(window[None], images(arm[k])[None])[0]
         np.testing.assert_allclose(stage[k, 2:], direct, atol=1e-6, rtol=0)

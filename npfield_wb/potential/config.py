@@ -28,9 +28,10 @@ class PotentialConfig:
         resolution: metres per cell of the local windows and footprint images.
         window_size: cells per side of the local windows (paper: 50 at 0.10 m).
         footprint_raster: how footprint images mark cells (`footprint.footprint.RASTERS`):
-            `centre` (a cell whose centre the footprint covers; the shipped model's) or
-            `overlap` (a cell the footprint overlaps). A model is queried with the raster its
-            dataset was made with.
+            `overlap` (a cell the footprint overlaps; the shipped model's) or `centre` (a
+            cell whose centre the footprint covers, which misses thin arm links). A model is
+            queried with the raster its dataset was made with; records made before the
+            setting existed were made with `centre`.
     """
 
     w1: float = 15.0
@@ -39,7 +40,7 @@ class PotentialConfig:
     aggregation: str = "max"
     resolution: float = 0.10
     window_size: int = 50
-    footprint_raster: str = "centre"
+    footprint_raster: str = "overlap"
 
     def __post_init__(self):
         for name in ("w1", "w2", "resolution"):
@@ -88,7 +89,7 @@ class PotentialConfig:
             )
             if k in data
         }
-        return cls(**known)
+        return cls(**{"footprint_raster": "centre", **known})
 
     def potential(self, sdf):
         """J_o of signed distances (metres); same shape as the input."""
