@@ -9,6 +9,7 @@ from npfield_wb.maps import OccupancyGrid
 from npfield_wb.maps.generate import generate_map
 from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import DiffDrive, motion_between, simulate
+from npfield_wb.mpc.grid_provider import GridPotentialProvider
 from npfield_wb.mpc.providers import ZeroPotential
 from npfield_wb.mpc.reference import reference_states
 from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig
@@ -330,3 +331,43 @@ def test_a_pose_error_bound_widens_what_the_filter_keeps(robot, wall):
     assert SafetyFilter(robot, wall, config).blocks(states, arm)
     with pytest.raises(InputError, match="pose_error_m"):
         SafetyFilterConfig(pose_error_m=-0.01)
+
+
+def test_a_plan_a_wrong_potential_steers_into_a_wall_is_solved_again_for_the_path(robot):
+    # A 1 m corridor (the folded robot is 0.69 m wide). The potential is the exact grid
+    # potential of a map whose lower wall lies 0.3 m higher: it pushes the plan towards the
+    # real upper wall, as a learned field that is wrong beside a wall does. The path runs
+    # along the corridor's centre line.
+    blocked = np.zeros((30, 100), dtype=bool)
+    blocked[:5], blocked[15:] = True, True
+    corridor = OccupancyGrid(blocked, 0.1)
+    shifted = np.zeros_like(blocked)
+    shifted[:8] = True
+    q = preset("folded")
+    wrong = GridPotentialProvider(robot, OccupancyGrid(shifted, 0.1), q[None])
+    path = np.array([[0.8, 1.0], [9.0, 1.0]])
+    exact = WholeBodyDistance(robot, corridor)
+    outcome = {}
+    for retry in (False, True):
+        mpc = MPC(wrong, MPCConfig(tracking_retry=retry))
+        safety = SafetyFilter(robot, corridor)
+        state = np.array([0.8, 1.0, 0.0, 0.0])
+        braked = tracking = 0
+        closest = np.inf
+        for _ in range(60):
+            reference = reference_states(path, state[:2], 1.0, 0.1, 30)
+            params = wrong.step_parameters(wrong.grid, state[[0, 1, 3]], [q] * 30)
+            check = lambda s, k, f=safety: f.blocks(s, np.stack([q] * len(s)))  # noqa: E731
+            plan = mpc.solve(state, reference, params, safety_check=check)
+            braked += plan.braked
+            tracking += plan.tracking
+            assert not (plan.braked and plan.tracking)
+            state = simulate(mpc.config.vehicle(), state, plan.controls[:1], 0.1)[-1]
+            closest = min(closest, exact.distance(state[None, [0, 1, 3]], q).distance[0])
+        outcome[retry] = (state[0], braked, tracking, closest)
+    # Without the retry the wrong pull holds the robot at the wall, braking; with it the robot
+    # drives on along the path, and neither run touches.
+    assert outcome[False][2] == 0 and outcome[False][1] > 10
+    assert outcome[True][2] > 0 and outcome[True][1] < outcome[False][1]
+    assert outcome[True][0] > outcome[False][0] + 2.0
+    assert min(outcome[False][3], outcome[True][3]) > 0

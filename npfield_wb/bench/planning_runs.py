@@ -87,6 +87,8 @@ def run_mpc(
         "outcome": run.outcome,
         "global_time_s": run.global_time_s,
         "recoveries": run.recoveries,
+        "safety_stops": run.safety_stops,
+        "tracking_plans": run.tracking_plans,
         "reconfigurations": len(run.reconfigurations),
         "reconfiguration_s": sum(r["duration_s"] for r in run.reconfigurations),
     }
@@ -193,7 +195,7 @@ def evaluate_result(result: dict, problem: Scenario, robot, schedule: ArmSchedul
     if "reconfigurations" in result:
         base["reconfigurations"] = result["reconfigurations"]
         base["reconfiguration_s"] = float(result["reconfiguration_s"])
-    for key in ("step_s_p95", "provider", "expansions"):
+    for key in ("step_s_p95", "provider", "expansions", "safety_stops", "tracking_plans"):
         if key in result:
             base[key] = result[key]
     if "poses" not in result:

@@ -249,7 +249,7 @@ class Controller:
         self._path_check = None  # its poses and arms, to see whether a map change blocks it
         self.global_time_s = 0.0
         self.replans = self.recoveries = self.backups = self.arm_holds = 0
-        self.failures = self.brakes = 0
+        self.failures = self.brakes = self.tracking_plans = 0
         self.distinct_stage_arms = 0  # the most distinct arms one step's stages had
         self.reconfigurations: list[dict] = []
         self.map_updates: list[dict] = []
@@ -505,6 +505,7 @@ class Controller:
         plan = self.mpc.solve(seen, reference, params, relax, check, check_step, fault)
         self.failures += int(plan.fallback)
         self.brakes += int(plan.braked)
+        self.tracking_plans += int(plan.tracking)
         self._hold_lead = bool(
             c.lead_hold_potential is not None
             and len(plan.potential)

@@ -85,6 +85,9 @@ class MPCConfig:
             local solution) pays; this keeps the robot from paying it with a collision.
             Default: 85% of J_o's maximum `w1 pi` with the paper's w1 = 15 (40; with
             s = 0.1 m the potential 0.08 m from contact). None: send every solved plan.
+        tracking_retry: where the caller's safety check refuses a solved plan, solve the
+            step again with the potential's weight at zero (the reference alone: a global
+            path planned clear) and send that plan if the check clears it, before braking.
         compile: generate C code for the solver's functions and compile it (once per
             setting of this config, whatever the provider; cached on disk under
             `cache_dir`).
@@ -109,6 +112,7 @@ class MPCConfig:
     step_tol: float = 1e-3
     budget_s: float | None = None
     contact_potential: float | None = 0.85 * 15.0 * math.pi
+    tracking_retry: bool = True
     compile: bool = False
     cache_dir: str | None = None
 
@@ -153,6 +157,9 @@ class Plan:
         potential: `(N,)` the potential (unweighted) of planned states 1..N.
         braked: the plan ran into contact (`MPCConfig.contact_potential`, or the caller's
             safety check) and was replaced by braking.
+        tracking: the solved plan was refused by the caller's safety check, and this is the
+            step solved again without the potential, which the check cleared
+            (`MPCConfig.tracking_retry`).
     """
 
     states: np.ndarray
@@ -164,6 +171,7 @@ class Plan:
     iterations: int = 0
     potential: np.ndarray = field(default_factory=lambda: np.empty(0))
     braked: bool = False
+    tracking: bool = False
 
 
 def _values(dm: ca.DM) -> np.ndarray:
@@ -413,10 +421,11 @@ class MPC:
         first control followed by braking, each sampled at most `check_step` (metres,
         radians) apart (`mpc.dynamics.motion_between`; the first sample is `state`), with the
         stage each sample lies in; it says whether the motion comes too close to an obstacle
-        (a `SafetyFilter`). Such a plan is replaced by braking, like one that runs into
-        `contact_potential`. Braking from `state` was itself checked as the last plan's first
-        control followed by braking, so a robot that starts at rest is never sent into a
-        motion it cannot stop clear of.
+        (a `SafetyFilter`). Such a plan, like one that runs into `contact_potential`, is
+        solved again without the potential (`MPCConfig.tracking_retry`; flagged `tracking`)
+        and replaced by braking where the check refuses that plan too. Braking from `state`
+        was itself checked as the last plan's first control followed by braking, so a robot
+        that starts at rest is never sent into a motion it cannot stop clear of.
 
         On a solver failure, non-finite stage parameters (a provider gone wrong), a non-finite
         result or a blown budget the plan is the previous one shifted by a stage (or a stop
@@ -470,26 +479,35 @@ class MPC:
             plan = self._fallback(state, elapsed)
             unsafe = False
         if not unsafe and safety_check is not None:
-            # What is checked is what the robot will drive: the controls simulated from the
-            # state (a cut-short SQP's states need not satisfy the dynamics). A fallback (the
-            # last plan, shifted) now reaches a stage further than was checked.
-            vehicle, dt = self.config.vehicle(), self.config.dt
-            controls = plan.controls[: self._braking_stages(state)]
-            driven = simulate(vehicle, state, controls, dt)
-            # The robot commits to the first control only. Should the next plan be refused, it
-            # brakes from where that control leaves it, straight on (a refused plan's turn is
-            # not driven): that motion has to be clear as well, so a plan that turns away
-            # from a wall within braking distance is not taken at a speed that braking
-            # straight on would carry into it.
-            then = driven[1]
-            braking = self._braking(then)[: self._braking_stages(then)]
-            stop = np.vstack([controls[:1], braking])
-            unsafe = any(
-                safety_check(
-                    *motion_between(vehicle, simulate(vehicle, state, u, dt), u, dt, *check_step)
+            unsafe = self._drives_into(state, plan, safety_check, check_step)
+        if (
+            unsafe
+            and safety_check is not None
+            and plan.success
+            and c.tracking_retry
+            # Without a potential in the cost, solving again would give the same plan.
+            and np.any(scale * plan.potential)
+            and (c.budget_s is None or elapsed < c.budget_s)
+        ):
+            # The potential steered the plan into what the exact check refuses (a learned
+            # field wrong by centimetres beside a wall): the same step solved again for the
+            # reference alone, a path that was planned clear, and sent if the check clears it.
+            start = time.perf_counter()
+            untouched = ca.DM(np.concatenate([reference.ravel(), np.zeros(n)]))
+            try:
+                retry = self._iterate(w0, untouched, rows, lbw, ubw)
+            except RuntimeError:
+                retry = None
+            elapsed += time.perf_counter() - start
+            if retry is not None and retry[3] and np.all(np.isfinite(retry[0])):
+                solution, cost, iterations, _, potential = retry
+                states, controls = self._split(solution)
+                tracking = Plan(
+                    states, controls, True, False, elapsed, cost, iterations, potential, False, True
                 )
-                for u in (controls, stop)
-            )
+                in_time = c.budget_s is None or elapsed <= c.budget_s
+                if in_time and not self._drives_into(state, tracking, safety_check, check_step):
+                    plan, unsafe = tracking, False
         if unsafe:
             braking = self._simulated(state, self._braking(state))
             plan = dataclasses.replace(plan, **braking, braked=True)
@@ -497,6 +515,29 @@ class MPC:
             plan = dataclasses.replace(plan, potential=self._plan_potential(plan, rows))
         self._previous = plan
         return plan
+
+    def _drives_into(self, state, plan: Plan, safety_check, check_step) -> bool:
+        """Whether `safety_check` refuses the motion `plan` drives from `state`."""
+        # What is checked is what the robot will drive: the controls simulated from the
+        # state (a cut-short SQP's states need not satisfy the dynamics). A fallback (the
+        # last plan, shifted) now reaches a stage further than was checked.
+        vehicle, dt = self.config.vehicle(), self.config.dt
+        controls = plan.controls[: self._braking_stages(state)]
+        driven = simulate(vehicle, state, controls, dt)
+        # The robot commits to the first control only. Should the next plan be refused, it
+        # brakes from where that control leaves it, straight on (a refused plan's turn is
+        # not driven): that motion has to be clear as well, so a plan that turns away
+        # from a wall within braking distance is not taken at a speed that braking
+        # straight on would carry into it.
+        then = driven[1]
+        braking = self._braking(then)[: self._braking_stages(then)]
+        stop = np.vstack([controls[:1], braking])
+        return any(
+            safety_check(
+                *motion_between(vehicle, simulate(vehicle, state, u, dt), u, dt, *check_step)
+            )
+            for u in (controls, stop)
+        )
 
     def _plan_potential(self, plan: Plan, rows: np.ndarray) -> np.ndarray:
         """`(N,)` stage potentials of a plan the solver did not produce."""

@@ -41,7 +41,9 @@ class Run:
     every 2 cm / 0.02 rad (`sim.clearance.motion_clearance`; exact below 0.5 m, a lower
     bound above), each on the map as it was then; `contact_unavoidable (T,)` marks touches
     that only obstacles which appeared inside braking distance made. `fallbacks` and
-    `brakes (T,)` say which steps fell back and which braked for the safety check.
+    `brakes (T,)` say which steps fell back and which braked for the safety check;
+    `tracking_plans` counts the steps whose plan the safety filter refused and which drove
+    the step solved again without the potential (`MPCConfig.tracking_retry`).
     `reconfigurations` lists the arm motions made while the base stood still (stowing):
     their start time, base pose, configurations from and to, duration, and the exact
     clearance along the motion (sampled every 0.02 rad of every joint).
@@ -62,6 +64,7 @@ class Run:
     encode_ms: np.ndarray
     solver_failures: int
     safety_stops: int = 0
+    tracking_plans: int = 0
     clearance_m: np.ndarray = field(default_factory=lambda: np.empty(0))
     motion_clearance_m: np.ndarray = field(default_factory=lambda: np.empty(0))
     outcome: str = "timeout"
@@ -102,6 +105,7 @@ class Run:
             "encode_ms_median": float(np.median(self.encode_ms)) if len(self.encode_ms) else None,
             "solver_failures": int(self.solver_failures),
             "safety_stops": int(self.safety_stops),
+            "tracking_plans": int(self.tracking_plans),
             "global_path_length_m": path_length(self.global_path),
             "outcome": self.outcome,
             "recoveries": int(self.recoveries),
@@ -254,6 +258,7 @@ def run_closed_loop(
         encode_ms=np.array(encode_ms),
         solver_failures=controller.failures,
         safety_stops=controller.brakes,
+        tracking_plans=controller.tracking_plans,
         outcome=outcome,
         recoveries=controller.recoveries,
         backups=controller.backups,
