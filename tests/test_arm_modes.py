@@ -1,6 +1,7 @@
 """Stowing the arm to pass: arm motions and their continuous check, the SE(2) search with arm
 modes, and its execution in the closed loop."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -81,6 +82,37 @@ def test_where_the_carried_pose_fits_the_plan_does_not_stow(robot):
     assert path.reconfigurations == ()
     assert np.all(path.modes == CARRIED)
     assert np.allclose(path.poses, plain.poses)
+
+
+def test_a_search_with_switches_out_of_budget_stows_throughout(robot, corridor):
+    # 90 expansions: 45 for the carried pose alone (no way through), then 30 for the search
+    # with switches (too few here) and 15 kept for the arm stowed throughout (enough).
+    search = dataclasses.replace(SEARCH, max_expansions=90)
+    carried = preset("side")
+    checker = FootprintCollisionChecker(robot, corridor, carried)
+    plans = {}
+    for kept in (0, 3000):
+        modes = ArmModes(robot, corridor, carried, StowConfig(throughout_expansions=kept), checker)
+        plans[kept] = HybridAStar(checker, search, modes).plan(START, GOAL)
+    assert plans[0].outcome == "budget"
+    path = plans[3000]
+    assert path.found and path.expansions <= 90
+    stow, unstow = path.reconfigurations
+    assert stow.index == 0 and np.array_equal(stow.pose, START)
+    assert (stow.from_mode, stow.to_mode, unstow.from_mode, unstow.to_mode) == (
+        CARRIED,
+        STOWED,
+        STOWED,
+        CARRIED,
+    )
+    assert unstow.index == len(path.poses) - 2 and np.allclose(unstow.pose[:2], GOAL[:2], atol=0.1)
+    assert path.modes[0] == path.modes[-1] == CARRIED and np.all(path.modes[1:-1] == STOWED)
+    folded = FootprintCollisionChecker(robot, corridor, preset("folded"))
+    assert folded.valid(path.poses[1:-1]).all()
+    assert not checker.valid(path.poses[1:-1]).all()  # the carried arm would not pass
+    assert same_arm_pose(stow.motion.end, preset("folded"))
+    assert np.array_equal(unstow.motion.end, carried)
+    assert [leg.stop - leg.start for leg in path.legs()] == [1, len(path.poses) - 2, 1]
 
 
 def test_a_search_that_starts_stowed_ends_carried(robot, corridor):

@@ -43,6 +43,11 @@ class StowConfig:
             carried first spends without switches; where that finds a path, it is the plan.
         carried_first_expansions: the same in expansions (at most half of the search's),
             for a search bounded by expansions alone (no wall-clock budget).
+        throughout_s: seconds (at most a third of the search's budget) kept from the search
+            with switches: should that run out, a search with the arm stowed from the start
+            to the goal (stowed at the start, unstowed at the goal) gets them.
+        throughout_expansions: the same in expansions (at most a third of those left), for a
+            search bounded by expansions alone.
         max_planned_motions: per search, at most this many switches may call the joint-space
             planner (OMPL) where the straight motion is not clear; the rest are dropped.
     """
@@ -54,6 +59,8 @@ class StowConfig:
     stowed_factor: float = 1.5
     carried_first_s: float = 2.0
     carried_first_expansions: int = 2000
+    throughout_s: float = 3.0
+    throughout_expansions: int = 3000
     max_planned_motions: int = 4
 
     def __post_init__(self):
@@ -66,6 +73,10 @@ class StowConfig:
             raise InputError("stowing setting carried_first_s must be a number >= 0")
         if self.carried_first_expansions < 0:
             raise InputError("stowing setting carried_first_expansions must be >= 0")
+        if not (math.isfinite(self.throughout_s) and self.throughout_s >= 0):
+            raise InputError("stowing setting throughout_s must be a number >= 0")
+        if self.throughout_expansions < 0:
+            raise InputError("stowing setting throughout_expansions must be >= 0")
         if self.max_planned_motions < 0:
             raise InputError("stowing setting max_planned_motions must be >= 0")
 

@@ -41,7 +41,9 @@ search pops it. A pose's estimate is the least over the modes of that mode's est
 cheapest switches it needs to end carried (these unweighted, so that a weighted search does
 not gain by switching early). The goal is reached only in the carried mode. A search that
 starts carried first searches without switches for `StowConfig.carried_first_s`: where the
-carried pose finds a way, the plan is the one the arm would have without stowing.
+carried pose finds a way, the plan is the one the arm would have without stowing. Where the
+search with switches runs out of budget, the part kept for it (`StowConfig.throughout_s`)
+searches with the arm stowed throughout: stowed at the start, unstowed at the goal.
 
 The result lists poses with headings and the direction of travel of the motion that reached
 each pose, so cusps and rotations in place are explicit, and with arm modes the mode of each
@@ -50,6 +52,7 @@ pose and the reconfigurations.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import itertools
 import math
@@ -59,7 +62,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from npfield_wb.errors import InputError, require_positive
-from npfield_wb.planning.arm_modes import CARRIED, ArmModes, Reconfiguration
+from npfield_wb.planning.arm_modes import CARRIED, STOWED, ArmModes, Reconfiguration
 from npfield_wb.planning.heuristic import RelaxedCostToGo, cost_to_go_2d
 from npfield_wb.planning.motion_primitives import (
     FORWARD,
@@ -444,9 +447,56 @@ class HybridAStar:
                 spent = path.expansions
         self._in_use = len(self.checkers)
         limit = self.config.max_expansions - (spent if budget_s is None else 0)
-        path = self._search(start, goal, start_at, goal_at, start_mode, arm, began, budget_s, limit)
+        kept = None
+        if self.modes is not None and start_mode == CARRIED:
+            # What is kept for stowing throughout, should the search with switches run out.
+            stow = self.modes.config
+            if budget_s is None:
+                kept = (None, min(stow.throughout_expansions, limit // 3))
+                limit -= kept[1]
+            else:
+                kept = (min(stow.throughout_s, budget_s / 3), None)
+        mixed_s = budget_s if kept is None or budget_s is None else budget_s - kept[0]
+        path = self._search(start, goal, start_at, goal_at, start_mode, arm, began, mixed_s, limit)
         path.expansions += spent
+        if path.outcome == "budget" and kept is not None:
+            left_s = None if budget_s is None else budget_s - (time.perf_counter() - began)
+            throughout = self._stowed_throughout(start, goal, arm, left_s, kept[1])
+            if throughout is not None:
+                throughout.expansions += path.expansions
+                throughout.planning_s = time.perf_counter() - began
+                return throughout
         return path
+
+    def _stowed_throughout(self, start, goal, arm, budget_s, max_expansions) -> SE2Path | None:
+        """The arm stowed at the start, the path driven stowed, the arm unstowed at the goal;
+        None where either arm motion is not clear or the stowed search finds no path within
+        `budget_s` seconds or `max_expansions` expansions (whichever is not None)."""
+        modes = self.modes
+        down = modes.motion(start, arm, STOWED)
+        if down is None or (budget_s is not None and budget_s <= 0):
+            return None
+        limit = self.config.max_expansions if max_expansions is None else max_expansions
+        search = HybridAStar(
+            modes.checkers[STOWED], dataclasses.replace(self.config, max_expansions=limit)
+        )
+        inner = search.plan(start, goal, budget_s)
+        up = modes.motion(inner.poses[-1], down.end, CARRIED) if inner.found else None
+        if up is None:
+            return None
+        k = len(inner.poses)
+        return SE2Path(
+            "found",
+            poses=np.vstack([start[None], inner.poses, inner.poses[-1:]]),
+            direction=np.r_[0, inner.direction, 0].astype(np.int64),
+            cost=inner.cost * modes.config.stowed_factor + modes.cost(down) + modes.cost(up),
+            expansions=inner.expansions,
+            modes=np.r_[CARRIED, np.full(k, STOWED), CARRIED].astype(np.int64),
+            reconfigurations=(
+                Reconfiguration(0, start.copy(), CARRIED, STOWED, down),
+                Reconfiguration(k, inner.poses[-1].copy(), STOWED, CARRIED, up),
+            ),
+        )
 
     def _search(
         self, start, goal, start_at, goal_at, start_mode, arm, began, budget_s, max_expansions
