@@ -1,15 +1,18 @@
 """SE(2) paths tracked by the closed loop: timing, reverse and rotations, recovery."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from npfield_wb import InputError
+from npfield_wb.bench.planning import PlanningBenchConfig, benchmark_problems
 from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.footprint import WholeBodyRobot, preset
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.controller import MPCConfig
+from npfield_wb.mpc.provider_factory import make_provider
 from npfield_wb.mpc.providers import ZeroPotential
 from npfield_wb.mpc.timed_path import TimedPath, TimedPathConfig, TimedPathReference
 from npfield_wb.planning.global_path import GlobalPathConfig
@@ -132,3 +135,34 @@ def test_the_path_is_planned_again_at_the_replanning_period():
     assert run.replans == pytest.approx(run.times[-1] // 2.0, abs=1) and run.replans >= 2
     with pytest.raises(InputError, match="replan_period_s"):
         LoopConfig(replan_period_s=0.0)
+
+
+def test_a_recovery_clears_a_learned_potential_that_holds_the_robot_before_a_passage():
+    # Generated problem 10 of the planning benchmark, folded arm, NPField MPC on the SE(2)
+    # path: the shipped model holds the robot in front of a passage the path goes through,
+    # below any potential the MPC refuses, and the safety filter never refuses a plan.
+    robot = WholeBodyRobot()
+    config = replace(PlanningBenchConfig(), scenarios=1, first_seed=10, maps=())
+    (problem,) = benchmark_problems(config, robot)
+    runs = {}
+    for clear_s in (0.0, 4.0):
+        runs[clear_s] = run_closed_loop(
+            problem.grid,
+            robot,
+            make_provider("npfield", robot, problem.grid, None),
+            problem.start,
+            problem.goal,
+            ArmSchedule.constant(preset("folded")),
+            MPCConfig(),
+            LoopConfig(
+                global_path=GlobalPathConfig(planner="hybrid_astar").with_budget(12_000),
+                clear_potential_s=clear_s,
+            ),
+        )
+    held, cleared = runs[0.0], runs[4.0]
+    assert held.outcome == "stalled" and held.safety_stops == 0
+    assert cleared.success and cleared.recoveries >= 1
+    for run in runs.values():
+        assert run.motion_clearance_m.min() > 0
+    with pytest.raises(InputError, match="clear_potential_s"):
+        LoopConfig(clear_potential_s=-1.0)

@@ -104,6 +104,12 @@ class LoopConfig:
             up `backup_m` straight (when the exact distance keeps the safety filter's clearance
             along it) and replan; and so on.
         backup_m: metres a back-up recovery reverses.
+        clear_potential_s: after each recovery, every stage's potential weight is zero for
+            this many seconds of simulated time: the robot follows the path alone, which was
+            planned clear, as Nav2's clear-costmap recovery lets a controller past what its
+            local costmap holds wrongly (a learned field's false alarm in front of a
+            passage). The safety filter still checks every plan; without a filter nothing is
+            cleared. 0: off.
         replan_period_s: plan the global path again from where the robot stands every this
             many seconds of simulated time (Nav2's default behaviour tree does so at 1 Hz);
             None: only on recoveries. (The path is planned for every arm configuration the
@@ -149,6 +155,7 @@ class LoopConfig:
     progress_window_s: float = 10.0
     max_recoveries: int = 3
     backup_m: float = 0.3
+    clear_potential_s: float = 4.0
     replan_period_s: float | None = None
     reconfigure_within_m: float = 0.3
     arm_window_s: float = 5.0
@@ -158,6 +165,10 @@ class LoopConfig:
         require_positive(self, (*names, "progress_window_s", "backup_m", "arm_window_s"), "loop")
         if self.replan_period_s is not None:
             require_positive(self, ("replan_period_s",), "loop")
+        if not self.clear_potential_s >= 0:
+            raise InputError(
+                f"loop setting clear_potential_s must be >= 0, got {self.clear_potential_s}"
+            )
 
 
 @dataclass(frozen=True)
@@ -255,6 +266,7 @@ class Controller:
         self.map_updates: list[dict] = []
         self._planned_at = 0.0
         self._backing_up = None  # the pose a back-up in progress ends at
+        self._cleared_until = -math.inf  # the potential is off until then (a recovery)
         self._progress: tuple[np.ndarray, float] | None = None
         self._moving: tuple[ArmMotion, float] | None = None  # arm motion under way, since when
         self._hold_lead = False
@@ -335,6 +347,7 @@ class Controller:
         self.global_time_s += time.perf_counter() - began
         self._planned_at = self._t
         self._progress = (start.copy(), self._t)
+        self._cleared_until = -math.inf
         self.mpc.reset()
 
     def update_map(self, grid: OccupancyGrid, pose, t: float) -> dict:
@@ -458,6 +471,8 @@ class Controller:
                 return self._still(seen, "stalled")
             self.recoveries += 1
             self._progress = (pose.copy(), t)
+            if self.safety is not None:
+                self._cleared_until = t + c.clear_potential_s
             # As Nav2's recovery sequence: replan first; on the next stall, back up, then replan.
             backup = self._backup_path(pose, self.arm_q) if self.recoveries % 2 == 0 else None
             if backup is not None:
@@ -492,7 +507,7 @@ class Controller:
         self.distinct_stage_arms = max(self.distinct_stage_arms, distinct)
         params = self.provider.step_parameters(self.grid, pose, stage_arm)
         reference = self.follower.next(seen, self._hold_lead)
-        relax = self._relax(seen, reference)
+        relax = self._relax(seen, reference, t)
         check, check_step = None, (0.02, 0.02)
         if self.safety is not None:
             # The arm of stage k is the arm the robot has while it drives step k; a moving
@@ -588,9 +603,11 @@ class Controller:
             stage_arm[:] = self.arm_q
         return stage_arm
 
-    def _relax(self, seen: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    def _relax(self, seen: np.ndarray, reference: np.ndarray, t: float) -> np.ndarray:
         """`(N,)` factors on the potential's weight of stages 1..N (see `LoopConfig`)."""
         c = self.config
+        if t < self._cleared_until:
+            return np.zeros(len(reference) - 1)
         # The leg's end: the goal, or the pose where the arm is to move.
         end = self.goal if self.legs[0].reconfiguration is None else self.legs[0].end
         to_goal = np.linalg.norm(reference[1:, :2] - end[:2], axis=1)
