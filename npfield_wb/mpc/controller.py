@@ -85,9 +85,10 @@ class MPCConfig:
             local solution) pays; this keeps the robot from paying it with a collision.
             Default: 85% of J_o's maximum `w1 pi` with the paper's w1 = 15 (40; with
             s = 0.1 m the potential 0.08 m from contact). None: send every solved plan.
-        tracking_retry: where the caller's safety check refuses a solved plan, solve the
-            step again with the potential's weight at zero (the reference alone: a global
-            path planned clear) and send that plan if the check clears it, before braking.
+        tracking_retry: where a solved plan is refused (by the caller's safety check, or by
+            `contact_potential` when there is a safety check), solve the step again with the
+            potential's weight at zero (the reference alone: a global path planned clear)
+            and send that plan if the safety check clears it, before braking.
         compile: generate C code for the solver's functions and compile it (once per
             setting of this config, whatever the provider; cached on disk under
             `cache_dir`).
@@ -157,9 +158,9 @@ class Plan:
         potential: `(N,)` the potential (unweighted) of planned states 1..N.
         braked: the plan ran into contact (`MPCConfig.contact_potential`, or the caller's
             safety check) and was replaced by braking.
-        tracking: the solved plan was refused by the caller's safety check, and this is the
-            step solved again without the potential, which the check cleared
-            (`MPCConfig.tracking_retry`).
+        tracking: the solved plan was refused (the caller's safety check, or
+            `MPCConfig.contact_potential`), and this is the step solved again without the
+            potential, which the safety check cleared (`MPCConfig.tracking_retry`).
     """
 
     states: np.ndarray
