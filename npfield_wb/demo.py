@@ -27,9 +27,9 @@ from npfield_wb.viz.run_view import export_html
 
 DEMO_SCENARIO = 3
 """Generated scenario the demo plans on."""
-PASSAGE_SCENARIO = 1
-"""Generated scenario of the global planners' comparison: a passage past a block's corner that
-the robot, its arm held to the side from 4 s on, has to enter turning."""
+PASSAGE_SCENARIO = 0
+"""Generated scenario of the global planners' comparison: a door in a wall that the robot, its
+arm held to the side from 4 s on, passes only at the headings an SE(2) path plans."""
 STOW_SCENARIO = 9
 """Generated scenario of the stow-to-pass run: no passage to the goal admits the arm held to
 the side, the folded arm passes."""
