@@ -1,18 +1,16 @@
 """SE(2) paths tracked by the closed loop: timing, reverse and rotations, recovery."""
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from npfield_wb import InputError
-from npfield_wb.bench.planning import PlanningBenchConfig, benchmark_problems
 from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.footprint import WholeBodyRobot, preset
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.mpc.controller import MPCConfig
-from npfield_wb.mpc.provider_factory import make_provider
+from npfield_wb.mpc.controller import MPC, MPCConfig
+from npfield_wb.mpc.grid_provider import GridPotentialProvider
 from npfield_wb.mpc.providers import ZeroPotential
 from npfield_wb.mpc.timed_path import TimedPath, TimedPathConfig, TimedPathReference
 from npfield_wb.planning.global_path import GlobalPathConfig
@@ -137,32 +135,48 @@ def test_the_path_is_planned_again_at_the_replanning_period():
         LoopConfig(replan_period_s=0.0)
 
 
-def test_a_recovery_clears_a_learned_potential_that_holds_the_robot_before_a_passage():
-    # Generated problem 10 of the planning benchmark, folded arm, NPField MPC on the SE(2)
-    # path: the shipped model holds the robot in front of a passage the path goes through,
-    # below any potential the MPC refuses, and the safety filter never refuses a plan.
-    robot = WholeBodyRobot()
-    config = replace(PlanningBenchConfig(), scenarios=1, first_seed=10, maps=())
-    (problem,) = benchmark_problems(config, robot)
+def test_after_each_recovery_the_potential_is_off_for_clear_potential_s(monkeypatch, robot):
+    # A progress threshold no robot meets: a recovery at 3 s of simulated time (and at 6 s,
+    # should the run last). The stages' potential weights the controller hands the MPC are
+    # recorded at every step.
+    scales = []
+    solve = MPC.solve
+
+    def recording(self, state, reference, parameters, potential_scale=None, *args, **kwargs):
+        scales.append(np.array(potential_scale))
+        return solve(self, state, reference, parameters, potential_scale, *args, **kwargs)
+
+    monkeypatch.setattr(MPC, "solve", recording)
+    folded = preset("folded")
+    grid = door_map()
     runs = {}
-    for clear_s in (0.0, 4.0):
+    for clear_s in (0.0, 1.0):
+        scales.clear()
         runs[clear_s] = run_closed_loop(
-            problem.grid,
+            grid,
             robot,
-            make_provider("npfield", robot, problem.grid, None),
-            problem.start,
-            problem.goal,
-            ArmSchedule.constant(preset("folded")),
+            GridPotentialProvider(robot, grid, folded[None]),
+            np.array([1.4, 2.1, 0.0]),
+            np.array([4.6, 2.1, 0.0]),
+            ArmSchedule.constant(folded),
             MPCConfig(),
             LoopConfig(
-                global_path=GlobalPathConfig(planner="hybrid_astar").with_budget(12_000),
+                progress_m=100.0,
+                progress_rad=100.0,
+                progress_window_s=3.0,
+                max_recoveries=2,
                 clear_potential_s=clear_s,
             ),
         )
-    held, cleared = runs[0.0], runs[4.0]
-    assert held.outcome == "stalled" and held.safety_stops == 0
-    assert cleared.success and cleared.recoveries >= 1
-    for run in runs.values():
+        runs[clear_s] = (runs[clear_s], np.array(scales))
+    for clear_s, (run, weights) in runs.items():
+        assert run.recoveries >= 1 and len(weights) > 40
         assert run.motion_clearance_m.min() > 0
+        off = np.all(weights == 0, axis=1)
+        # Steps 30-39 (and 60-69) follow a recovery: t = 3.0-3.9 s (and 6.0-6.9 s).
+        cleared = np.zeros(len(weights), dtype=bool)
+        cleared[30:40] = cleared[60:70] = clear_s > 0
+        np.testing.assert_array_equal(off, cleared)
+        assert np.all(weights[~cleared] > 0)
     with pytest.raises(InputError, match="clear_potential_s"):
         LoopConfig(clear_potential_s=-1.0)
