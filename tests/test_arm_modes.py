@@ -270,3 +270,34 @@ def test_a_joint_space_search_bounded_by_checks_repeats_exactly(robot):
     np.testing.assert_array_equal(motions[0].configurations, motions[1].configurations)
     with pytest.raises(InputError, match="planner_budget_s or planner_checks"):
         ArmMotionConfig(planner_budget_s=None)
+
+
+def test_a_path_planned_again_while_the_arm_is_stowed_unstows_after(monkeypatch, robot, corridor):
+    # Replanning every second: some plans start with the arm stowed, in the corridor.
+    from npfield_wb.control import controller
+
+    planned, plan = [], controller.plan_global_path
+
+    def recording(*args, **kwargs):
+        try:
+            path = plan(*args, **kwargs)
+        except InputError as error:
+            planned.append((kwargs.get("start_arm"), error))
+            raise
+        planned.append((kwargs.get("start_arm"), path))
+        return path
+
+    monkeypatch.setattr(controller, "plan_global_path", recording)
+    carried, folded = preset("side"), preset("folded")
+    provider = make_provider("grid", robot, corridor, np.stack([carried, folded]))
+    loop = LoopConfig(global_path=GlobalPathConfig(stow=StowConfig()), replan_period_s=1.0)
+    run = run_closed_loop(
+        corridor, robot, provider, START, GOAL, ArmSchedule.constant(carried), loop=loop
+    )
+    stowed = [path for arm, path in planned if arm is not None and same_arm_pose(arm, folded)]
+    assert len(stowed) >= 3
+    assert not any(isinstance(path, InputError) for _, path in planned)
+    # Each plan made stowed takes the carried pose back at its end.
+    assert all(path.se2.modes[-1] == CARRIED for path in stowed)
+    assert run.outcome == "reached" and np.array_equal(run.arm[-1], carried)
+    assert run.clearance_m.min() > 0

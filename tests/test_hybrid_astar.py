@@ -118,3 +118,33 @@ def test_primitives_end_where_their_samples_end_and_reverse_backs_up():
         assert np.all(np.abs(steps[:, 2]) <= 0.02 + 1e-9)
     reverse = [p for p in prims if p.direction == REVERSE]
     assert all(p.end[0] < 0 for p in reverse)
+
+
+def test_a_start_inside_a_motions_margin_is_left(robot):
+    # The robot stopped alongside a 1.5 m block, clear of it by the margin but not by a
+    # motion's margin (the margin plus half a step's worth of motion). Every turn brings a
+    # corner closer, and driving on stays as close until the block ends: the usual check
+    # refuses every motion from there, so the search checks its way out finely instead.
+    occ = walled(50, 30)
+    occ[8:10, 10:25] = True  # x 1.0-2.5 m, y 0.8-1.0 m
+    checker = FootprintCollisionChecker(robot, OccupancyGrid(occ, 0.1), preset("folded"))
+    margin, slack = checker.config.margin_m, checker.motion_slack_m
+    low, high = 1.2, 2.0  # the start's y, bisected to half a slack beyond the margin
+    for _ in range(40):
+        y = (low + high) / 2
+        d = checker.clearance(np.array([[2.2, y, 0.0]]))[0]
+        low, high = (y, high) if d < margin + slack / 2 else (low, y)
+    start = np.array([2.2, high, 0.0])
+    assert margin <= checker.clearance(start[None])[0] < margin + slack
+    assert not checker.valid(start[None], motion=True)[0]
+    path = HybridAStar(checker).plan(start, np.array([4.0, 0.6, 0.0]))
+    assert path.found
+    # Every pose between the path's samples too, every millimetre and milliradian.
+    poses = path.poses
+    steps = np.diff(poses, axis=0)
+    steps[:, 2] = wrap_angle(steps[:, 2])
+    counts = np.maximum(1, np.ceil(np.abs(steps).max(axis=1) / 1e-3)).astype(int)
+    dense = np.vstack(
+        [poses[k] + np.arange(n)[:, None] / n * steps[k] for k, n in enumerate(counts)]
+    )
+    assert checker.clearance(dense).min() >= margin

@@ -7,11 +7,13 @@ import pytest
 
 from npfield_wb import InputError
 from npfield_wb.control.arm_schedule import ArmSchedule
+from npfield_wb.control.controller import Controller
 from npfield_wb.footprint import WholeBodyRobot, preset
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.grid_provider import GridPotentialProvider
 from npfield_wb.mpc.providers import ZeroPotential
+from npfield_wb.mpc.safety_filter import SafetyFilter
 from npfield_wb.mpc.timed_path import TimedPath, TimedPathConfig, TimedPathReference
 from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.se2 import wrap_angle
@@ -180,3 +182,48 @@ def test_after_each_recovery_the_potential_is_off_for_clear_potential_s(monkeypa
         assert np.all(weights[~cleared] > 0)
     with pytest.raises(InputError, match="clear_potential_s"):
         LoopConfig(clear_potential_s=-1.0)
+
+
+def test_after_a_braking_step_the_reference_restarts_at_the_robot(monkeypatch, robot):
+    # The safety filter refuses every motion for 2 s of the run, so the robot brakes there;
+    # what the controller asks of the path follower, and what the MPC returned, is recorded.
+    holds, braked, times = [], [], []
+    follow, solve, blocks = TimedPathReference.next, MPC.solve, SafetyFilter.blocks
+
+    def following(self, state, hold=False):
+        holds.append(hold)
+        return follow(self, state, hold)
+
+    def solving(self, *args, **kwargs):
+        plan = solve(self, *args, **kwargs)
+        braked.append(plan.braked)
+        return plan
+
+    def refusing(self, states, *args, **kwargs):
+        return 2.0 <= times[-1] < 4.0 or blocks(self, states, *args, **kwargs)
+
+    monkeypatch.setattr(TimedPathReference, "next", following)
+    monkeypatch.setattr(MPC, "solve", solving)
+    monkeypatch.setattr(SafetyFilter, "blocks", refusing)
+    step = Controller.step
+
+    def stepping(self, pose, v, t, fault=None):
+        times.append(t)
+        return step(self, pose, v, t, fault)
+
+    monkeypatch.setattr(Controller, "step", stepping)
+    folded = preset("folded")
+    run = run_closed_loop(
+        door_map(),
+        robot,
+        ZeroPotential(),
+        np.array([1.4, 2.1, 0.0]),
+        np.array([4.6, 2.1, 0.0]),
+        ArmSchedule.constant(folded),
+        MPCConfig(),
+        LoopConfig(global_path=GlobalPathConfig(planner="hybrid_astar"), time_limit_s=60),
+    )
+    assert run.outcome == "reached"
+    assert sum(braked) >= 15 and len(holds) == len(braked)
+    # The first step holds nothing; each later one holds exactly when the step before braked.
+    assert holds == [False] + braked[:-1]

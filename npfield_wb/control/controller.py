@@ -87,7 +87,10 @@ class LoopConfig:
             this far (metres of path) ahead of the robot's own place on the path. A reference
             that restarts at the robot every step exerts no more pull on a stalled robot than
             on a moving one, so it stops wherever the potential ahead rises (a doorway);
-            the lead's growing tracking error carries it in. 0: always restart at the robot.
+            the lead's growing tracking error carries it in. After a braking step (the
+            safety filter refused the plan) the next reference restarts at the robot: a lead
+            that grew while the robot stood would pull the plan across the corner it braked
+            for. 0: always restart at the robot.
         lead_hold_potential: while the last plan's highest stage potential exceeds this, the
             lead shrinks instead of growing, so the pull never outgrows a barrier the plan
             would have to cross. None (default): the lead always grows; the safety filter,
@@ -521,7 +524,7 @@ class Controller:
         self.failures += int(plan.fallback)
         self.brakes += int(plan.braked)
         self.tracking_plans += int(plan.tracking)
-        self._hold_lead = bool(
+        self._hold_lead = plan.braked or bool(
             c.lead_hold_potential is not None
             and len(plan.potential)
             and plan.potential.max() > c.lead_hold_potential
@@ -655,12 +658,14 @@ class Controller:
         see `_windowed_path`)."""
         c, dt, n = self.config, self.mpc_config.dt, self.mpc_config.horizon
         # Sized for the footprints the planner is told of, like the potential, and for the
-        # arm the robot has, should that be another (changed without the planner told).
+        # arm the robot has, should that be another (changed without the planner told). A
+        # planner that stows is told the carried arm alone, and where the arm is now (it
+        # may be stowed): its arm modes hold the rest.
         told = self.planned.configurations
         if self.schedule.moving:
             planned_path, told = self._windowed_path(pose, longer_window)
         else:
-            if not np.any(np.all(told == self.arm_q, axis=1)):
+            if self.stow is None and not np.any(np.all(told == self.arm_q, axis=1)):
                 told = np.vstack([told, self.arm_q])
             planned_path = plan_global_path(
                 self.grid,

@@ -116,6 +116,11 @@ class HybridAStarConfig:
             times the start's straight-line distance to the goal (plus 2 m); beyond, the
             heuristic takes that reach, and where the start lies beyond it the whole field
             is computed.
+        departure_m: a start closer than a motion's margin (a robot that stopped within a
+            few centimetres of the margin, beside a wall) has its motions checked as finely
+            as its distance needs (`FootprintCollisionChecker.confirm_departure`), and so
+            does every pose reached from it while it stays that close, out to this far from
+            the start; beyond, motions are checked as usual. 0: off.
     """
 
     step_m: float = 0.2
@@ -140,6 +145,7 @@ class HybridAStarConfig:
     uncertain_factor: float = 20.0
     heuristic_reach: float = 3.0
     lateral_factor: float = 20.0
+    departure_m: float = 1.0
 
     def __post_init__(self):
         positive = ("step_m", "turn_rad", "rotate_rad", "goal_tolerance_m", "goal_tolerance_rad")
@@ -149,6 +155,8 @@ class HybridAStarConfig:
         for name in ("uncertain_factor", "heuristic_reach", "lateral_factor"):
             if not getattr(self, name) >= 1:
                 raise InputError(f"SE(2) planner setting {name} must be at least 1")
+        if not (math.isfinite(self.departure_m) and self.departure_m >= 0):
+            raise InputError("SE(2) planner setting departure_m must be >= 0")
         if self.reverse_penalty < 1:
             raise InputError("SE(2) planner setting reverse_penalty must be at least 1")
 
@@ -513,6 +521,10 @@ class HybridAStar:
             return result("no_path")
 
         nodes = _Nodes(start, start_mode, arm)
+        # Nodes whose motions are checked finely (`departure_m`), as the start may be.
+        departing = set()
+        if c.departure_m > 0 and not self.checkers[start_mode].valid(start[None], True)[0]:
+            departing.add(0)
         closed: set[tuple[int, int, int, int]] = set()
         # One queue per estimate, popped in turn, sharing the tree and the visited set (a
         # multi-heuristic search): where one estimate misleads, the other keeps the search going.
@@ -531,8 +543,18 @@ class HybridAStar:
             if key in closed:
                 continue
             pending = nodes.pending[node]
+            parent = nodes.parents[node]
+            if parent in departing and not nodes.switch_pending[node]:
+                checker = self.checkers[mode]
+                if not checker.confirm_departure(nodes.poses[parent], nodes.samples[node]):
+                    continue
+                if (
+                    math.hypot(pose[0] - start[0], pose[1] - start[1]) <= c.departure_m
+                    and not checker.valid(pose[None], True)[0]
+                ):
+                    departing.add(node)
             # Lazy: the exact part of a motion's check runs only for motions the search pops.
-            if len(pending) and not self.checkers[mode].confirm(pending):
+            elif len(pending) and not self.checkers[mode].confirm(pending):
                 continue
             if nodes.switch_pending[node]:
                 extra = self._confirm_switch(node, nodes)

@@ -33,6 +33,8 @@ Coal again. An accepted pose is therefore never closer than `margin` by the exac
 motion is checked at poses at most `step_m` / `step_rad` apart, with the margin raised by half
 a step's worth of motion (`step_m / 2 + R step_rad / 2`), so every pose between two checked
 ones is clear too. A motion that the table already refuses at one pose costs no exact call.
+A motion from a pose closer than that raised margin (a robot that stopped beside a wall) is
+sampled again as finely as the pose's own distance needs (`confirm_departure`).
 """
 
 from __future__ import annotations
@@ -203,8 +205,40 @@ class FootprintCollisionChecker:
         to call."""
         return bool(self._decide(poses, motion, stop_early=True).all())
 
+    def confirm_departure(self, start: np.ndarray, poses: np.ndarray) -> bool:
+        """Whether the motion from `start (3,)` through `poses (K, 3)` (samples of a motion,
+        as `confirm` takes them) keeps `margin_m` all along, where `start` is clear but
+        closer than a motion's margin (`margin_m` plus half a step's worth of motion), so
+        that `confirm` refuses every motion from it, even one straight away from the
+        obstacle. The motion is sampled again as finely as the start's exact distance needs
+        (half of what it has beyond `margin_m` covers the motion between two samples, at
+        most a millimetre apart), and each sample is decided as `confirm` decides them."""
+        start = np.asarray(start, dtype=float)
+        d0 = float(self.clearance(start[None])[0])
+        c = self.config
+        if d0 < c.margin_m:
+            return False
+        step = float(np.clip((d0 - c.margin_m) / (1.0 + self.radius_m), 1e-3, c.step_m))
+        chain = np.vstack([start[None], np.asarray(poses, dtype=float)])
+        turn = wrap_angle(np.diff(chain[:, 2]))
+        counts = np.maximum(
+            1, np.ceil(np.maximum(np.hypot(*np.diff(chain[:, :2], axis=0).T), np.abs(turn)) / step)
+        ).astype(np.int64)
+        dense = [start[None]]
+        for k, n in enumerate(counts):
+            f = (np.arange(1, n + 1) / n)[:, None]
+            xy = chain[k, :2] + f * (chain[k + 1, :2] - chain[k, :2])
+            dense.append(np.column_stack([xy, chain[k, 2] + f[:, 0] * turn[k]]))
+        dense = np.vstack(dense)
+        margin = c.margin_m + step / 2.0 + self.radius_m * step / 2.0
+        settled = self.table_distance(dense) - self.lower_m >= margin
+        return bool(self._decide_at(dense[~settled], margin, stop_early=True).all())
+
     def _decide(self, poses: np.ndarray, motion: bool, stop_early: bool) -> np.ndarray:
         margin = self.config.margin_m + (self.motion_slack_m if motion else 0.0)
+        return self._decide_at(poses, margin, stop_early)
+
+    def _decide_at(self, poses: np.ndarray, margin: float, stop_early: bool) -> np.ndarray:
         ok = np.zeros(len(poses), dtype=bool)
         last = None  # the latest certificate: the next sample of a motion is usually near it
         for i, pose in enumerate(poses.tolist()):
@@ -355,6 +389,9 @@ class AllOfCheckers:
 
     def confirm(self, poses: np.ndarray, motion: bool = True) -> bool:
         return all(c.confirm(poses, motion) for c in self.checkers)
+
+    def confirm_departure(self, start: np.ndarray, poses: np.ndarray) -> bool:
+        return all(c.confirm_departure(start, poses) for c in self.checkers)
 
     def valid_motions(self, poses, motions, motion: bool = True) -> np.ndarray:
         return np.logical_and.reduce(
