@@ -116,8 +116,10 @@ class PlanningBenchConfig:
         sampling_time_s: wall-clock seconds, an optional second limit of the sampling
             planners (whichever is spent first ends the run).
         se2_expansions: expansions of the SE(2) search (the planner row and the global
-            planner of the `_se2` MPC rows; 12,000 take 1-10 s here where a path is found,
-            more where none is).
+            planner of the `_se2` MPC rows, each plan of a run): the solvability search's
+            budget, so a row misses no path the "solvable" column counts for want of
+            expansions (the hardest of the default problems need 25,000-36,000, 8-24 s
+            here; 12,000 take 1-10 s).
         se2_budget_s: wall-clock seconds, an optional second limit of the SE(2) search.
         solvable_expansions: a problem no kinematically feasible row solves gets one SE(2)
             search of this many expansions; it is solvable when that finds a path.
@@ -140,7 +142,7 @@ class PlanningBenchConfig:
     planners: tuple[str, ...] = PLANNERS
     sampling_checks: int | None = 16_000
     sampling_time_s: float | None = None
-    se2_expansions: int = 12_000
+    se2_expansions: int = 36_000
     se2_budget_s: float | None = None
     solvable_expansions: int = 36_000
     solvable_time_s: float | None = None
