@@ -72,6 +72,21 @@ def door_map() -> OccupancyGrid:
     return OccupancyGrid(occ, 0.1, name="door")
 
 
+def door_run(loop: LoopConfig, robot: WholeBodyRobot | None = None):
+    """The folded robot through `door_map`'s door, no potential, from (1.4, 2.1, 0) to
+    (4.6, 2.1, 0)."""
+    return run_closed_loop(
+        door_map(),
+        robot or WholeBodyRobot(),
+        ZeroPotential(),
+        np.array([1.4, 2.1, 0.0]),
+        np.array([4.6, 2.1, 0.0]),
+        ArmSchedule.constant(preset("folded")),
+        MPCConfig(),
+        loop,
+    )
+
+
 def test_the_se2_stack_passes_the_door_and_reaches_the_goal_heading():
     robot = WholeBodyRobot()
     goal = np.array([4.6, 2.1, math.pi / 2])
@@ -95,16 +110,8 @@ def test_the_se2_stack_passes_the_door_and_reaches_the_goal_heading():
 
 def test_a_stall_triggers_recoveries_then_ends_the_run():
     # A progress threshold no robot meets: every window is a stall.
-    robot = WholeBodyRobot()
-    run = run_closed_loop(
-        door_map(),
-        robot,
-        ZeroPotential(),
-        np.array([1.4, 2.1, 0.0]),
-        np.array([4.6, 2.1, 0.0]),
-        ArmSchedule.constant(preset("folded")),
-        MPCConfig(),
-        LoopConfig(progress_m=100.0, progress_rad=100.0, progress_window_s=1.0, max_recoveries=2),
+    run = door_run(
+        LoopConfig(progress_m=100.0, progress_rad=100.0, progress_window_s=1.0, max_recoveries=2)
     )
     assert run.recoveries == 2 and run.outcome == "stalled" and not run.success
     assert run.times[-1] == pytest.approx(3.0, abs=0.11)
@@ -115,20 +122,12 @@ def test_a_stall_triggers_recoveries_then_ends_the_run():
 
 
 def test_the_path_is_planned_again_at_the_replanning_period():
-    robot = WholeBodyRobot()
-    run = run_closed_loop(
-        door_map(),
-        robot,
-        ZeroPotential(),
-        np.array([1.4, 2.1, 0.0]),
-        np.array([4.6, 2.1, 0.0]),
-        ArmSchedule.constant(preset("folded")),
-        MPCConfig(),
+    run = door_run(
         LoopConfig(
             global_path=GlobalPathConfig(planner="hybrid_astar"),
             replan_period_s=2.0,
             time_limit_s=60,
-        ),
+        )
     )
     assert run.outcome == "reached" and run.clearance_m.min() > 0
     # One plan at the start, then one every 2 s of the run (none during the last part).
@@ -212,16 +211,8 @@ def test_after_a_braking_step_the_reference_restarts_at_the_robot(monkeypatch, r
         return step(self, pose, v, t, fault)
 
     monkeypatch.setattr(Controller, "step", stepping)
-    folded = preset("folded")
-    run = run_closed_loop(
-        door_map(),
-        robot,
-        ZeroPotential(),
-        np.array([1.4, 2.1, 0.0]),
-        np.array([4.6, 2.1, 0.0]),
-        ArmSchedule.constant(folded),
-        MPCConfig(),
-        LoopConfig(global_path=GlobalPathConfig(planner="hybrid_astar"), time_limit_s=60),
+    run = door_run(
+        LoopConfig(global_path=GlobalPathConfig(planner="hybrid_astar"), time_limit_s=60), robot
     )
     assert run.outcome == "reached"
     assert sum(braked) >= 15 and len(holds) == len(braked)
