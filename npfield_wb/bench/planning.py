@@ -118,8 +118,8 @@ class PlanningBenchConfig:
         se2_expansions: expansions of the SE(2) search (the planner row and the global
             planner of the `_se2` MPC rows, each plan of a run): the solvability search's
             budget, so a row misses no path the "solvable" column counts for want of
-            expansions (the hardest of the default problems need 25,000-36,000, 8-24 s
-            here; 12,000 take 1-10 s).
+            expansions (two of the default problems need more than 24,000, 18-24 s here;
+            12,000 take 1-10 s).
         se2_budget_s: wall-clock seconds, an optional second limit of the SE(2) search.
         solvable_expansions: a problem no kinematically feasible row solves gets one SE(2)
             search of this many expansions; it is solvable when that finds a path.
