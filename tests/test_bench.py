@@ -173,6 +173,7 @@ def test_the_stowing_case_counts_the_problems_that_need_it(tmp_path):
         first_seed=9,
         arm_cases=("side_stow",),
         planners=("hybrid_astar",),
+        se2_expansions=6_000,
         solvable_expansions=6_000,
     )
     summary = run_benchmark(config, tmp_path)
