@@ -40,9 +40,12 @@ class StowConfig:
             taken back as soon as it fits (at least the search's heuristic weight, else the
             weighted search sees no gain in unstowing early).
         carried_first_s: seconds (at most half the search's budget) a search that starts
-            carried first spends without switches; where that finds a path, it is the plan.
+            carried first spends without switches; where that finds a path, it is the plan,
+            so the arm is folded only where the carried pose finds no way within that share
+            of the budget (the default: half of the default 10 s).
         carried_first_expansions: the same in expansions (at most half of the search's),
-            for a search bounded by expansions alone (no wall-clock budget).
+            for a search bounded by expansions alone (no wall-clock budget; the default:
+            half of `bench planning`'s 36,000).
         throughout_s: seconds (at most a third of the search's budget) kept from the search
             with switches: should that run out, a search with the arm stowed from the start
             to the goal (stowed at the start, unstowed at the goal) gets them.
@@ -57,8 +60,8 @@ class StowConfig:
     penalty_m: float = 1.0
     time_cost_m_per_s: float = 0.6
     stowed_factor: float = 1.5
-    carried_first_s: float = 2.0
-    carried_first_expansions: int = 2000
+    carried_first_s: float = 5.0
+    carried_first_expansions: int = 18_000
     throughout_s: float = 3.0
     throughout_expansions: int = 3000
     max_planned_motions: int = 4
