@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from npfield_wb.bench.sampling_planners import densify
 from npfield_wb.footprint import WholeBodyRobot, preset
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.planning.hybrid_astar import HybridAStar
@@ -140,11 +141,4 @@ def test_a_start_inside_a_motions_margin_is_left(robot):
     path = HybridAStar(checker).plan(start, np.array([4.0, 0.6, 0.0]))
     assert path.found
     # Every pose between the path's samples too, every millimetre and milliradian.
-    poses = path.poses
-    steps = np.diff(poses, axis=0)
-    steps[:, 2] = wrap_angle(steps[:, 2])
-    counts = np.maximum(1, np.ceil(np.abs(steps).max(axis=1) / 1e-3)).astype(int)
-    dense = np.vstack(
-        [poses[k] + np.arange(n)[:, None] / n * steps[k] for k, n in enumerate(counts)]
-    )
-    assert checker.clearance(dense).min() >= margin
+    assert checker.clearance(densify(path.poses, 1e-3, 1e-3)).min() >= margin

@@ -50,7 +50,7 @@ from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.potential.pose_table import PoseTable, pose_table
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
-from npfield_wb.se2 import wrap_angle
+from npfield_wb.se2 import poses_between, wrap_angle
 
 _BUCKET_CELLS = 3  # certificates are looked up in the 3 x 3 buckets around a pose
 # Heading sectors of the certificate buckets. A certificate a sector or more away in heading is
@@ -220,16 +220,7 @@ class FootprintCollisionChecker:
             return False
         step = float(np.clip((d0 - c.margin_m) / (1.0 + self.radius_m), 1e-3, c.step_m))
         chain = np.vstack([start[None], np.asarray(poses, dtype=float)])
-        turn = wrap_angle(np.diff(chain[:, 2]))
-        counts = np.maximum(
-            1, np.ceil(np.maximum(np.hypot(*np.diff(chain[:, :2], axis=0).T), np.abs(turn)) / step)
-        ).astype(np.int64)
-        dense = [start[None]]
-        for k, n in enumerate(counts):
-            f = (np.arange(1, n + 1) / n)[:, None]
-            xy = chain[k, :2] + f * (chain[k + 1, :2] - chain[k, :2])
-            dense.append(np.column_stack([xy, chain[k, 2] + f[:, 0] * turn[k]]))
-        dense = np.vstack(dense)
+        dense = np.vstack([start[None], poses_between(chain, step, step)[0]])
         margin = c.margin_m + step / 2.0 + self.radius_m * step / 2.0
         settled = self.table_distance(dense) - self.lower_m >= margin
         return bool(self._decide_at(dense[~settled], margin, stop_early=True).all())
