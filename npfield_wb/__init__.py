@@ -1,10 +1,10 @@
 """npfield-wb: Neural Potential Field local planning for a whole-body mobile manipulator."""
 
-from npfield_wb.errors import InputError, NPFieldError
+from npfield_wb.errors import InputError, NoPathError, NPFieldError
 
 __version__ = "0.1.0"
 
-__all__ = ["Command", "Controller", "InputError", "NPFieldError", "__version__"]
+__all__ = ["Command", "Controller", "InputError", "NPFieldError", "NoPathError", "__version__"]
 
 
 def __getattr__(name: str):

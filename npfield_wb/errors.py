@@ -15,6 +15,19 @@ class InputError(NPFieldError, ValueError):
     """
 
 
+class NoPathError(InputError):
+    """No path between start and goal fits the robot's footprint.
+
+    Attributes:
+        planning_s: wall-clock seconds spent before the planner gave up, where the caller
+            measured them (`Controller.set_goal` does); None otherwise.
+    """
+
+    def __init__(self, message: str, planning_s: float | None = None):
+        super().__init__(message)
+        self.planning_s = planning_s
+
+
 def require_positive(config, names: tuple[str, ...], what: str) -> None:
     """Raise `InputError` naming every field of `names` of `config` that is not a finite
     number above 0 (`what` says whose settings they are)."""

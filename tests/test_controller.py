@@ -6,13 +6,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from npfield_wb import Controller, InputError
+from npfield_wb import Controller, InputError, NoPathError
+from npfield_wb.bench.planning import PlanningBenchConfig
+from npfield_wb.bench.planning_runs import run_mpc
 from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.footprint import preset
+from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.dynamics import DiffDrive, simulate
 from npfield_wb.mpc.provider_factory import make_provider
 from npfield_wb.sim.closed_loop import run_closed_loop
-from npfield_wb.sim.scenarios import generated_scenario
+from npfield_wb.sim.scenarios import Scenario, generated_scenario
 
 
 def test_the_readme_loop_drives_to_the_goal():
@@ -72,3 +75,32 @@ def test_the_simulator_drives_the_controller_and_nothing_else(robot):
     assert run.success
     np.testing.assert_array_equal(np.array(driven), run.states)
     assert controller.step(state[[0, 1, 3]], state[2], run.times[-1]).status == "reached"
+
+
+def test_a_goal_with_no_path_reports_the_time_spent_looking(robot):
+    # Two rooms joined by a 0.5 m door the folded base fits at no heading.
+    blocked = np.zeros((22, 36), dtype=bool)
+    blocked[[0, -1], :] = blocked[:, [0, -1]] = True
+    blocked[:, 17:19] = True
+    blocked[8:13, 17:19] = False
+    grid = OccupancyGrid(blocked, 0.1)
+    q = preset("folded")
+    controller = Controller(grid, robot, make_provider("none", robot, grid, q[None]))
+    controller.set_arm(q)
+    with pytest.raises(NoPathError, match="no global path") as caught:
+        controller.set_goal(np.array([2.7, 1.1, 0.0]), np.array([0.9, 1.1, 0.0]))
+    assert caught.value.planning_s > 0
+    assert controller.global_time_s == pytest.approx(caught.value.planning_s, abs=1e-3)
+    # The benchmark's record of such a run keeps that time.
+    problem = Scenario(grid, np.array([0.9, 1.1, 0.0]), np.array([2.7, 1.1, 0.0]), "door")
+    provider = make_provider("grid", robot, grid, q[None])
+    record = run_mpc(
+        provider,
+        problem,
+        robot,
+        ArmSchedule.constant(q),
+        PlanningBenchConfig(),
+        False,
+        global_planner="hybrid_astar",
+    )
+    assert record["outcome"] == "no_path" and record["global_time_s"] > 0

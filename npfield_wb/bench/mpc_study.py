@@ -15,7 +15,7 @@ import numpy as np
 from npfield_wb.bench.planning import arm_schedule
 from npfield_wb.bench.records import append_record, read_records
 from npfield_wb.bench.run_keys import checkpoint_bytes, load_checkpoint, make_records
-from npfield_wb.errors import InputError
+from npfield_wb.errors import InputError, NoPathError
 from npfield_wb.footprint.arm_poses import ARM_PRESETS
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.mpc.controller import MPCConfig
@@ -198,9 +198,13 @@ class StudyRuns:
                 self.loop,
                 planned_schedule=None if driven.moving else planned,
             )
-        except InputError as error:
+        except NoPathError as error:
             # The footprint fits no passage to the goal: the planner declines, it does not drive.
-            return record | {**_NO_PATH, "no_global_path": str(error)}
+            return record | {
+                **_NO_PATH,
+                "no_global_path": str(error),
+                "global_time_s": error.planning_s,
+            }
         return record | {
             **run.metrics(),
             "no_global_path": None,

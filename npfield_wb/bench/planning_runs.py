@@ -10,7 +10,7 @@ import numpy as np
 
 from npfield_wb.bench.sampling_planners import ExactChecker, densify
 from npfield_wb.control.arm_schedule import ArmSchedule
-from npfield_wb.errors import InputError
+from npfield_wb.errors import NoPathError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.safety_filter import SafetyFilterConfig
@@ -70,10 +70,16 @@ def run_mpc(
                 ).with_budget(config.se2_expansions, config.se2_budget_s),
             ),
         )
-    except InputError as error:
+    except NoPathError as error:
         # No passage to the goal fits the footprint: the planner declines, as a sampling
-        # planner that finds nothing does.
-        return {"reached": False, "time_s": None, "status": str(error), "outcome": "no_path"}
+        # planner that finds nothing does, after the time it spent looking.
+        return {
+            "reached": False,
+            "time_s": None,
+            "status": str(error),
+            "outcome": "no_path",
+            "global_time_s": error.planning_s,
+        }
     return {
         "reached": bool(run.success),
         "time_s": float(np.median(run.step_ms) / 1e3) if len(run.step_ms) else None,

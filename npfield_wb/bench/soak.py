@@ -20,7 +20,7 @@ import numpy as np
 
 from npfield_wb.bench.records import append_record, read_records
 from npfield_wb.control.arm_schedule import ArmSchedule
-from npfield_wb.errors import InputError
+from npfield_wb.errors import InputError, NoPathError
 from npfield_wb.footprint import preset
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.mpc.controller import MPCConfig
@@ -148,7 +148,7 @@ def soak_run(robot, problem, kind, seed, config, carried, changed, npfield) -> d
             planned_schedule=planned if kind == "arm_change" else None,
             faults=faults,
         )
-    except InputError as error:
+    except NoPathError as error:
         return record | {"steps": 0, "no_path": str(error), "reached": False, "injected": 0}
     return record | judge(run, faults)
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from npfield_wb.control.arm_schedule import ArmSchedule, validate_schedule
-from npfield_wb.errors import InputError, require_positive
+from npfield_wb.errors import InputError, NoPathError, require_positive
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.controller import MPC, MPCConfig, Plan
@@ -338,16 +338,23 @@ class Controller:
         """Plan the global path from `start (x, y, theta)` to `goal (x, y, theta)`.
 
         Raises:
-            InputError: no arm set yet, or no global path between them for the footprints.
+            InputError: no arm set yet.
+            NoPathError: no global path between them for the footprints (its `planning_s`
+                the time spent looking, also counted in `global_time_s`).
         """
         if self.schedule is None:
             raise InputError("set the arm (set_arm) before the goal")
         self.goal = np.asarray(goal, dtype=float)
         start = np.asarray(start, dtype=float)
         began = time.perf_counter()
-        self.path, self.legs, self.travel_s = self._plan_from(start)
+        try:
+            self.path, self.legs, self.travel_s = self._plan_from(start)
+        except NoPathError as error:
+            error.planning_s = time.perf_counter() - began
+            raise
+        finally:
+            self.global_time_s += time.perf_counter() - began
         self.follower = self.legs[0].follower
-        self.global_time_s += time.perf_counter() - began
         self._planned_at = self._t
         self._progress = (start.copy(), self._t)
         self._cleared_until = -math.inf
@@ -695,13 +702,13 @@ class Controller:
         than the arm may go now are tried.
 
         Raises:
-            InputError: no window has a path."""
+            NoPathError: no window has a path."""
         c, schedule, tau = self.config, self.schedule, self._arm_t
         windows = (c.arm_window_s, c.arm_window_s / 4, 0.0)
         if longer_window:
             windows = tuple(w for w in windows if tau + w > self._arm_until + 1e-9)
             if not windows:
-                raise InputError("no longer window of the arm trajectory to plan for")
+                raise NoPathError("no longer window of the arm trajectory to plan for")
         # A window whose sweep does not fit where the robot stands is not planned around by
         # Theta*: a shorter window is tried instead. A try for a longer window, with a path
         # in hand, gets a fifth of the search's budget.
@@ -724,13 +731,13 @@ class Controller:
                     global_path,
                     swept_step_m=SWEPT_STEP_M,
                 )
-            except InputError:
+            except NoPathError:
                 if k == len(windows) - 1:
                     raise
                 continue
             self._arm_until = np.inf if until >= schedule.duration_s else until
             return path, told
-        raise InputError("no window of the arm trajectory to plan for")
+        raise NoPathError("no window of the arm trajectory to plan for")
 
     def _replan(self, pose: np.ndarray, longer_window: bool = False) -> bool:
         """Plan again from `pose`; whether a path was found (else the old one is kept).
@@ -748,7 +755,7 @@ class Controller:
             if longer_window:
                 self.replans += 1
                 self._planned_at = self._t
-        except InputError:
+        except NoPathError:
             found = False  # no path from here: keep the old one, the next stall counts too
         self.global_time_s += time.perf_counter() - began
         return found

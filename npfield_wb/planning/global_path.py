@@ -6,7 +6,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from npfield_wb.errors import InputError
+from npfield_wb.errors import InputError, NoPathError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.planning.arm_modes import ArmModes, StowConfig
@@ -146,8 +146,9 @@ def plan_global_path(
     over them) and keeps `swept_step_m / 2` more margin for the configurations between them.
 
     Raises:
-        InputError: no path on the map inflated by `inflation_m` (the message gives it: a
-            footprint too wide for every passage is told so, not driven into one).
+        NoPathError: no path (Theta*: on the map inflated by `inflation_m`; the message
+            gives it: a footprint too wide for every passage is told so, not driven into
+            one).
     """
     config = config or GlobalPathConfig()
     if config.planner == "hybrid_astar":
@@ -167,7 +168,7 @@ def plan_global_path(
     if path is None:
         path = theta_star(grid, start_xy, goal_xy, inflation)
     if path is None:
-        raise InputError(
+        raise NoPathError(
             f"no global path between start and goal for this footprint (the map inflated by "
             f"{inflation:.2f} m, half its lateral span, closes every passage)"
         )
@@ -207,7 +208,7 @@ def _hybrid_astar_path(
     if path.outcome in ends and len(unique) > 1 and config.theta_star_fallback:
         return None
     if not path.found:
-        raise InputError(
+        raise NoPathError(
             f"no global path between start and goal for this footprint (SE(2) search: "
             f"{path.outcome.replace('_', ' ')} after {path.expansions} expansions)"
         )
