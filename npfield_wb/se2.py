@@ -5,11 +5,18 @@ A base pose is `(x, y, theta)`: world metres and radians, the base frame's origi
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
 def wrap_angle(angle):
-    """Angles wrapped to `[-pi, pi)`, same shape as `angle` (radians)."""
+    """Angles wrapped to `[-pi, pi)`, same shape as `angle` (radians); one number (a Python
+    or NumPy float) gives a Python float."""
+    if isinstance(angle, float):
+        # The same IEEE arithmetic as NumPy's, without its overhead on one number: the
+        # search calls this for every pose it bins.
+        return (float(angle) + math.pi) % (2.0 * math.pi) - math.pi
     return (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
 
 

@@ -32,6 +32,11 @@ def test_wrap_angle_lands_in_the_half_open_turn():
     wrapped = wrap_angle(angles)
     assert np.all((wrapped >= -math.pi) & (wrapped < math.pi))
     np.testing.assert_allclose(np.cos(wrapped), np.cos(angles), atol=1e-12)
+    # One number takes the scalar path: the same bits as the array's, as a Python float.
+    many = np.r_[angles, np.random.default_rng(3).uniform(-40.0, 40.0, 2000), -0.0, 2 * math.pi]
+    one_by_one = [wrap_angle(float(a)) for a in many] + [wrap_angle(a) for a in many]
+    assert all(type(v) is float for v in one_by_one)
+    np.testing.assert_array_equal(np.array(one_by_one), np.tile(wrap_angle(many), 2))
 
 
 @pytest.mark.parametrize(

@@ -292,17 +292,23 @@ class HybridAStar:
             count = 1 if other in (CARRIED, mode) else 2
         return count * self._least_switch
 
-    def _mode_values(self, pose, goal, per_mode) -> list[float]:
-        """The pose's unweighted estimate in each mode from one queue's `per_mode` fields
-        (each `(field, which index, reach)`): the field's value (or its reach beyond it),
-        at least the straight-line estimate."""
-        where = self._nodes_of(pose)
+    def _placed(self, pose, goal) -> tuple[tuple[int, int] | None, float]:
+        """What the estimates of `pose` need: its nodes (`_nodes_of`) and its straight-line
+        estimate (within the goal tolerance of its position: the turn in place still
+        needed)."""
         dist = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
         if dist < self.config.goal_tolerance_m:
             turn = abs(float(wrap_angle(goal[2] - pose[2])))
             euclid = self.config.rotation_cost_m * max(0.0, turn - self.config.goal_tolerance_rad)
         else:
             euclid = dist
+        return self._nodes_of(pose), euclid
+
+    def _mode_values(self, placed, per_mode) -> list[float]:
+        """The unweighted estimate in each mode of a pose `placed` there (`_placed`) from one
+        queue's `per_mode` fields (each `(field, which index, reach)`): the field's value (or
+        its reach beyond it), at least the straight-line estimate."""
+        where, euclid = placed
         out = []
         for values, which, reach in per_mode:
             value = math.inf if where is None else values[where[which]]
@@ -313,9 +319,10 @@ class HybridAStar:
         """The pose's weighted estimate in `mode` of each queue of `estimates` (per queue,
         per mode `(field, which index, reach)`)."""
         weight = self.config.heuristic_weight
+        placed = self._placed(pose, goal)
         out = []
         for per_mode in estimates:
-            values = self._mode_values(pose, goal, per_mode)
+            values = self._mode_values(placed, per_mode)
             out.append(
                 min(weight * v + self._switches(mode, other) for other, v in enumerate(values))
             )
@@ -539,7 +546,7 @@ class HybridAStar:
             _, _, node = heapq.heappop(heap)
             g_node = nodes.costs[node]  # raised where a switch's motion took longer
             pose, mode = nodes.poses[node], nodes.modes[node]
-            key = (*self._bin(pose), mode)
+            key = (*self._bin(pose.tolist()), mode)
             if key in closed:
                 continue
             pending = nodes.pending[node]
@@ -615,6 +622,10 @@ class HybridAStar:
         refused, settled, distance = checker.screen(world, self._motion_of)
         clearance = np.add.reduceat(self._shortfall(distance), self._starts) / self._counts
         factor_mode = 1.0 if mode == CARRIED else self.modes.config.stowed_factor
+        # Python floats: the per-child binning and estimates below cost less on them than on
+        # NumPy scalars, with the same arithmetic.
+        ends = world[self._starts + self._counts - 1].tolist()
+        goal = goal.tolist()
         offset = 0
         for k, (prim, bad) in enumerate(zip(self.primitives, refused, strict=True)):
             n = len(prim.samples)
@@ -623,7 +634,7 @@ class HybridAStar:
             if bad:
                 continue
             samples = world[rows]
-            end = samples[-1]
+            end = ends[k]
             if (*self._bin(end), mode) in closed:
                 continue
             if prim.direction == ROTATE:
@@ -655,7 +666,7 @@ class HybridAStar:
         # Switch only where the relaxed estimate says it pays: stow where the stowed way on,
         # with both switches, looks cheaper than the carried one; take the carried pose back
         # wherever it has a way on.
-        values = self._mode_values(pose, goal, estimates[0])
+        values = self._mode_values(self._placed(pose, goal), estimates[0])
         weight = self.config.heuristic_weight
         for other in range(self._in_use):
             if other == mode or (*self._bin(pose), other) in closed:
