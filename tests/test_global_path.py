@@ -10,7 +10,7 @@ from npfield_wb.maps.sdf import signed_distance_field
 from npfield_wb.planning.global_path import GlobalPathConfig, lateral_span, plan_global_path
 from npfield_wb.planning.path_centring import centre_path, shift_sideways
 from npfield_wb.planning.path_metrics import resample
-from npfield_wb.planning.theta_star import theta_star
+from npfield_wb.planning.theta_star import inflate, theta_star
 
 
 def _walled(height, width):
@@ -131,3 +131,15 @@ def test_se2_falls_back_to_theta_star_where_a_schedule_starts_too_close_for_its_
     strict = replace(config, theta_star_fallback=False)
     with pytest.raises(InputError, match="start in collision"):
         plan_global_path(grid, robot, start, goal, both, strict)
+
+
+def test_a_start_within_theta_stars_margin_is_planned_with_the_bare_inflation(robot):
+    grid = OccupancyGrid(_walled(40, 80), 0.1)
+    theta = GlobalPathConfig(planner="theta_star")
+    inflation = lateral_span(robot, preset("folded")[None])[1]
+    # In the fifth row of cells: the one that the margin closes and the bare inflation not.
+    start = (1.0, 0.45)
+    assert not inflate(grid, inflation)[4, 10] and inflate(grid, inflation + theta.margin_m)[4, 10]
+    path = plan_global_path(grid, robot, start, (6.0, 2.0), preset("folded")[None], theta)
+    np.testing.assert_allclose(path.points[0], start)
+    np.testing.assert_allclose(path.points[-1], (6.0, 2.0))

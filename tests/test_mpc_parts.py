@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from npfield_wb import InputError
+from npfield_wb import InputError, NoPathError
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.mpc.dynamics import Bicycle, DiffDrive, rk4_function, simulate
 from npfield_wb.planning.path_metrics import angle_over_length, path_length, smoothness
@@ -100,10 +100,11 @@ def test_theta_star_reports_no_path_and_bad_endpoints():
     wall[:, 3] = True
     grid = OccupancyGrid(wall, 1.0)
     assert theta_star(grid, (0.5, 0.5), (5.5, 0.5)) is None
-    with pytest.raises(InputError, match="start lies in an obstacle"):
+    with pytest.raises(NoPathError, match="start lies in an obstacle"):
         theta_star(grid, (3.5, 0.5), (5.5, 0.5))
-    with pytest.raises(InputError, match="goal lies outside"):
+    with pytest.raises(InputError, match="goal lies outside") as outside:
         theta_star(grid, (0.5, 0.5), (9.5, 0.5))
+    assert not isinstance(outside.value, NoPathError)  # a bad input, not a closed map
 
 
 def test_inflation_by_a_radius():

@@ -8,7 +8,7 @@ import math
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-from npfield_wb.errors import InputError
+from npfield_wb.errors import InputError, NoPathError
 from npfield_wb.maps.grid import OccupancyGrid
 
 _NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
@@ -55,7 +55,7 @@ def _search(blocked: np.ndarray, start, goal, any_angle: bool):
         if not (0 <= r < height and 0 <= c < width):
             raise InputError(f"the {name} lies outside the map")
         if blocked[r, c]:
-            raise InputError(f"the {name} lies in an obstacle (or within the robot's inflation)")
+            raise NoPathError(f"the {name} lies in an obstacle (or within the robot's inflation)")
 
     def h(cell):
         return math.hypot(cell[0] - goal[0], cell[1] - goal[1])
@@ -106,6 +106,10 @@ def theta_star(
 
     Returns:
         `(K, 2)` metres: the start, the turning points and the goal; None when no path exists.
+
+    Raises:
+        InputError: the start or the goal lies outside the map.
+        NoPathError: the start or the goal lies in an obstacle of the inflated map.
     """
     blocked = inflate(grid, inflation_m)
     start = grid.cell_of(np.asarray(start_xy, dtype=float))
