@@ -85,9 +85,9 @@ def test_where_the_carried_pose_fits_the_plan_does_not_stow(robot):
 
 
 def test_a_search_with_switches_out_of_budget_stows_throughout(robot, corridor):
-    # 75 expansions: 37 for the carried pose alone (no way through), then 26 for the search
-    # with switches (too few here) and 12 kept for the arm stowed throughout (enough).
-    search = dataclasses.replace(SEARCH, max_expansions=75)
+    # 90 expansions: 45 for the carried pose alone (no way through), then 30 for the search
+    # with switches (too few here) and 15 kept for the arm stowed throughout (enough).
+    search = dataclasses.replace(SEARCH, max_expansions=90)
     carried = preset("side")
     checker = FootprintCollisionChecker(robot, corridor, carried)
     plans = {}
@@ -96,7 +96,7 @@ def test_a_search_with_switches_out_of_budget_stows_throughout(robot, corridor):
         plans[kept] = HybridAStar(checker, search, modes).plan(START, GOAL)
     assert plans[0].outcome == "budget"
     path = plans[3000]
-    assert path.found and path.expansions <= 75
+    assert path.found and path.expansions <= 90
     stow, unstow = path.reconfigurations
     assert stow.index == 0 and np.array_equal(stow.pose, START)
     assert (stow.from_mode, stow.to_mode, unstow.from_mode, unstow.to_mode) == (

@@ -165,12 +165,12 @@ def test_a_touch_between_control_steps_and_on_an_unreached_run_is_counted(robot)
 
 
 def test_the_stowing_case_counts_the_problems_that_need_it(tmp_path):
-    # Generated problem 7: no passage to the goal admits the arm held to the side, the folded
+    # Generated problem 9: no passage to the goal admits the arm held to the side, the folded
     # arm passes (a 6,000-expansion search each decides, as the 36,000 one does in the full
     # benchmark).
     config = PlanningBenchConfig(
         scenarios=1,
-        first_seed=7,
+        first_seed=9,
         arm_cases=("side_stow",),
         planners=("hybrid_astar",),
         se2_expansions=6_000,

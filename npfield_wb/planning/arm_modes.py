@@ -59,7 +59,7 @@ class StowConfig:
     motion: ArmMotionConfig = field(default_factory=ArmMotionConfig)
     penalty_m: float = 1.0
     time_cost_m_per_s: float = 0.6
-    stowed_factor: float = 3.0
+    stowed_factor: float = 1.5
     carried_first_s: float = 5.0
     carried_first_expansions: int = 18_000
     throughout_s: float = 3.0

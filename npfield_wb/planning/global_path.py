@@ -42,7 +42,7 @@ class GlobalPathConfig:
             themselves, `planning.hybrid_astar`, whose poses and directions the MPC then
             tracks, reverse included: `mpc.timed_path`) or `theta_star` (on the inflated map,
             as above: the paper's configuration). docs/benchmarks.md has the comparison.
-        hybrid_astar: the SE(2) search's settings: its heuristic weighted 3 (fast, not
+        hybrid_astar: the SE(2) search's settings: its heuristic weighted 2 (fast, not
             optimal), and a clearance term strong enough that the path keeps off walls where
             it can, since the MPC tracks it with some error (docs/benchmarks.md).
         budget_s: wall-clock seconds the SE(2) search may take; None: it is bounded by
@@ -63,7 +63,7 @@ class GlobalPathConfig:
     planner: str = "hybrid_astar"
     hybrid_astar: HybridAStarConfig = field(
         default_factory=lambda: HybridAStarConfig(
-            heuristic_weight=3.0, clearance_weight=5.0, clearance_m=0.5
+            heuristic_weight=2.0, clearance_weight=5.0, clearance_m=0.5
         )
     )
     budget_s: float | None = 10.0
