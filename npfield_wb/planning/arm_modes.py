@@ -37,8 +37,9 @@ class StowConfig:
         time_cost_m_per_s: cost per second of arm motion (about the reference speed: a second
             standing costs what a second of driving does).
         stowed_factor: cost factor on driving with the arm stowed, so the carried pose is
-            taken back as soon as it fits (at least the search's heuristic weight, else the
-            weighted search sees no gain in unstowing early).
+            taken back as soon as it fits. Well below the search's heuristic weight, the
+            weighted search sees too little gain in unstowing early: at weight 3, 1.5 left
+            the arm stowed to the goal (docs/benchmarks.md).
         carried_first_s: seconds (at most half the search's budget) a search that starts
             carried first spends without switches; where that finds a path, it is the plan,
             so the arm is folded only where the carried pose finds no way within that share
