@@ -84,6 +84,45 @@ def test_where_the_carried_pose_fits_the_plan_does_not_stow(robot):
     assert np.allclose(path.poses, plain.poses)
 
 
+def detour_map() -> OccupancyGrid:
+    """10 x 20 m, a 2 m thick wall at x = 4-6 m with a corridor 1.3 m wide at y = 2-3.3 m,
+    which the folded arm passes and the arm held to the side does not, and a 2.9 m gap at
+    y = 17-19.9 m, which both pass: a long way round for the carried side arm."""
+    occ = np.zeros((200, 100), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ[:, 40:60] = True
+    occ[20:33, 40:60] = False
+    occ[170:199, 40:60] = False
+    return OccupancyGrid(occ, 0.1, name="detour")
+
+
+def test_where_the_carried_pose_has_a_way_within_the_budget_the_plan_does_not_stow(robot):
+    # The carried pose alone gets 10 expansions first, too few for the way round (about 200);
+    # the search with switches then finds the shorter way, stowed through the corridor. The
+    # carried search goes on with what is left of the budget and finds the way round.
+    grid, carried = detour_map(), preset("side")
+    start, goal = np.array([1.5, 2.65, 0.0]), np.array([8.5, 2.65, 0.0])
+    checker = FootprintCollisionChecker(robot, grid, carried)
+    plain = HybridAStar(checker, SEARCH).plan(start, goal)
+    assert plain.found and plain.poses[:, 1].max() > 17.0
+    plans = {}
+    for budget in (150, 2000):
+        search = dataclasses.replace(SEARCH, max_expansions=budget)
+        modes = ArmModes(robot, grid, carried, StowConfig(carried_first_expansions=10), checker)
+        plans[budget] = HybridAStar(checker, search, modes).plan(start, goal)
+    # Within 150 expansions in all, what the stowing search leaves is too few for the way round.
+    short = plans[150]
+    assert short.found and len(short.reconfigurations) == 2
+    assert short.expansions == 150  # the carried search went on with the rest, and it counts
+    assert short.poses[:, 1].max() < 4.0
+    path = plans[2000]
+    assert path.found and path.reconfigurations == () and np.all(path.modes == CARRIED)
+    # The search goes on from where it stopped: the same expansions as one uninterrupted.
+    assert path.poses.shape == plain.poses.shape and np.allclose(path.poses, plain.poses)
+    assert path.cost == pytest.approx(plain.cost)
+    assert plain.expansions < path.expansions <= 2000
+
+
 def test_a_search_with_switches_out_of_budget_stows_throughout(robot, corridor):
     # 90 expansions: 45 for the carried pose alone (no way through), then 30 for the search
     # with switches (too few here) and 15 kept for the arm stowed throughout (enough).

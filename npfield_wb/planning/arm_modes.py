@@ -41,9 +41,13 @@ class StowConfig:
             weighted search sees too little gain in unstowing early: at weight 3, 1.5 left
             the arm stowed to the goal (docs/benchmarks.md).
         carried_first_s: seconds (at most half the search's budget) a search that starts
-            carried first spends without switches; where that finds a path, it is the plan,
-            so the arm is folded only where the carried pose finds no way within that share
-            of the budget (the default: half of the default 10 s).
+            carried first spends without switches; where that finds a path, it is the plan.
+            Where it does not and the search with switches finds a path that stows, the
+            carried search goes on with what is left of the budget, and its path, where it
+            finds one, is the plan. So the arm is folded only where the carried pose finds
+            no way within the whole budget less what the search that stows took; this share
+            decides how soon a way that stows is found, not whether a carried way is taken
+            (the default: half of the default 10 s).
         carried_first_expansions: the same in expansions (at most half of the search's),
             for a search bounded by expansions alone (no wall-clock budget; the default:
             half of `bench planning`'s 36,000).

@@ -43,7 +43,11 @@ not gain by switching early). The goal is reached only in the carried mode. A se
 starts carried first searches without switches for `StowConfig.carried_first_s`: where the
 carried pose finds a way, the plan is the one the arm would have without stowing. Where the
 search with switches runs out of budget, the part kept for it (`StowConfig.throughout_s`)
-searches with the arm stowed throughout: stowed at the start, unstowed at the goal.
+searches with the arm stowed throughout: stowed at the start, unstowed at the goal. Where
+either finds a way that stows, the carried search goes on from where it stopped, with what
+is left of the budget, and where it now finds a way, that is the plan (the one an
+uninterrupted carried search finds): the arm is moved only where the carried pose finds no way
+within the whole budget, less what the search that stows took.
 
 The result lists poses with headings and the direction of travel of the motion that reached
 each pose, so cusps and rotations in place are explicit, and with arm modes the mode of each
@@ -446,17 +450,19 @@ class HybridAStar:
         if goal_at is None or start_at is None:
             return result("no_path")
         self._fields = {}
-        spent = 0
+        spent, first = 0, None
         if self.modes is not None and start_mode == CARRIED:
             # The carried pose alone first: where it finds a way, the arm is not moved.
             stow = self.modes.config
             if budget_s is None:
-                first = (None, min(stow.carried_first_expansions, self.config.max_expansions // 2))
+                share = (None, min(stow.carried_first_expansions, self.config.max_expansions // 2))
             else:
-                first = (min(stow.carried_first_s, budget_s / 2), self.config.max_expansions)
-            if min(v for v in first if v is not None) > 0:
+                share = (min(stow.carried_first_s, budget_s / 2), self.config.max_expansions)
+            if min(v for v in share if v is not None) > 0:
                 self._in_use = 1
-                path = self._search(start, goal, start_at, goal_at, CARRIED, arm, began, *first)
+                path, first = self._search(
+                    start, goal, start_at, goal_at, CARRIED, arm, began, *share
+                )
                 if path.found:
                     return path
                 spent = path.expansions
@@ -472,7 +478,9 @@ class HybridAStar:
             else:
                 kept = (min(stow.throughout_s, budget_s / 3), None)
         mixed_s = budget_s if kept is None or budget_s is None else budget_s - kept[0]
-        path = self._search(start, goal, start_at, goal_at, start_mode, arm, began, mixed_s, limit)
+        path, _ = self._search(
+            start, goal, start_at, goal_at, start_mode, arm, began, mixed_s, limit
+        )
         path.expansions += spent
         if path.outcome == "budget" and kept is not None:
             left_s = None if budget_s is None else budget_s - (time.perf_counter() - began)
@@ -480,7 +488,49 @@ class HybridAStar:
             if throughout is not None:
                 throughout.expansions += path.expansions
                 throughout.planning_s = time.perf_counter() - began
-                return throughout
+                path = throughout
+        if path.found and path.reconfigurations and first is not None:
+            carried = self._carried_after_all(
+                start, goal, start_at, goal_at, arm, began, budget_s, first, path.expansions
+            )
+            if carried is not None and carried.found:
+                return carried
+            if carried is not None:
+                path.expansions = carried.expansions
+                path.planning_s = carried.planning_s
+        return path
+
+    def _carried_after_all(
+        self, start, goal, start_at, goal_at, arm, began, budget_s, first, expansions
+    ) -> SE2Path | None:
+        """The carried-first search gone on with what the search that stows left of the budget
+        (`expansions` made in all so far, and `budget_s` seconds from `began`), so that the
+        arm is folded only where the carried pose finds no way within the whole budget, less
+        what stowing took. Its result counts every expansion of the plan; None where no
+        budget is left."""
+        left = self.config.max_expansions - expansions
+        if left <= 0 or (budget_s is not None and time.perf_counter() - began >= budget_s):
+            return None
+        paused = first.expansions
+        self._in_use = 1
+        try:
+            path, _ = self._search(
+                start,
+                goal,
+                start_at,
+                goal_at,
+                CARRIED,
+                arm,
+                began,
+                budget_s,
+                first.expansions + left,
+                first,
+            )
+        finally:
+            self._in_use = len(self.checkers)
+        # The others' expansions; `expansions` holds the carried-first search's as its result
+        # gave them, one more than it made (the expansion it was refused).
+        path.expansions += expansions - (paused + 1)
         return path
 
     def _stowed_throughout(self, start, goal, arm, budget_s, max_expansions) -> SE2Path | None:
@@ -514,36 +564,56 @@ class HybridAStar:
         )
 
     def _search(
-        self, start, goal, start_at, goal_at, start_mode, arm, began, budget_s, max_expansions
-    ) -> SE2Path:
-        """The search over the first `self._in_use` arm modes (see `plan`), at most
-        `max_expansions` expansions and `budget_s` seconds (None: no time limit)."""
+        self,
+        start,
+        goal,
+        start_at,
+        goal_at,
+        start_mode,
+        arm,
+        began,
+        budget_s,
+        max_expansions,
+        frontier: _Frontier | None = None,
+    ) -> tuple[SE2Path, _Frontier | None]:
+        """The search over the first `self._in_use` arm modes (see `plan`), until
+        `max_expansions` expansions in all and `budget_s` seconds from `began` (None: no time
+        limit). `frontier`: a search this one goes on with (the same modes and goal), as it
+        was when it ran out of budget. Returns the result, and where that is `budget` the
+        frontier to go on from (None otherwise)."""
         c = self.config
 
         def result(outcome, **kw):
             return SE2Path(outcome, planning_s=time.perf_counter() - began, **kw)
 
-        estimates = self._estimates(start_at, goal_at, start, goal)
-        if estimates is None:
-            return result("no_path")
-
-        nodes = _Nodes(start, start_mode, arm)
-        # Nodes whose motions are checked finely (`departure_m`), as the start may be.
-        departing = set()
-        if c.departure_m > 0 and not self.checkers[start_mode].valid(start[None], True)[0]:
-            departing.add(0)
-        closed: set[tuple[int, int, int, int]] = set()
-        # One queue per estimate, popped in turn, sharing the tree and the visited set (a
-        # multi-heuristic search): where one estimate misleads, the other keeps the search going.
-        # The start first in each queue (popped at once; the second pop finds it closed).
-        heaps = [[(0.0, 0.0, 0)] for _ in estimates]
-        expansions = turn = 0
+        if frontier is None:
+            estimates = self._estimates(start_at, goal_at, start, goal)
+            if estimates is None:
+                return result("no_path"), None
+            frontier = _Frontier(estimates, _Nodes(start, start_mode, arm))
+            # Nodes whose motions are checked finely (`departure_m`), as the start may be.
+            if c.departure_m > 0 and not self.checkers[start_mode].valid(start[None], True)[0]:
+                frontier.departing.add(0)
+            # One queue per estimate, popped in turn, sharing the tree and the visited set (a
+            # multi-heuristic search): where one estimate misleads, the other keeps the search
+            # going. The start first in each queue (popped at once; the second pop finds it
+            # closed).
+            frontier.heaps = [[(0.0, 0.0, 0)] for _ in estimates]
+        f = frontier
+        estimates, nodes, departing, closed, heaps = (
+            f.estimates,
+            f.nodes,
+            f.departing,
+            f.closed,
+            f.heaps,
+        )
         while any(heaps):
-            heap = heaps[turn % len(heaps)]
-            turn += 1
+            heap = heaps[f.turn % len(heaps)]
+            f.turn += 1
             if not heap:
                 continue
-            _, _, node = heapq.heappop(heap)
+            popped = heapq.heappop(heap)
+            node = popped[2]
             g_node = nodes.costs[node]  # raised where a switch's motion took longer
             pose, mode = nodes.poses[node], nodes.modes[node]
             key = (*self._bin(pose.tolist()), mode)
@@ -575,28 +645,32 @@ class HybridAStar:
                     ):
                         heapq.heappush(heap_k, (g_node + extra + h, g_node + extra, node))
                     continue
-            closed.add(key)
-            expansions += 1
-            if expansions > max_expansions or (
+            if f.expansions >= max_expansions or (
                 budget_s is not None and time.perf_counter() - began > budget_s
             ):
-                return result("budget", expansions=expansions)
+                # Put the node back where it was, so that a search going on from here makes
+                # the expansions an uninterrupted one would.
+                heapq.heappush(heap, popped)
+                f.turn -= 1
+                return result("budget", expansions=f.expansions + 1), f
+            closed.add(key)
+            f.expansions += 1
             near = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
             if mode == CARRIED:
                 if near <= c.goal_tolerance_m and (
                     abs(float(wrap_angle(goal[2] - pose[2]))) <= c.goal_tolerance_rad
                 ):
-                    return self._path(node, nodes, g_node, expansions, began)
-                if expansions % c.analytic_every == 0 or near <= c.analytic_radius_m:
+                    return self._path(node, nodes, g_node, f.expansions, began), None
+                if f.expansions % c.analytic_every == 0 or near <= c.analytic_radius_m:
                     shot = self._analytic(pose, goal)
                     if shot is not None:
                         samples, dirs, cost = shot
                         last = nodes.add(
                             node, samples, dirs, int(dirs[-1]), np.empty((0, 3)), mode, 0.0
                         )
-                        return self._path(last, nodes, g_node + cost, expansions, began)
+                        return self._path(last, nodes, g_node + cost, f.expansions, began), None
             self._expand(node, pose, mode, g_node, goal, estimates, closed, heaps, nodes)
-        return result("no_path", expansions=expansions)
+        return result("no_path", expansions=f.expansions), None
 
     def _confirm_switch(self, node, nodes) -> float | None:
         """Plan the arm motion of a switch node the search popped: None where the pose is not
@@ -720,6 +794,20 @@ class HybridAStar:
             ).astype(np.int64),
             reconfigurations=tuple(reconfigurations),
         )
+
+
+@dataclass
+class _Frontier:
+    """A search as it stood when it ran out of budget, to go on from: its estimates, tree,
+    visited set and queues, and the expansions and pops made."""
+
+    estimates: list
+    nodes: _Nodes
+    departing: set = field(default_factory=set)
+    closed: set = field(default_factory=set)
+    heaps: list = field(default_factory=list)
+    expansions: int = 0
+    turn: int = 0
 
 
 class _Nodes:
