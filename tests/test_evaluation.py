@@ -1,11 +1,14 @@
-"""The evaluation's contact classes: a contact made by the arm alone, the base clear."""
+"""The evaluation's contact classes (a contact made by the arm alone, the base clear), and its
+truth beyond a map's edge."""
 
 import numpy as np
+import pytest
 
 from npfield_wb.footprint.arm_poses import preset
-from npfield_wb.learning.evaluation import base_clear, metrics
+from npfield_wb.learning.evaluation import EvalConfig, base_clear, evaluate, metrics
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.potential.config import PotentialConfig
+from npfield_wb.potential.npfield import NPField
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
 
 
@@ -37,3 +40,24 @@ def test_a_contact_of_the_arm_alone_is_told_from_one_of_the_base(robot):
     assert missed["arm_only_contacts"] == 1 and missed["arm_only_recall"] == 0.0
     found = metrics(np.array([unsafe, safe, safe]), zeros, exact, ascent, config, arm_only)
     assert found["arm_only_recall"] == 1.0 and found["collision_recall"] == 0.5
+
+
+def test_beyond_a_maps_edge_the_truth_sees_what_the_field_is_shown(robot):
+    # No wall along the edge: blocks near it, so that poses are drawn where footprints reach
+    # past it. The field's windows show obstacles there, and so must the exact truth: the map
+    # is evaluated as if walled in.
+    occ = np.zeros((40, 60), dtype=bool)
+    occ[2:6, 10:14] = occ[30:38, 50:54] = occ[18:22, 28:32] = True
+    grid = OccupancyGrid(occ, 0.1, name="open edge")
+    npfield = NPField()
+    config = EvalConfig(poses_per_arm=40, unseen_arms=1)
+    reports = [
+        evaluate(npfield, robot, [g], config) for g in (grid, grid.closed(npfield.image_size))
+    ]
+    for arms in ("seen_arms", "unseen_arms"):
+        open_edge, walled = reports[0][arms], reports[1][arms]
+        assert open_edge.keys() == walled.keys()
+        for key, value in open_edge.items():
+            # Counts equal; figures to Coal's tolerance (the frame's boxes are cut differently).
+            assert value == pytest.approx(walled[key], rel=1e-5, abs=1e-9), key
+    assert reports[0]["seen_arms"]["positives"] > 0

@@ -228,6 +228,31 @@ def test_refined_grid_keeps_every_obstacle_and_unknown_cell():
             grid.refined(factor)
 
 
+def test_a_closed_map_is_what_its_windows_show():
+    rng = np.random.default_rng(4)
+    occupied = rng.random((12, 15)) < 0.2
+    unknown = rng.random((12, 15)) < 0.1
+    grid = OccupancyGrid(occupied, 0.1, (1.0, -2.0), unknown, name="open")
+    closed = grid.closed(5)
+    assert closed.shape == (22, 25) and closed.name == "open"
+    assert closed.origin == pytest.approx((0.5, -2.5))
+    # Inside, every point keeps its cell; beyond the edge, the frame is blocked.
+    inside = rng.uniform([1.0, -2.0], [2.5, -0.8], (400, 2))
+    np.testing.assert_array_equal(closed.is_blocked_at(inside), grid.is_blocked_at(inside))
+    assert closed.counts()["unknown"] == grid.counts()["unknown"]
+    frame = closed.blocked.copy()
+    frame[5:-5, 5:-5] = False
+    assert frame.sum() == 22 * 25 - 12 * 15 and closed.blocked[frame].all()
+    # A window reaching past the edge shows what it showed on the open map.
+    for center in ((1.0, -2.0), (2.4, -1.0), (1.7, -1.4)):
+        np.testing.assert_array_equal(
+            closed.window(center, 10).blocked, grid.window(center, 10).blocked
+        )
+    assert grid.closed(0).blocked.tolist() == grid.blocked.tolist()
+    with pytest.raises(InputError, match="frame"):
+        grid.closed(-1)
+
+
 def test_merge_rectangles_covers_exactly_once():
     rng = np.random.default_rng(1)
     for _ in range(20):

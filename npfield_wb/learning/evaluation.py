@@ -148,7 +148,11 @@ def evaluate(
     """Evaluate on maps, separately for seen (preset) and unseen (random) arm configurations.
 
     Ground truth is the exact (Coal) whole-body signed distance; each pose's window is cropped
-    around it as in one control step (`npfield.placement`).
+    around it as in one control step (`npfield.placement`). Beyond a map's edge, the windows
+    show obstacles; so that the truth sees what the field is shown, each map is closed by a
+    frame of occupied cells as wide as a window (`OccupancyGrid.closed`) before poses are
+    drawn. Without it, on a map whose edge is open (a MovingAI map), a footprint reaching
+    past the edge is a contact to the field and clear to the truth.
     """
     config = config or EvalConfig()
     pc = npfield.potential_config
@@ -165,6 +169,7 @@ def evaluate(
     for label, arms in arm_sets.items():
         collected = {k: [] for k in ("J", "dJ", "d", "ascent", "arm_only")}
         for grid in grids:
+            grid = grid.closed(npfield.image_size)
             boxes = ObstacleBoxes(grid)
             exact = WholeBodyDistance(robot, boxes)
             for q in arms:

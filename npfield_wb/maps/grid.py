@@ -8,7 +8,7 @@ cell; x runs along columns, y up along rows. Row 0 of every array is the bottom 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -141,6 +141,24 @@ class OccupancyGrid:
             split(self.unknown),
             self.unknown_is_obstacle,
             name=self.name,
+        )
+
+    def closed(self, cells: int) -> OccupancyGrid:
+        """This map inside a frame of `cells` occupied cells beyond each edge: what a window
+        shows beyond the edge (`window(..., outside_is_obstacle=True)`), made cells that the
+        exact distance (`ObstacleBoxes`) and the signed distance field see too. The origin
+        moves out by the frame, so every world point keeps its cell, and a window of the
+        result equals the same window of this map."""
+        if not (isinstance(cells, (int, np.integer)) and cells >= 0):
+            raise InputError(f"a map's frame must be a whole number of cells >= 0, got {cells}")
+        occupied = np.pad(self.occupied, cells, constant_values=True)
+        unknown = None if self.unknown is None else np.pad(self.unknown, cells)
+        shift = cells * self.resolution
+        return replace(
+            self,
+            occupied=occupied,
+            unknown=unknown,
+            origin=(self.origin[0] - shift, self.origin[1] - shift),
         )
 
     def aligned_center(self, point, size: int) -> np.ndarray:

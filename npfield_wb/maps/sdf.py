@@ -14,8 +14,10 @@ def signed_distance_field(grid: OccupancyGrid) -> np.ndarray:
     A free cell's value is the distance from its centre to the nearest blocked cell's centre
     minus half a cell; a blocked cell's is minus (distance to the nearest free cell's centre
     minus half a cell). The border thus lies half-way between neighbouring free and blocked
-    centres, at zero. Cells beyond the map's edge do not count as obstacles: maps generated or
-    loaded here are closed by walls or are windows whose edge is handled by the caller.
+    centres, at zero. Cells beyond the map's edge do not count as obstacles. Generated maps are
+    closed by walls; a loaded map may not be (a MovingAI map's edge is open), and callers that
+    need its outside blocked close it (`OccupancyGrid.closed`) or pad with their own value
+    (pose tables, grid labels, windows).
 
     Args:
         grid: the occupancy grid (its `blocked` cells are the obstacles).
