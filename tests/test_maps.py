@@ -211,11 +211,16 @@ def test_window_upsampling_takes_the_nearest_cell():
     np.testing.assert_array_equal(window.blocked, expected)
 
 
+def random_grid(rng, shape, occupied: float, unknown: float, name: str) -> OccupancyGrid:
+    """A 10 cm map at (1, -2) m with random occupied and unknown cells (those shares)."""
+    return OccupancyGrid(
+        rng.random(shape) < occupied, 0.1, (1.0, -2.0), rng.random(shape) < unknown, name=name
+    )
+
+
 def test_refined_grid_keeps_every_obstacle_and_unknown_cell():
     rng = np.random.default_rng(3)
-    occupied = rng.random((7, 9)) < 0.3
-    unknown = rng.random((7, 9)) < 0.2
-    grid = OccupancyGrid(occupied, 0.1, (1.0, -2.0), unknown, name="m")
+    grid = random_grid(rng, (7, 9), 0.3, 0.2, "m")
     fine = grid.refined(5)
     assert fine.shape == (35, 45) and fine.resolution == pytest.approx(0.02)
     assert fine.origin == grid.origin and fine.name == "m"
@@ -230,9 +235,7 @@ def test_refined_grid_keeps_every_obstacle_and_unknown_cell():
 
 def test_a_closed_map_is_what_its_windows_show():
     rng = np.random.default_rng(4)
-    occupied = rng.random((12, 15)) < 0.2
-    unknown = rng.random((12, 15)) < 0.1
-    grid = OccupancyGrid(occupied, 0.1, (1.0, -2.0), unknown, name="open")
+    grid = random_grid(rng, (12, 15), 0.2, 0.1, "open")
     closed = grid.closed(5)
     assert closed.shape == (22, 25) and closed.name == "open"
     assert closed.origin == pytest.approx((0.5, -2.5))
