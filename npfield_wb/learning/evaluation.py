@@ -161,6 +161,8 @@ def evaluate(
         "seen_arms": np.array([preset(n) for n in ARM_PRESETS]),
         "unseen_arms": sample_arm_configurations(robot, config.unseen_arms, config.arm_seed + 1),
     }
+    grids = [grid.closed(npfield.image_size) for grid in grids]
+    scenes = [(grid, ObstacleBoxes(grid)) for grid in grids]
     report = {
         "maps": [g.name for g in grids],
         "model": str(npfield.path),
@@ -168,9 +170,7 @@ def evaluate(
     }
     for label, arms in arm_sets.items():
         collected = {k: [] for k in ("J", "dJ", "d", "ascent", "arm_only")}
-        for grid in grids:
-            grid = grid.closed(npfield.image_size)
-            boxes = ObstacleBoxes(grid)
+        for grid, boxes in scenes:
             exact = WholeBodyDistance(robot, boxes)
             for q in arms:
                 poses = _poses(grid, config.poses_per_arm, config.within_m, rng)
