@@ -111,6 +111,26 @@ def test_no_accepted_pose_is_closer_than_the_margin(robot):
     assert np.any(exact[accepted] < margin + 0.05)
 
 
+def test_a_motion_into_a_wall_is_refused_at_its_closest_pose_first(robot):
+    # Straight at the wall below the door: the table decides none of these poses; the first
+    # is clear by the exact distance, the last, the closest by the table, is not.
+    checker = FootprintCollisionChecker(robot, door_map(0.9), preset("folded"))
+    xs = np.arange(2.20, 2.51, 0.02)
+    poses = np.column_stack([xs, np.full_like(xs, 0.8), np.zeros_like(xs)])
+    refused, settled, table = checker.screen(poses, np.arange(len(poses)))
+    assert not refused.any() and not settled.any()
+    assert np.flatnonzero(table == table.min()).tolist() == [len(poses) - 1]
+    exact = checker.clearance(poses)
+    margin = checker.config.margin_m + checker.motion_slack_m
+    assert exact[0] >= margin and exact[-1] < margin
+    calls = checker.exact_calls
+    assert not checker.confirm(poses)
+    # One exact distance, the last pose's: in their order, the first pose's would come first.
+    assert checker.exact_calls == calls + 1
+    clear = poses[exact >= margin]
+    assert len(clear) > 5 and checker.confirm(clear)
+
+
 def test_primitives_end_where_their_samples_end_and_reverse_backs_up():
     prims = diff_drive_primitives(0.2, math.radians(15), math.radians(15), 0.02, 0.02)
     for p in prims:

@@ -157,7 +157,8 @@ class FootprintCollisionChecker:
         refused, ok, _ = self.screen(poses, np.arange(len(poses)), motion)
         unsure = np.flatnonzero(~refused & ~ok)
         if len(unsure):
-            ok[unsure] = self._decide(poses[unsure], motion, stop_early=False)
+            margin = self._margin(motion)
+            ok[unsure] = self._decide_at(poses[unsure], margin, stop_early=False)
         return ok
 
     def valid_motions(
@@ -193,17 +194,17 @@ class FootprintCollisionChecker:
         A refused motion has a pose the table refuses; a settled pose is one the table accepts.
         The other poses of a motion that is not refused still need `confirm`.
         """
-        margin = self.config.margin_m + (self.motion_slack_m if motion else 0.0)
+        margin = self._margin(motion)
         d = self.table_distance(poses)
         refused = np.zeros(int(motions.max()) + 1, dtype=bool)
         np.logical_or.at(refused, motions, d + self.upper_m < margin)
         return refused, d - self.lower_m >= margin, d
 
     def confirm(self, poses: np.ndarray, motion: bool = True) -> bool:
-        """Whether all `poses (K, 3)` are clear, deciding what the table cannot with Coal:
-        at the nearest lattice pose (cached), then at the pose itself where that is too close
-        to call."""
-        return bool(self._decide(poses, motion, stop_early=True).all())
+        """Whether all `poses (K, 3)` are clear, deciding what the table cannot from the exact
+        distances measured so far (certificates), or else with Coal."""
+        margin = self._margin(motion)
+        return self._all_clear(np.asarray(poses, dtype=float), margin)
 
     def confirm_departure(self, start: np.ndarray, poses: np.ndarray) -> bool:
         """Whether the motion from `start (3,)` through `poses (K, 3)` (samples of a motion,
@@ -223,11 +224,19 @@ class FootprintCollisionChecker:
         dense = np.vstack([start[None], poses_between(chain, step, step)[0]])
         margin = c.margin_m + step / 2.0 + self.radius_m * step / 2.0
         settled = self.table_distance(dense) - self.lower_m >= margin
-        return bool(self._decide_at(dense[~settled], margin, stop_early=True).all())
+        return self._all_clear(dense[~settled], margin)
 
-    def _decide(self, poses: np.ndarray, motion: bool, stop_early: bool) -> np.ndarray:
-        margin = self.config.margin_m + (self.motion_slack_m if motion else 0.0)
-        return self._decide_at(poses, margin, stop_early)
+    def _margin(self, motion: bool) -> float:
+        """The distance a pose must keep: `margin_m`, plus a motion's slack for the poses
+        between its samples."""
+        return self.config.margin_m + (self.motion_slack_m if motion else 0.0)
+
+    def _all_clear(self, poses: np.ndarray, margin: float) -> bool:
+        """Whether all `poses (K, 3)` keep `margin`, closest by the table first: where one is
+        not clear it is most often that one, and the rest then need no exact distance."""
+        if len(poses) > 1:
+            poses = poses[np.argsort(self.table_distance(poses), kind="stable")]
+        return bool(self._decide_at(poses, margin, stop_early=True).all())
 
     def _decide_at(self, poses: np.ndarray, margin: float, stop_early: bool) -> np.ndarray:
         ok = np.zeros(len(poses), dtype=bool)
@@ -262,7 +271,7 @@ class FootprintCollisionChecker:
         the margin of a motion: `possible` where the table does not refuse the pose at the
         cell centre and heading (so a clear pose nearby has its bin `possible`), `likely`
         where its nominal distance `d_T` already clears the margin."""
-        margin = self.config.margin_m + self.motion_slack_m
+        margin = self._margin(True)
         d = self.table.distance
         return d + self.upper_m >= margin, d >= margin
 
