@@ -46,9 +46,11 @@ START, GOAL = np.array([1.5, 2.5, 0.0]), np.array([8.5, 2.5, 0.0])
 def test_the_side_arm_is_stowed_before_the_corridor_and_taken_back_after(robot, corridor):
     carried = preset("side")
     checker = FootprintCollisionChecker(robot, corridor, carried)
-    assert not HybridAStar(checker, SEARCH).plan(START, GOAL, budget_s=2.0).found
+    # Bounded by expansions, not seconds, so that neither depends on the machine's load.
+    search = dataclasses.replace(SEARCH, max_expansions=4000)
+    assert not HybridAStar(checker, search).plan(START, GOAL).found
     modes = ArmModes(robot, corridor, carried, carried_checker=checker)
-    path = HybridAStar(checker, SEARCH, modes).plan(START, GOAL, budget_s=20.0)
+    path = HybridAStar(checker, search, modes).plan(START, GOAL)
     assert path.found
     stow, unstow = path.reconfigurations
     assert (stow.from_mode, stow.to_mode) == (CARRIED, STOWED)
@@ -269,7 +271,8 @@ def test_stow_settings_are_checked():
 def test_the_closed_loop_stows_to_pass_and_the_trajectory_follows_the_arm_motion(robot, corridor):
     carried = preset("side")
     provider = make_provider("grid", robot, corridor, np.stack([carried, preset("folded")]))
-    loop = LoopConfig(global_path=GlobalPathConfig(stow=StowConfig()))
+    # An expansion budget, as below, not the 10 s default.
+    loop = LoopConfig(global_path=GlobalPathConfig(stow=StowConfig()).with_budget(3000))
     run = run_closed_loop(
         corridor, robot, provider, START, GOAL, ArmSchedule.constant(carried), loop=loop
     )
@@ -329,7 +332,10 @@ def test_a_path_planned_again_while_the_arm_is_stowed_unstows_after(monkeypatch,
     monkeypatch.setattr(controller, "plan_global_path", recording)
     carried, folded = preset("side"), preset("folded")
     provider = make_provider("grid", robot, corridor, np.stack([carried, folded]))
-    loop = LoopConfig(global_path=GlobalPathConfig(stow=StowConfig()), replan_period_s=1.0)
+    # An expansion budget (3,000), not the 10 s default: each plan made carried searches its
+    # whole budget before it stows, and so does not depend on the machine's load.
+    stow = GlobalPathConfig(stow=StowConfig()).with_budget(3000)
+    loop = LoopConfig(global_path=stow, replan_period_s=1.0)
     run = run_closed_loop(
         corridor, robot, provider, START, GOAL, ArmSchedule.constant(carried), loop=loop
     )

@@ -78,11 +78,13 @@ def test_the_simulator_drives_the_controller_and_nothing_else(robot):
 
 
 def test_a_goal_with_no_path_reports_the_time_spent_looking(robot):
-    # Two rooms joined by a 0.5 m door the folded base fits at no heading.
+    # Two rooms joined by a 0.3 m door the folded base fits at no heading, in a wall thick
+    # enough that the relaxed problem already shows it (thin walls bound how far a footprint
+    # can reach into them, and the search then spends its budget in the room).
     blocked = np.zeros((22, 36), dtype=bool)
     blocked[[0, -1], :] = blocked[:, [0, -1]] = True
-    blocked[:, 17:19] = True
-    blocked[8:13, 17:19] = False
+    blocked[:, 15:21] = True
+    blocked[9:12, 15:21] = False
     grid = OccupancyGrid(blocked, 0.1)
     q = preset("folded")
     controller = Controller(grid, robot, make_provider("none", robot, grid, q[None]))

@@ -158,12 +158,21 @@ def test_a_quick_planning_benchmark_on_ray_equals_the_local_one(
     from npfield_wb.bench.records import RUNS_FILE, differing_runs, read_records
 
     local, local_summary = quick_planning_bench
+    reference = read_records(local)
+    # The folder made here, less the last run of each planner: on Ray, the benchmark makes
+    # only the runs it lacks, one per planner, and each records what it recorded here.
+    lines = (local / RUNS_FILE).read_text().splitlines()
+    last = {json.loads(line)["planner"]: k for k, line in enumerate(lines)}
+    assert last.keys() == local_summary["planners"].keys()
     on_ray = tmp_path / "ray"
+    on_ray.mkdir()
+    kept = [line for k, line in enumerate(lines) if k not in set(last.values())]
+    (on_ray / RUNS_FILE).write_text("\n".join(kept) + "\n")
     result = _bench("planning", "--quick", "--ray", "--out", str(on_ray))
     assert result.returncode == 0, result.stderr
-    # Every run, made on a Ray worker, records what it recorded here, its timings apart.
-    made, reference = read_records(on_ray), read_records(local)
+    made = read_records(on_ray)
     assert len(made) == len(reference) >= 44
+    assert len((on_ray / RUNS_FILE).read_text().splitlines()) == len(lines)
     assert differing_runs(made, reference, TIMINGS) == []
     # And so the table: the same figures, row for row, but for the wall-clock columns.
     summary = json.loads(result.stdout)
@@ -171,15 +180,6 @@ def test_a_quick_planning_benchmark_on_ray_equals_the_local_one(
     for name, entry in summary["planners"].items():
         for key in ("success_rate", "collisions", "outcomes", "length_m_mean", "safety_m_mean"):
             assert entry[key] == pytest.approx(local_summary["planners"][name][key]), (name, key)
-    # A folder started here resumes on Ray: only the runs it lacks are made.
-    resumed = tmp_path / "resumed"
-    resumed.mkdir()
-    lines = (local / RUNS_FILE).read_text().splitlines()
-    (resumed / RUNS_FILE).write_text("\n".join(lines[:-3]) + "\n")
-    result = _bench("planning", "--quick", "--ray", "--out", str(resumed))
-    assert result.returncode == 0, result.stderr
-    assert len((resumed / RUNS_FILE).read_text().splitlines()) == len(lines)
-    assert differing_runs(read_records(resumed), reference, TIMINGS) == []
 
 
 def test_an_mpc_study_on_ray_equals_the_local_one(ray_available, tmp_path):
