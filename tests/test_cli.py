@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 
@@ -48,6 +49,9 @@ def test_footprint_custom_q_and_png(tmp_path):
         (["plan", "--generated", "-1"], "seed must be a non-negative integer"),
         (["plan", "--generated", "3", "--speed", "nan"], "must be positive numbers"),
         (["plan", "--generated", "3", "--speed", "3"], "exceeds the vehicle's top speed"),
+        (["plan", "--generated", "3", "--goal-tolerance", "0.1,x"], "comma-separated"),
+        (["plan", "--generated", "3", "--goal-tolerance", "0.1,0.2,0.3"], "metres,radians"),
+        (["plan", "--generated", "3", "--goal-tolerance", "0.1,0"], "must be positive numbers"),
         (["footprint", "--max-height", "-1"], "max_height must be a positive"),
         (["footprint", "--resolution", "nan"], "positive resolution"),
         (["footprint", "--pose", "random", "--seed", "-1"], "non-negative integer"),
@@ -298,6 +302,23 @@ def test_plan_from_the_goal_reports_it_is_already_there(tmp_path):
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith("already at the goal")
+
+
+def test_plan_reaches_the_goals_heading_to_the_tolerance_given(tmp_path):
+    from npfield_wb.se2 import wrap_angle
+    from npfield_wb.sim.scenarios import generated_scenario
+
+    goal = np.array([*generated_scenario(3).goal[:2], 0.5])
+    result = run(
+        "plan", "--generated", "3", "--goal", ",".join(str(v) for v in goal),
+        "--goal-tolerance", "0.1,0.05", "--potential", "none", "--json", "--out", str(tmp_path),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["success"]
+    end = np.loadtxt(tmp_path / "trajectory.csv", delimiter=",", skiprows=1)[-1, 1:4]
+    assert np.hypot(*(end[:2] - goal[:2])) <= 0.1
+    # Within the 0.05 rad given, not only the default 0.15.
+    assert abs(wrap_angle(end[2] - goal[2])) <= 0.05
 
 
 def test_quick_planning_benchmark_produces_the_table(quick_planning_bench):

@@ -14,7 +14,7 @@ from npfield_wb.footprint import preset
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.dynamics import DiffDrive, simulate
 from npfield_wb.mpc.provider_factory import make_provider
-from npfield_wb.sim.closed_loop import run_closed_loop
+from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.scenarios import Scenario, generated_scenario
 
 
@@ -75,6 +75,17 @@ def test_the_simulator_drives_the_controller_and_nothing_else(robot):
     assert run.success
     np.testing.assert_array_equal(np.array(driven), run.states)
     assert controller.step(state[[0, 1, 3]], state[2], run.times[-1]).status == "reached"
+
+
+def test_the_se2_path_ends_within_the_loops_goal_tolerance_where_that_is_tighter(robot):
+    grid = generated_scenario(3).grid
+    provider = make_provider("none", robot, grid, preset("folded")[None])
+    search = LoopConfig().global_path.hybrid_astar
+    for metres, radians in ((0.03, 0.05), (0.3, 0.5)):
+        loop = LoopConfig(goal_tolerance_m=metres, goal_tolerance_rad=radians)
+        planned = Controller(grid, robot, provider, config=loop).global_path.hybrid_astar
+        assert planned.goal_tolerance_m == min(metres, search.goal_tolerance_m)
+        assert planned.goal_tolerance_rad == min(radians, search.goal_tolerance_rad)
 
 
 def test_a_goal_with_no_path_reports_the_time_spent_looking(robot):

@@ -14,6 +14,7 @@ from npfield_wb.cli.common import (
     config_from_args,
     config_option,
     emit,
+    field_default,
     floats,
     load_map_arg,
 )
@@ -36,8 +37,9 @@ def add(sub) -> None:
     p.add_argument("--start", help="x,y,theta (world frame); default: the scenario's")
     p.add_argument(
         "--goal",
-        help="x,y,theta; default: the scenario's (a run ends within the goal tolerance of x,y; "
-        "theta is not tracked: the reference's heading follows the path)",
+        help="x,y,theta; default: the scenario's (a run ends within --goal-tolerance of x,y "
+        "and, with the SE(2) planner, of theta; with Theta*, whose path has no headings, the "
+        "reference's heading follows the path)",
     )
     arm = p.add_mutually_exclusive_group()
     arm.add_argument("--arm", default="folded", help="folded | outstretched | side (folded)")
@@ -92,7 +94,13 @@ def add(sub) -> None:
         text="simulated seconds (raised to time_factor x the reference's travel time where "
         "that is longer)",
     )
-    config_option(p, LoopConfig, "goal_tolerance_m", "--goal-tolerance")
+    p.add_argument(
+        "--goal-tolerance",
+        metavar="METRES[,RADIANS]",
+        help="the goal is reached within this distance and, with the SE(2) planner, this "
+        f"heading (default {field_default(LoopConfig, 'goal_tolerance_m')},"
+        f"{field_default(LoopConfig, 'goal_tolerance_rad')})",
+    )
     config_option(p, LoopConfig, "replan_period_s", "--replan-period")
     p.add_argument(
         "--map-events",
@@ -146,6 +154,17 @@ def _problem(args):
         if len(value) != 3 or not np.all(np.isfinite(value)):
             raise NPFieldError(f"{name} must be three finite numbers x,y,theta")
     return grid, start, goal, map_ref
+
+
+def _goal_tolerance(text: str | None) -> dict:
+    """`LoopConfig` fields from `--goal-tolerance METRES[,RADIANS]` (none where unset)."""
+    if text is None:
+        return {}
+    values = floats(text, "--goal-tolerance")
+    if len(values) not in (1, 2):
+        raise NPFieldError(f"--goal-tolerance takes metres, or metres,radians; got '{text}'")
+    names = ("goal_tolerance_m", "goal_tolerance_rad")
+    return dict(zip(names, (float(v) for v in values), strict=False))
 
 
 def _schedule(args, robot):
@@ -203,7 +222,10 @@ def run(args) -> None:
     grid, start, goal, map_ref = _problem(args)
     schedule = _schedule(args, robot)
     loop = config_from_args(
-        args, LoopConfig, global_path=config_from_args(args, GlobalPathConfig, stow=_stow(args))
+        args,
+        LoopConfig,
+        global_path=config_from_args(args, GlobalPathConfig, stow=_stow(args)),
+        **_goal_tolerance(args.goal_tolerance),
     )
     if args.no_safety_filter:
         loop = dataclasses.replace(loop, safety_filter=None)

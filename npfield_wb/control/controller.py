@@ -239,6 +239,17 @@ class Controller:
         self.mpc_config = mpc_config or MPCConfig()
         self.config = config or LoopConfig()
         self.stow = self.config.global_path.stow
+        # The SE(2) search ends its path within the loop's goal tolerance, where that is the
+        # tighter, so that a run that follows the path arrives.
+        search = self.config.global_path.hybrid_astar
+        self.global_path = replace(
+            self.config.global_path,
+            hybrid_astar=replace(
+                search,
+                goal_tolerance_m=min(search.goal_tolerance_m, self.config.goal_tolerance_m),
+                goal_tolerance_rad=min(search.goal_tolerance_rad, self.config.goal_tolerance_rad),
+            ),
+        )
         self.exact = WholeBodyDistance(robot, grid)
         self.mpc = MPC(provider, self.mpc_config)
         c = self.config
@@ -680,7 +691,7 @@ class Controller:
                 pose,
                 self.goal,
                 told,
-                c.global_path,
+                self.global_path,
                 start_arm=self.arm_q if self.stow is not None else None,
             )
         self.se2 = planned_path.se2 is not None
@@ -712,7 +723,7 @@ class Controller:
         # A window whose sweep does not fit where the robot stands is not planned around by
         # Theta*: a shorter window is tried instead. A try for a longer window, with a path
         # in hand, gets a fifth of the search's budget.
-        global_path = replace(c.global_path, theta_star_fallback=False)
+        global_path = replace(self.global_path, theta_star_fallback=False)
         if longer_window:
             global_path = global_path.shortened(5)
         self._window_tried_at = self._t
