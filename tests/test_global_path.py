@@ -10,6 +10,7 @@ from npfield_wb.maps.sdf import signed_distance_field
 from npfield_wb.planning.global_path import GlobalPathConfig, lateral_span, plan_global_path
 from npfield_wb.planning.path_centring import centre_path, shift_sideways
 from npfield_wb.planning.path_metrics import resample
+from npfield_wb.planning.se2_collision import FootprintCollisionChecker
 from npfield_wb.planning.theta_star import inflate, theta_star
 
 
@@ -143,3 +144,38 @@ def test_a_start_within_theta_stars_margin_is_planned_with_the_bare_inflation(ro
     path = plan_global_path(grid, robot, start, (6.0, 2.0), preset("folded")[None], theta)
     np.testing.assert_allclose(path.points[0], start)
     np.testing.assert_allclose(path.points[-1], (6.0, 2.0))
+
+
+def test_the_se2_search_grows_its_window_where_the_first_has_no_path(robot, monkeypatch):
+    from npfield_wb.planning import global_path
+
+    # 40 x 40 m. A wall at x = 12 m from the bottom to y = 30 m stands between start and goal
+    # 3 m apart: the only way round lies beyond the first window's box (y up to 27 m).
+    occ = np.zeros((400, 400), dtype=bool)
+    occ[:300, 118:122] = True
+    grid = OccupancyGrid(occ, 0.1)
+    start, goal = np.array([10.5, 20.0, 0.0]), np.array([13.5, 20.0, 0.0])
+    searched = []
+    search_on = global_path._search_on
+
+    def recording(window, *args, **kwargs):
+        path = search_on(window, *args, **kwargs)
+        searched.append((window.shape, path.outcome, path.expansions))
+        return path
+
+    monkeypatch.setattr(global_path, "_search_on", recording)
+    config = GlobalPathConfig().with_budget(20_000)  # expansions: load-independent
+    path = plan_global_path(grid, robot, start, goal, preset("folded")[None], config).se2
+    assert path.found and path.poses[:, 1].max() > 30.0
+    # First the window (17 by 14 m), where the relaxed problem has no way; then the whole
+    # map (a window twice as wide would hold more than a quarter of it); one budget.
+    assert searched[0][:2] == ((141, 171), "no_path")
+    assert [s[:2] for s in searched[1:]] == [((400, 400), "found")]
+    assert path.expansions == sum(e for _, _, e in searched)
+    checker = FootprintCollisionChecker(robot, grid, preset("folded"))
+    assert checker.clearance(path.poses).min() >= checker.config.margin_m
+    # Where the start and the goal see each other, the window is all it takes.
+    searched.clear()
+    near = np.array([8.0, 22.0, 1.0])
+    assert plan_global_path(grid, robot, start, near, preset("folded")[None], config).se2.found
+    assert len(searched) == 1 and searched[0][0][0] * searched[0][0][1] * 4 <= 400 * 400

@@ -233,6 +233,25 @@ def test_refined_grid_keeps_every_obstacle_and_unknown_cell():
             grid.refined(factor)
 
 
+def test_a_cropped_map_keeps_its_cells_and_walls_only_where_it_is_cut():
+    rng = np.random.default_rng(5)
+    grid = random_grid(rng, (12, 15), 0.2, 0.1, "open")
+    x0, y0, x1, y1 = grid.extent
+    # Cut on the left and at the top; the bottom and the right are the map's own edges.
+    crop = grid.cropped((x0 + 0.35, y0 - 5.0), (x1 + 5.0, y1 - 0.45), wall_cuts=True)
+    assert crop.shape == (8, 12)
+    assert crop.origin == pytest.approx((x0 + 0.3, y0))
+    inner = rng.uniform((x0 + 0.45, y0), (x1, y1 - 0.5), (400, 2))
+    np.testing.assert_array_equal(crop.is_blocked_at(inner), grid.is_blocked_at(inner))
+    assert crop.blocked[:, 0].all() and crop.blocked[-1, :].all()
+    np.testing.assert_array_equal(crop.blocked[:-1, -1], grid.blocked[:7, -1])
+    np.testing.assert_array_equal(crop.blocked[0, 1:], grid.blocked[0, 4:])
+    plain = grid.cropped((x0 + 0.35, y0 - 5.0), (x1 + 5.0, y1 - 0.45))
+    np.testing.assert_array_equal(plain.blocked, grid.blocked[:8, 3:])
+    with pytest.raises(InputError, match="holds no cell"):
+        grid.cropped((x1, y1), (x0, y0))
+
+
 def test_a_closed_map_is_what_its_windows_show():
     rng = np.random.default_rng(4)
     grid = random_grid(rng, (12, 15), 0.2, 0.1, "open")

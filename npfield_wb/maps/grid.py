@@ -161,6 +161,31 @@ class OccupancyGrid:
             origin=(self.origin[0] - shift, self.origin[1] - shift),
         )
 
+    def cropped(self, lo, hi, wall_cuts: bool = False) -> OccupancyGrid:
+        """The cells of this map under the world box from `lo (2,)` to `hi (2,)` metres
+        (clamped to the map; at least one cell). The origin moves with the first cell, so
+        every world point keeps its cell. `wall_cuts`: the cells along each side where the
+        box cuts the map count as occupied, so that what lies beyond the cut is an obstacle
+        to the exact distance and to the signed distance field too (the map's own edges stay
+        as they are)."""
+        (r0, r1), (c0, c1) = (
+            (int(np.clip(a, 0, n - 1)), int(np.clip(b, 0, n - 1)) + 1)
+            for a, b, n in zip(self.cell_of(lo), self.cell_of(hi), self.shape, strict=True)
+        )
+        if r1 <= r0 or c1 <= c0:
+            raise InputError(f"map {self.name!r}: the box from {lo} to {hi} holds no cell")
+        occupied = self.occupied[r0:r1, c0:c1].copy()
+        if wall_cuts:
+            for cut, edge in ((r0 > 0, (0, ...)), (r1 < self.height, (-1, ...))):
+                if cut:
+                    occupied[edge] = True
+            for cut, edge in ((c0 > 0, (..., 0)), (c1 < self.width, (..., -1))):
+                if cut:
+                    occupied[edge] = True
+        unknown = None if self.unknown is None else self.unknown[r0:r1, c0:c1]
+        origin = (self.origin[0] + c0 * self.resolution, self.origin[1] + r0 * self.resolution)
+        return replace(self, occupied=occupied, unknown=unknown, origin=origin)
+
     def aligned_center(self, point, size: int) -> np.ndarray:
         """`(2,)` world metres: the centre nearest `point (2,)` of a `size`-cell window at the
         map's resolution whose cells are the map's cells (an even size centres it on a cell

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -55,6 +57,15 @@ class GlobalPathConfig:
         stow: let the SE(2) search stow the arm to pass where the carried configuration does
             not fit, and take it back after (`planning.arm_modes`); None (default): the arm
             keeps the configurations it is given.
+        window_m: the SE(2) search first plans on a window of the map: the box around the
+            start and the goal, grown on every side by this much plus their distance, and
+            walled in where it cuts the map (so a path clear there is clear on the whole
+            map). Where that has no path, on one grown by twice as much, and so on up to the
+            whole map, all within one budget. Its tables and heuristics then cost what the
+            window's cells cost, not the map's. Only windows of at most a quarter of the
+            map's cells are tried (a larger one saves too little to be worth a second
+            search), so on a map little larger than the problem, the whole map is planned
+            on at once. None: always the whole map.
     """
 
     inflation_m: float | None = None
@@ -69,8 +80,11 @@ class GlobalPathConfig:
     budget_s: float | None = 10.0
     theta_star_fallback: bool = True
     stow: StowConfig | None = None
+    window_m: float | None = 4.0
 
     def __post_init__(self):
+        if self.window_m is not None and not (math.isfinite(self.window_m) and self.window_m > 0):
+            raise InputError(f"window_m must be a positive number or None, got {self.window_m}")
         if self.stow is not None and self.planner != "hybrid_astar":
             raise InputError("stowing the arm needs the SE(2) planner (hybrid_astar)")
         if self.planner not in GLOBAL_PLANNERS:
@@ -184,29 +198,31 @@ def plan_global_path(
 def _hybrid_astar_path(
     grid, robot, start, goal, configurations, config, start_arm, swept_step_m=None
 ) -> GlobalPath | None:
-    """The SE(2) search's path; None where Theta* is to plan instead (`theta_star_fallback`)."""
+    """The SE(2) search's path, on growing windows of the map (`GlobalPathConfig.window_m`);
+    None where Theta* is to plan instead (`theta_star_fallback`)."""
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
     if start.shape != (3,) or goal.shape != (3,):
         raise InputError("the SE(2) planner needs start and goal poses x, y, theta")
-    boxes = ObstacleBoxes(grid)
     unique = np.unique(np.atleast_2d(configurations), axis=0)
     if config.stow is not None and len(unique) != 1:
         raise InputError(
             "stowing the arm needs one carried arm configuration, not an arm schedule of "
             f"{len(unique)}"
         )
-    if swept_step_m is not None and len(unique) > 1:
-        check = CollisionCheckConfig()
-        check = replace(check, margin_m=check.margin_m + swept_step_m / 2)
-        checkers = [FootprintCollisionChecker(robot, grid, unique, check, boxes=boxes)]
-    else:
-        checkers = [FootprintCollisionChecker(robot, grid, q, boxes=boxes) for q in unique]
-    checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
-    modes = None
-    if config.stow is not None:
-        modes = ArmModes(robot, grid, unique[0], config.stow, carried_checker=checker, boxes=boxes)
-    search = HybridAStar(checker, config.hybrid_astar, modes)
-    path = search.plan(start, goal, budget_s=config.budget_s, start_arm=start_arm)
+    spent, spent_s = 0, 0.0  # the searches', their tables apart (as `SE2Path.planning_s`)
+    for window in _windows(grid, start, goal, config.window_m):
+        left = config.hybrid_astar.max_expansions - spent
+        left_s = None if config.budget_s is None else config.budget_s - spent_s
+        if left <= 0 or (left_s is not None and left_s <= 0):
+            break
+        search = replace(config.hybrid_astar, max_expansions=left)
+        path = _search_on(
+            window, robot, start, goal, unique, config, search, start_arm, left_s, swept_step_m
+        )
+        spent, spent_s = spent + path.expansions, spent_s + path.planning_s
+        if path.outcome not in ("no_path", "budget"):
+            break  # found, or the start or the goal is not clear (on any window)
+    path.expansions, path.planning_s = spent, spent_s
     ends = ("start_in_collision", "goal_in_collision")
     if path.outcome in ends and len(unique) > 1 and config.theta_star_fallback:
         return None
@@ -219,3 +235,37 @@ def _hybrid_astar_path(
     # Rotations in place repeat a position; the path the MPC follows keeps distinct points.
     keep = np.r_[True, np.any(np.abs(np.diff(points, axis=0)) > 1e-9, axis=1)]
     return GlobalPath(points[keep], 0.0, 0.0, se2=path)
+
+
+def _windows(grid, start, goal, window_m) -> Iterator[OccupancyGrid]:
+    """The maps the search plans on, in turn: windows around `start` and `goal`, each walled
+    in where it cuts the map, then the whole map."""
+    if window_m is not None:
+        lo, hi = np.minimum(start[:2], goal[:2]), np.maximum(start[:2], goal[:2])
+        pad = window_m + float(np.hypot(*(goal[:2] - start[:2])))
+        x0, y0, x1, y1 = grid.extent
+        while lo[0] - pad > x0 or lo[1] - pad > y0 or hi[0] + pad < x1 or hi[1] + pad < y1:
+            window = grid.cropped(lo - pad, hi + pad, wall_cuts=True)
+            if window.occupied.size * 4 > grid.occupied.size:
+                break  # it would save too little of the map to be worth a second search
+            yield window
+            pad *= 2
+    yield grid
+
+
+def _search_on(grid, robot, start, goal, unique, config, search, start_arm, budget_s, swept_step_m):
+    """One SE(2) search on `grid` for the arm configurations `unique (K, 6)`."""
+    boxes = ObstacleBoxes(grid)
+    if swept_step_m is not None and len(unique) > 1:
+        check = CollisionCheckConfig()
+        check = replace(check, margin_m=check.margin_m + swept_step_m / 2)
+        checkers = [FootprintCollisionChecker(robot, grid, unique, check, boxes=boxes)]
+    else:
+        checkers = [FootprintCollisionChecker(robot, grid, q, boxes=boxes) for q in unique]
+    checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
+    modes = None
+    if config.stow is not None:
+        modes = ArmModes(robot, grid, unique[0], config.stow, carried_checker=checker, boxes=boxes)
+    return HybridAStar(checker, search, modes).plan(
+        start, goal, budget_s=budget_s, start_arm=start_arm
+    )
