@@ -209,19 +209,23 @@ def _hybrid_astar_path(
             "stowing the arm needs one carried arm configuration, not an arm schedule of "
             f"{len(unique)}"
         )
-    spent, spent_s = 0, 0.0  # the searches', their tables apart (as `SE2Path.planning_s`)
+    # What the searches spent, their tables apart (as `SE2Path.planning_s`), and what is left.
+    spent, spent_s = 0, 0.0
+    left, left_s = config.hybrid_astar.max_expansions, config.budget_s
     for window in _windows(grid, start, goal, config.window_m):
-        left = config.hybrid_astar.max_expansions - spent
-        left_s = None if config.budget_s is None else config.budget_s - spent_s
-        if left <= 0 or (left_s is not None and left_s <= 0):
-            break
         search = replace(config.hybrid_astar, max_expansions=left)
         path = _search_on(
             window, robot, start, goal, unique, config, search, start_arm, left_s, swept_step_m
         )
         spent, spent_s = spent + path.expansions, spent_s + path.planning_s
-        if path.outcome not in ("no_path", "budget"):
-            break  # found, or the start or the goal is not clear (on any window)
+        left = config.hybrid_astar.max_expansions - spent
+        left_s = None if config.budget_s is None else config.budget_s - spent_s
+        if (
+            path.outcome not in ("no_path", "budget")
+            or left <= 0
+            or (left_s is not None and left_s <= 0)
+        ):
+            break  # found, the start or the goal not clear (on any window), or out of budget
     path.expansions, path.planning_s = spent, spent_s
     ends = ("start_in_collision", "goal_in_collision")
     if path.outcome in ends and len(unique) > 1 and config.theta_star_fallback:
