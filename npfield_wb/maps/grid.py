@@ -175,13 +175,11 @@ class OccupancyGrid:
         if r1 <= r0 or c1 <= c0:
             raise InputError(f"map {self.name!r}: the box from {lo} to {hi} holds no cell")
         occupied = self.occupied[r0:r1, c0:c1].copy()
-        if wall_cuts:
-            for cut, edge in ((r0 > 0, (0, ...)), (r1 < self.height, (-1, ...))):
-                if cut:
-                    occupied[edge] = True
-            for cut, edge in ((c0 > 0, (..., 0)), (c1 < self.width, (..., -1))):
-                if cut:
-                    occupied[edge] = True
+        cuts = ((r0 > 0, (0, ...)), (r1 < self.height, (-1, ...)))
+        cuts += ((c0 > 0, (..., 0)), (c1 < self.width, (..., -1)))
+        for cut, edge in cuts:
+            if wall_cuts and cut:
+                occupied[edge] = True
         unknown = None if self.unknown is None else self.unknown[r0:r1, c0:c1]
         origin = (self.origin[0] + c0 * self.resolution, self.origin[1] + r0 * self.resolution)
         return replace(self, occupied=occupied, unknown=unknown, origin=origin)
