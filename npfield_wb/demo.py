@@ -31,8 +31,12 @@ PASSAGE_SCENARIO = 0
 """Generated scenario of the global planners' comparison: a door in a wall that the robot, its
 arm held to the side from 4 s on, passes only at the headings an SE(2) path plans."""
 STOW_SCENARIO = 9
-"""Generated scenario of the stow-to-pass run: no passage to the goal admits the arm held to
-the side, the folded arm passes."""
+"""Generated scenario of the stow-to-pass run: the folded arm passes straight on; the arm held
+to the side has only a long way round, which the SE(2) search finds after 14,380 expansions
+(docs/benchmarks.md), more than `STOW_EXPANSIONS`."""
+STOW_EXPANSIONS = 6000
+"""The stow-to-pass run's SE(2) budget in expansions, not seconds, so that whether it stows
+does not depend on the machine's speed."""
 
 
 def run_demo(out: Path, seed: int = 0, model: Path | None = None) -> dict:
@@ -159,13 +163,14 @@ def compare_global_planners(out: Path, robot: WholeBodyRobot) -> dict:
 
 def stow_to_pass(out: Path, robot: WholeBodyRobot, npfield: NPField) -> dict:
     """Drive `STOW_SCENARIO` carrying the arm to the side, with the NPField MPC and stowing
-    allowed: the planner folds the arm in front of the passage and unfolds it after. Writes
+    allowed, each plan bounded by `STOW_EXPANSIONS`: the carried pose finds no way within it,
+    so the planner folds the arm in front of the passage and unfolds it after. Writes
     the run, its plot (the reconfigurations marked) and its Meshcat page, and returns its
     metrics and reconfigurations."""
     carried = preset("side")
     footprints = [robot.footprint(q) for q in (carried, preset("folded"))]
     scenario = generated_scenario(STOW_SCENARIO, footprints=footprints)
-    loop = LoopConfig(global_path=GlobalPathConfig(stow=StowConfig()))
+    loop = LoopConfig(global_path=GlobalPathConfig(stow=StowConfig()).with_budget(STOW_EXPANSIONS))
     run = run_closed_loop(
         scenario.grid,
         robot,
