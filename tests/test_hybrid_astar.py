@@ -85,6 +85,47 @@ def test_a_passage_too_narrow_at_every_heading_has_no_path(robot):
     assert len(path.poses) == 0
 
 
+def test_a_door_in_a_one_cell_wall_too_narrow_at_every_heading_has_no_path_at_once(robot):
+    # As above, in a wall one cell thick: no cell's SDF is below -5 cm there, so the least SDF
+    # under the footprint alone calls every pose across the wall possibly clear, and the
+    # search spent its budget. The wall inside the footprint closes it before any expansion.
+    occ = walled(36, 22)
+    occ[:, 17] = True
+    occ[8:11, 17] = False  # a 0.3 m door
+    checker = FootprintCollisionChecker(robot, OccupancyGrid(occ, 0.1), preset("folded"))
+    path = HybridAStar(checker).plan(np.array([0.9, 1.1, 0.0]), np.array([2.7, 1.1, 0.0]))
+    assert path.outcome == "no_path"
+    assert path.expansions == 0
+
+
+@pytest.mark.parametrize("arm", ["folded", "side"])
+def test_poses_refused_for_an_obstacle_inside_the_footprint_penetrate_it(robot, arm):
+    # Adversarial: the bins the inside table marks, at their cell corners and heading-bin
+    # edges, on a map of one-cell walls and a single blocked cell.
+    rng = np.random.default_rng(5)
+    occ = walled(40, 40)
+    occ[20, 5:35] = True
+    occ[5:15, 12] = True
+    occ[30, 30] = True
+    checker = FootprintCollisionChecker(robot, OccupancyGrid(occ, 0.1), preset(arm))
+    t, a = checker.table, checker.config.headings
+    k, row, col = np.nonzero(checker.inside)
+    # Only those the least SDF's bound alone does not refuse.
+    beyond = checker.table.distance[k, row, col] + checker.upper_m >= checker.config.margin_m
+    pick = rng.choice(np.flatnonzero(beyond), size=1500, replace=False)
+    corner = rng.choice([-0.4999, 0.4999], size=(len(pick), 2))
+    edge = rng.choice([-0.4999, 0.4999], size=len(pick))
+    poses = np.column_stack(
+        [
+            t.x0 + (col[pick] + corner[:, 0]) * t.resolution,
+            t.y0 + (row[pick] + corner[:, 1]) * t.resolution,
+            t.headings[k[pick]] + edge * 2 * np.pi / a,
+        ]
+    )
+    assert checker.clearance(poses).max() < 0.0
+    assert not checker.valid(poses).any()
+
+
 def test_no_accepted_pose_is_closer_than_the_margin(robot):
     # Adversarial poses: at cell corners and between heading bins, from inside the obstacle
     # to well clear of it, for a thin-armed pose.

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import shapely
 from scipy.ndimage import minimum_filter
 
 from npfield_wb import InputError
@@ -18,7 +19,7 @@ from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.grid_distance import GridDistance
 from npfield_wb.potential.npfield import NPField
-from npfield_wb.potential.pose_table import footprint_minimum, pose_table
+from npfield_wb.potential.pose_table import footprint_minimum, obstacle_inside, pose_table
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 
@@ -75,6 +76,36 @@ def test_footprint_minimum_equals_scipy_minimum_filter():
             footprint_minimum(field, [cells], reach)
     with pytest.raises(InputError, match="no cell 30 cells from its edge"):
         footprint_minimum(field, offsets, 30)
+
+
+@pytest.mark.parametrize("depth", [0.0, 0.05])
+def test_obstacle_inside_marks_the_poses_holding_a_blocked_cell_centre_that_deep(
+    robot, small_map, depth
+):
+    footprint = robot.footprint(preset("side"))
+    inside = obstacle_inside(small_map, footprint, 24, depth)
+    table = pose_table(small_map, footprint, headings=24)
+    assert inside.shape == table.distance.shape
+    rows, cols = np.nonzero(small_map.blocked)
+    centres = np.column_stack(
+        [table.x0 + cols * table.resolution, table.y0 + rows * table.resolution]
+    )
+    eroded = footprint.polygon.buffer(-depth)
+    rng = np.random.default_rng(2)
+    k, i, j = (rng.integers(n, size=600) for n in inside.shape)
+    expected = []
+    for kk, ii, jj in zip(k, i, j, strict=True):
+        placed = shapely.affinity.rotate(
+            eroded, table.headings[kk], origin=(0.0, 0.0), use_radians=True
+        )
+        placed = shapely.affinity.translate(
+            placed, table.x0 + jj * table.resolution, table.y0 + ii * table.resolution
+        )
+        expected.append(bool(shapely.contains_xy(placed, centres[:, 0], centres[:, 1]).any()))
+    np.testing.assert_array_equal(inside[k, i, j], expected)
+    assert 50 < sum(expected) < 550  # both kinds of pose are compared
+    with pytest.raises(InputError, match="depth inside the footprint"):
+        obstacle_inside(small_map, footprint, 24, -0.1)
 
 
 def test_default_grid_provider_is_the_spline_of_the_map_resolution_table(robot, small_map):

@@ -24,17 +24,26 @@ footprint's largest radius, dtheta = pi / A half a heading bin):
   inside the outline has image samples in it or in a neighbouring cell, whose SDF is then at
   most `(sqrt(2) - 1 / 2) r < lower`, so such a pose is never accepted by the table either.
 
-A pose is accepted when `d_T - lower >= margin`, refused when `d_T + upper < margin`, and
-otherwise decided by Coal's exact distance. Each exact distance `d` measured at a pose `P` is
-kept as a certificate: the distance is 1-Lipschitz in position and R-Lipschitz in heading, so
-every pose within `e = |position - P| + R |heading - P's|` of `P` has a distance in
-`[d - e, d + e]`, which decides it when `d - e >= margin` or `d + e < margin` without calling
-Coal again. An accepted pose is therefore never closer than `margin` by the exact distance. A
-motion is checked at poses at most `step_m` / `step_rad` apart, with the margin raised by half
-a step's worth of motion (`step_m / 2 + R step_rad / 2`), so every pose between two checked
-ones is clear too. A motion that the table already refuses at one pose costs no exact call.
-A motion from a pose closer than that raised margin (a robot that stopped beside a wall) is
-sampled again as finely as the pose's own distance needs (`confirm_departure`).
+A second table (`potential.pose_table.obstacle_inside`) refuses poses the first cannot: in a
+wall one or two cells thick no cell's SDF is below `-r / 2`, so `d_T + upper` stays above the
+margin for a footprint that such a wall crosses, and the relaxed problem of the search
+(`planning.heuristic`) would pass through thin walls. It marks the cell centres and headings
+with a blocked cell's centre more than `snap - r / 2` inside the footprint. A pose within
+`snap` of such a cell centre and heading has that obstacle centre less than `r / 2` from its
+footprint or inside it, so the obstacle's square (which holds the disc of radius `r / 2`
+round its centre) overlaps the footprint: the robot penetrates the tall box, and `d < 0`.
+
+A pose is accepted when `d_T - lower >= margin`, refused when `d_T + upper < margin` or the
+second table marks it, and otherwise decided by Coal's exact distance. Each exact distance `d`
+measured at a pose `P` is kept as a certificate: the distance is 1-Lipschitz in position and
+R-Lipschitz in heading, so every pose within `e = |position - P| + R |heading - P's|` of `P` has
+a distance in `[d - e, d + e]`, which decides it when `d - e >= margin` or `d + e < margin`
+without calling Coal again. An accepted pose is therefore never closer than `margin` by the
+exact distance. A motion is checked at poses at most `step_m` / `step_rad` apart, with the
+margin raised by half a step's worth of motion (`step_m / 2 + R step_rad / 2`), so every pose
+between two checked ones is clear too. A motion that the table already refuses at one pose costs
+no exact call. A motion from a pose closer than that raised margin (a robot that stopped beside
+a wall) is sampled again as finely as the pose's own distance needs (`confirm_departure`).
 """
 
 from __future__ import annotations
@@ -48,7 +57,7 @@ from npfield_wb.errors import InputError, require_positive
 from npfield_wb.footprint.footprint import swept_footprint
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.potential.pose_table import PoseTable, pose_table
+from npfield_wb.potential.pose_table import PoseTable, obstacle_inside, pose_table
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
 from npfield_wb.se2 import poses_between, wrap_angle
 
@@ -125,6 +134,11 @@ class FootprintCollisionChecker:
         self.radius_m = float(self.footprint.radius_m)
         r = fine.resolution
         snap = r / math.sqrt(2.0) + self.radius_m * math.pi / self.config.headings
+        self.inside: np.ndarray = obstacle_inside(
+            fine, self.footprint, self.config.headings, max(0.0, snap - r / 2.0)
+        )
+        """`(A, H, W) bool`: an obstacle lies inside the footprint of every pose near the
+        cell centre and heading (see the module's docstring)."""
         self.upper_m = snap + r / math.sqrt(2.0)
         self.lower_m = snap + (1 / math.sqrt(2.0) - 0.5) * r + r / math.sqrt(2.0) + r / 4.0
         c = self.config
@@ -136,16 +150,24 @@ class FootprintCollisionChecker:
     def table_distance(self, poses: np.ndarray) -> np.ndarray:
         """`(N,)` metres: `d_T` at the nearest cell centre and heading of each `(N, 3)` pose;
         `-inf` for poses off the map."""
+        return self._looked_up(poses)[0]
+
+    def _looked_up(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`(d_T (N,), refused (N,) bool)` of `(N, 3)` poses at their nearest cell centre and
+        heading: `-inf` and refused off the map; refused where `inside` marks the bin."""
         poses = np.atleast_2d(np.asarray(poses, dtype=float))
         t = self.table
         a, h, w = t.distance.shape
         col = np.rint((poses[:, 0] - t.x0) / t.resolution).astype(np.int64)
         row = np.rint((poses[:, 1] - t.y0) / t.resolution).astype(np.int64)
         k = np.rint((wrap_angle(poses[:, 2]) + np.pi) / (2 * np.pi / a)).astype(np.int64) % a
-        inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-        out = np.full(len(poses), -np.inf)
-        out[inside] = t.distance[k[inside], row[inside], col[inside]]
-        return out
+        on_map = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+        distance = np.full(len(poses), -np.inf)
+        refused = np.ones(len(poses), dtype=bool)
+        at = (k[on_map], row[on_map], col[on_map])
+        distance[on_map] = t.distance[at]
+        refused[on_map] = self.inside[at]
+        return distance, refused
 
     def valid(self, poses: np.ndarray, motion: bool = False) -> np.ndarray:
         """`(N,) bool`: poses at least `margin_m` off obstacles by the exact distance.
@@ -195,9 +217,9 @@ class FootprintCollisionChecker:
         The other poses of a motion that is not refused still need `confirm`.
         """
         margin = self._margin(motion)
-        d = self.table_distance(poses)
+        d, inside = self._looked_up(poses)
         refused = np.zeros(int(motions.max()) + 1, dtype=bool)
-        np.logical_or.at(refused, motions, d + self.upper_m < margin)
+        np.logical_or.at(refused, motions, inside | (d + self.upper_m < margin))
         return refused, d - self.lower_m >= margin, d
 
     def confirm(self, poses: np.ndarray, motion: bool = True) -> bool:
@@ -268,12 +290,12 @@ class FootprintCollisionChecker:
 
     def pose_masks(self) -> tuple[np.ndarray, np.ndarray]:
         """`(possible, likely)`, each `(A, H, W) bool` over the table's headings and cells, at
-        the margin of a motion: `possible` where the table does not refuse the pose at the
+        the margin of a motion: `possible` where the tables do not refuse the pose at the
         cell centre and heading (so a clear pose nearby has its bin `possible`), `likely`
         where its nominal distance `d_T` already clears the margin."""
         margin = self._margin(True)
         d = self.table.distance
-        return d + self.upper_m >= margin, d >= margin
+        return (d + self.upper_m >= margin) & ~self.inside, d >= margin
 
 
 def _verdict(pose, certificate, radius: float, margin: float) -> bool | None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from scipy.ndimage import correlate, minimum_filter1d
 
 from npfield_wb.errors import InputError
@@ -177,6 +178,50 @@ def pose_table(
     x0 = grid.origin[0] + (0.5 - pad) * res
     y0 = grid.origin[1] + (0.5 - pad) * res
     return PoseTable(distance, potential, x0, y0, res, angles)
+
+
+def obstacle_inside(
+    grid: OccupancyGrid, footprint: Footprint, headings: int, depth_m: float
+) -> np.ndarray:
+    """Per heading and cell, whether a blocked cell's centre lies more than `depth_m` inside
+    the footprint, with the base at that cell centre and heading (the pose table's bins).
+
+    The pose table's least SDF cannot tell a wall one or two cells thick that crosses the
+    footprint from one that only grazes it: in such a wall no cell's SDF is below
+    `-resolution / 2`. This table can: it is the footprint eroded by `depth_m`, slid over the
+    blocked cells. Cells beyond the map's edge count as free here (they hold no obstacle to
+    be inside the footprint).
+
+    Args:
+        grid: the map.
+        footprint: the footprint (base frame).
+        headings: headings over the full turn, `-pi + 2 pi k / headings` as `pose_table`'s.
+        depth_m: metres; 0 or more.
+
+    Returns:
+        `(headings, H, W) bool`.
+    """
+    if not (np.isfinite(depth_m) and depth_m >= 0):
+        raise InputError(f"the depth inside the footprint must be >= 0 m, got {depth_m}")
+    res = grid.resolution
+    reach = int(np.ceil(footprint.radius_m / res)) + 2
+    eroded = footprint.polygon.buffer(-depth_m)
+    rows, cols = np.mgrid[-reach : reach + 1, -reach : reach + 1]
+    offsets = np.column_stack([rows.ravel(), cols.ravel()])
+    lattice = offsets[:, ::-1] * res  # (x, y) metres of each cell centre from the base's
+    angles = -np.pi + 2.0 * np.pi * np.arange(headings) / headings
+    out = np.zeros((headings, *grid.shape), dtype=bool)
+    kept, which = [], []
+    for k, theta in enumerate(angles):
+        base = transform_points(lattice, (0.0, 0.0, -float(theta)))
+        inside = shapely.contains_xy(eroded, base[:, 0], base[:, 1])
+        if inside.any():
+            kept.append(offsets[inside])
+            which.append(k)
+    if kept:
+        field = np.pad(np.where(grid.blocked, -1.0, 1.0), reach, constant_values=1.0)
+        out[which] = footprint_minimum(field, kept, reach) < 0.0
+    return out
 
 
 def refreshed_pose_table(
