@@ -66,6 +66,13 @@ def test_footprint_minimum_equals_scipy_minimum_filter():
     for k, mask in enumerate(masks):
         expected = minimum_filter(field, footprint=mask, mode="nearest")[reach:-reach, reach:-reach]
         np.testing.assert_array_equal(table[k], expected)
+    # A small integer field keeps its dtype (obstacle_inside's).
+    small = (field > 0.5).astype(np.uint8)
+    table = footprint_minimum(small, offsets, reach)
+    assert table.dtype == np.uint8
+    for k, mask in enumerate(masks):
+        expected = minimum_filter(small, footprint=mask, mode="nearest")[reach:-reach, reach:-reach]
+        np.testing.assert_array_equal(table[k], expected)
     for cells, needle in (
         (np.array([[0, 7]]), "beyond 6 cells"),
         (np.zeros((0, 2), dtype=int), "is empty"),

@@ -71,12 +71,12 @@ def footprint_minimum(field: np.ndarray, offsets: list[np.ndarray], reach: int) 
     Equals `scipy.ndimage.minimum_filter` with each set as its footprint, cropped by `reach`.
 
     Args:
-        field: `(H, W) float64`.
+        field: `(H, W)`, float64 or an integer dtype.
         offsets: `A` arrays `(M_k, 2) int` of (row, col) offsets, each within `reach`.
         reach: the largest offset magnitude; the output omits this many cells at each edge.
 
     Returns:
-        `(A, H - 2 reach, W - 2 reach) float64`, entry `[k, i, j]` the minimum of
+        `(A, H - 2 reach, W - 2 reach)` of the field's dtype, entry `[k, i, j]` the minimum of
         `field[i + reach + dr, j + reach + dc]` over the set k's offsets.
     """
     h, w = field.shape[0] - 2 * reach, field.shape[1] - 2 * reach
@@ -98,7 +98,10 @@ def footprint_minimum(field: np.ndarray, offsets: list[np.ndarray], reach: int) 
         widths = np.diff(np.append(first, len(cells)))
         for a, width in zip(first, widths, strict=True):
             runs.setdefault(int(width), []).append((k, int(cells[a, 0]), int(cells[a, 1])))
-    out = np.full((len(offsets), h, w), np.inf)
+    # The field's own dtype: a small integer field (`obstacle_inside`'s) moves an eighth of
+    # the memory a float64 one does.
+    top = np.inf if np.issubdtype(field.dtype, np.floating) else np.iinfo(field.dtype).max
+    out = np.full((len(offsets), h, w), top, dtype=field.dtype)
     for width, items in runs.items():
         # Centred window: the minimum over columns [j, j + width) sits at j + width // 2.
         running = minimum_filter1d(field, width, axis=1, mode="nearest")
@@ -219,8 +222,8 @@ def obstacle_inside(
             kept.append(offsets[inside])
             which.append(k)
     if kept:
-        field = np.pad(np.where(grid.blocked, -1.0, 1.0), reach, constant_values=1.0)
-        out[which] = footprint_minimum(field, kept, reach) < 0.0
+        field = np.pad((~grid.blocked).astype(np.uint8), reach, constant_values=1)
+        out[which] = footprint_minimum(field, kept, reach) == 0
     return out
 
 
