@@ -58,6 +58,12 @@ def test_a_refreshed_pose_table_equals_a_full_rebuild(robot, appear):
     np.testing.assert_array_equal(refreshed.distance, full.distance)
     np.testing.assert_array_equal(refreshed.potential, full.potential)
     assert not np.array_equal(before_table.distance, full.distance)
+    # A table built without its potential (the SE(2) check's) is refreshed without it.
+    bare = refreshed_pose_table(
+        pose_table(grid, footprint, 16, pad=3, with_potential=False), grid, after, footprint, pad=3
+    )
+    np.testing.assert_array_equal(bare.distance, full.distance)
+    assert bare.potential is None
 
 
 def test_the_grid_provider_takes_a_map_update(robot):

@@ -130,7 +130,9 @@ class FootprintCollisionChecker:
             self.q = robot.validate_q(qs[0])
             self.footprint = robot.footprint(self.q)
         fine = grid.refined(self.config.refine) if self.config.refine > 1 else grid
-        self.table: PoseTable = pose_table(fine, self.footprint, self.config.headings)
+        self.table: PoseTable = pose_table(
+            fine, self.footprint, self.config.headings, with_potential=False
+        )
         self.radius_m = float(self.footprint.radius_m)
         r = fine.resolution
         snap = r / math.sqrt(2.0) + self.radius_m * math.pi / self.config.headings

@@ -35,14 +35,16 @@ class PoseTable:
     Attributes:
         distance: `(A, H, W) float64` metres, minimum SDF under the footprint.
         potential: `(A, H, W) float64` potential units: J_o of `distance` (or, for the
-            integral aggregation, the sum over the covered cells).
+            integral aggregation, the sum over the covered cells); None for a table built
+            without it (`pose_table(..., with_potential=False)`: the SE(2) check reads the
+            distance only).
         x0, y0: world metres of the centre of cell `[0, 0]`.
         resolution: metres per cell.
         headings: `(A,)` radians, `-pi + 2 pi k / A`.
     """
 
     distance: np.ndarray
-    potential: np.ndarray
+    potential: np.ndarray | None
     x0: float
     y0: float
     resolution: float
@@ -136,6 +138,7 @@ def pose_table(
     pad: int = 0,
     outside_is_obstacle: bool = True,
     max_values: int = 100_000_000,
+    with_potential: bool = True,
 ) -> PoseTable:
     """Tabulate the grid labels of a footprint over the whole map and `headings` headings.
 
@@ -151,6 +154,8 @@ def pose_table(
         outside_is_obstacle: whether cells beyond the map's edge count as obstacles.
         max_values: the largest table built (100 M values: 0.8 GB per array, and a spline
             over it several times that); a larger one is refused before any work.
+        with_potential: False: the table's `potential` is None (on a large map its J_o is a
+            second array as large as the distance, and costs as much again to write).
 
     Returns:
         The table, `(headings, H + 2 pad, W + 2 pad)`.
@@ -167,7 +172,9 @@ def pose_table(
     angles = -np.pi + 2.0 * np.pi * np.arange(headings) / headings
     offsets = footprint_offsets(footprint, angles, res)
     distance = footprint_minimum(sdf, offsets, reach)
-    if config.aggregation == "max":
+    if not with_potential:
+        potential = None
+    elif config.aggregation == "max":
         potential = config.potential(distance)
     else:
         crop = slice(reach, -reach)
@@ -248,7 +255,15 @@ def refreshed_pose_table(
     """
     config = config or PotentialConfig(resolution=after.resolution)
     if config.aggregation != "max":
-        return pose_table(after, footprint, len(table.headings), config, pad, outside_is_obstacle)
+        return pose_table(
+            after,
+            footprint,
+            len(table.headings),
+            config,
+            pad,
+            outside_is_obstacle,
+            with_potential=table.potential is not None,
+        )
     if before.shape != after.shape or before.resolution != after.resolution:
         raise InputError("a refreshed pose table needs two maps of one shape and resolution")
     after_sdf = signed_distance_field(after)
@@ -267,7 +282,9 @@ def refreshed_pose_table(
     offsets = footprint_offsets(footprint, table.headings, res)
     part = footprint_minimum(sdf[i0 : i1 + 2 * reach, j0 : j1 + 2 * reach], offsets, reach)
     distance = table.distance.copy()
-    potential = table.potential.copy()
     distance[:, i0:i1, j0:j1] = part
-    potential[:, i0:i1, j0:j1] = config.potential(part)
+    potential = None
+    if table.potential is not None:
+        potential = table.potential.copy()
+        potential[:, i0:i1, j0:j1] = config.potential(part)
     return PoseTable(distance, potential, table.x0, table.y0, res, table.headings)
