@@ -85,9 +85,9 @@ class RelaxedCostToGo:
             (1, 0, 0, turn),
         ):
             ra, ca, rb, cb = _neighbours(h, w, dr, dc)
-            # The neighbour's heading group wraps around the turn.
-            other_index = np.roll(index, -dk, axis=0)[:, rb, cb]
-            other_factor = np.roll(factor, -dk, axis=0)[:, rb, cb]
+            # The neighbour's heading group wraps around the turn (a roll copies even by 0).
+            other_index = (np.roll(index, -dk, axis=0) if dk else index)[:, rb, cb]
+            other_factor = (np.roll(factor, -dk, axis=0) if dk else factor)[:, rb, cb]
             cost = length * np.maximum(factor[:, ra, ca], other_factor)
             if not dk:
                 cost *= np.where(self._aligned(dr, dc), 1.0, lateral_factor)[:, None, None]
