@@ -179,3 +179,48 @@ def test_the_se2_search_grows_its_window_where_the_first_has_no_path(robot, monk
     near = np.array([8.0, 22.0, 1.0])
     assert plan_global_path(grid, robot, start, near, preset("folded")[None], config).se2.found
     assert len(searched) == 1 and searched[0][0][0] * searched[0][0][1] * 4 <= 400 * 400
+
+
+def test_replans_with_kept_tables_find_the_paths_fresh_ones_do(robot, monkeypatch):
+    from npfield_wb.planning import hybrid_astar, search_tables
+    from npfield_wb.planning.search_tables import SearchTables
+
+    # A 6 x 4 m room split by a wall with a 1.2 m door: a plan, then replans from poses along
+    # it, the way a controller makes them, with and without tables kept between them.
+    occ = _walled(40, 60)
+    occ[:, 30:32] = True
+    occ[14:26, 30:32] = False
+    grid = OccupancyGrid(occ, 0.1)
+    goal = np.array([4.6, 2.0, 0.0])
+    config = GlobalPathConfig().with_budget(20_000)
+    q = preset("side")[None]
+    built = []
+    checker_class = search_tables.FootprintCollisionChecker
+
+    def counting(*args, **kwargs):
+        built.append(args[2])
+        return checker_class(*args, **kwargs)
+
+    monkeypatch.setattr(search_tables, "FootprintCollisionChecker", counting)
+    relaxed = []
+    relaxed_class = hybrid_astar.RelaxedCostToGo
+
+    def counting_relaxed(*args, **kwargs):
+        relaxed.append(1)
+        return relaxed_class(*args, **kwargs)
+
+    monkeypatch.setattr(hybrid_astar, "RelaxedCostToGo", counting_relaxed)
+    tables = SearchTables()
+    start = np.array([1.2, 1.0, 0.5])
+    for _ in range(3):
+        fresh = plan_global_path(grid, robot, start, goal, q, config).se2
+        kept = plan_global_path(grid, robot, start, goal, q, config, tables=tables).se2
+        assert fresh.found and kept.found
+        np.testing.assert_array_equal(kept.poses, fresh.poses)
+        assert kept.expansions == fresh.expansions
+        start = fresh.poses[len(fresh.poses) // 3]
+    assert len(built) == 1  # one checker, built at the first plan
+    assert len(relaxed) == 3 + 1  # each fresh plan's, and the kept one
+    # Another map (an update) drops what was kept.
+    plan_global_path(OccupancyGrid(occ.copy(), 0.1), robot, start, goal, q, config, tables=tables)
+    assert len(built) == 2

@@ -44,6 +44,7 @@ from npfield_wb.planning.arm_motion import (
 )
 from npfield_wb.planning.global_path import GlobalPathConfig, plan_global_path
 from npfield_wb.planning.path_metrics import path_length
+from npfield_wb.planning.search_tables import SearchTables
 from npfield_wb.planning.swept_arm import SWEPT_STEP_M, swept_configurations
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 from npfield_wb.se2 import wrap_angle
@@ -238,6 +239,9 @@ class Controller:
         self.provider = provider
         self.mpc_config = mpc_config or MPCConfig()
         self.config = config or LoopConfig()
+        # The SE(2) search's boxes, tables and relaxed problems, kept between replans on the
+        # same map (a map update drops them).
+        self.search_tables = SearchTables()
         self.stow = self.config.global_path.stow
         # The SE(2) search ends its path within the loop's goal tolerance, where that is the
         # tighter, so that a run that follows the path arrives.
@@ -693,6 +697,7 @@ class Controller:
                 told,
                 self.global_path,
                 start_arm=self.arm_q if self.stow is not None else None,
+                tables=self.search_tables,
             )
         self.se2 = planned_path.se2 is not None
         self._path_check = _path_poses(planned_path, told, self.arm_q)
@@ -741,6 +746,7 @@ class Controller:
                     told,
                     global_path,
                     swept_step_m=SWEPT_STEP_M,
+                    tables=self.search_tables,
                 )
             except NoPathError:
                 if k == len(windows) - 1:

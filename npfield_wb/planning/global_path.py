@@ -19,6 +19,7 @@ from npfield_wb.planning.se2_collision import (
     CollisionCheckConfig,
     FootprintCollisionChecker,
 )
+from npfield_wb.planning.search_tables import SearchTables
 from npfield_wb.planning.theta_star import theta_star
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes
 
@@ -144,6 +145,7 @@ def plan_global_path(
     config: GlobalPathConfig | None = None,
     start_arm=None,
     swept_step_m: float | None = None,
+    tables: SearchTables | None = None,
 ) -> GlobalPath:
     """A path from `start_xy` to `goal_xy` for a robot whose arm takes `configurations (K, 6)`
     on the way: Theta* between the positions of `start_xy` and `goal_xy` (`(2,)`, or poses
@@ -159,6 +161,10 @@ def plan_global_path(
     pose with their swept footprint (one table of their union, the exact distance the least
     over them) and keeps `swept_step_m / 2` more margin for the configurations between them.
 
+    `tables`: the obstacle boxes, checkers and relaxed problems kept between searches on the
+    whole of `grid` (a controller's replans: `planning.search_tables`); the same path, found
+    without building them again. None: built for this search.
+
     Raises:
         NoPathError: no path (Theta*: on the map inflated by `inflation_m`; the message
             gives it: a footprint too wide for every passage is told so, not driven into
@@ -167,7 +173,7 @@ def plan_global_path(
     config = config or GlobalPathConfig()
     if config.planner == "hybrid_astar":
         found = _hybrid_astar_path(
-            grid, robot, start_xy, goal_xy, configurations, config, start_arm, swept_step_m
+            grid, robot, start_xy, goal_xy, configurations, config, start_arm, swept_step_m, tables
         )
         if found is not None:
             return found
@@ -196,7 +202,7 @@ def plan_global_path(
 
 
 def _hybrid_astar_path(
-    grid, robot, start, goal, configurations, config, start_arm, swept_step_m=None
+    grid, robot, start, goal, configurations, config, start_arm, swept_step_m=None, tables=None
 ) -> GlobalPath | None:
     """The SE(2) search's path, on growing windows of the map (`GlobalPathConfig.window_m`);
     None where Theta* is to plan instead (`theta_star_fallback`)."""
@@ -215,7 +221,17 @@ def _hybrid_astar_path(
     for window in _windows(grid, start, goal, config.window_m):
         search = replace(config.hybrid_astar, max_expansions=left)
         path = _search_on(
-            window, robot, start, goal, unique, config, search, start_arm, left_s, swept_step_m
+            window,
+            robot,
+            start,
+            goal,
+            unique,
+            config,
+            search,
+            start_arm,
+            left_s,
+            swept_step_m,
+            tables if window is grid else None,  # a window is a new map at every plan
         )
         spent, spent_s = spent + path.expansions, spent_s + path.planning_s
         left = config.hybrid_astar.max_expansions - spent
@@ -257,19 +273,28 @@ def _windows(grid, start, goal, window_m) -> Iterator[OccupancyGrid]:
     yield grid
 
 
-def _search_on(grid, robot, start, goal, unique, config, search, start_arm, budget_s, swept_step_m):
-    """One SE(2) search on `grid` for the arm configurations `unique (K, 6)`."""
-    boxes = ObstacleBoxes(grid)
+def _search_on(
+    grid, robot, start, goal, unique, config, search, start_arm, budget_s, swept_step_m, tables
+):
+    """One SE(2) search on `grid` for the arm configurations `unique (K, 6)`, with `tables`
+    (or None)."""
+    boxes = ObstacleBoxes(grid) if tables is None else tables.boxes(grid)
+
+    def checker_of(q, check=None):
+        if tables is None:
+            return FootprintCollisionChecker(robot, grid, q, check, boxes=boxes)
+        return tables.checker(robot, grid, q, check)
+
     if swept_step_m is not None and len(unique) > 1:
         check = CollisionCheckConfig()
         check = replace(check, margin_m=check.margin_m + swept_step_m / 2)
-        checkers = [FootprintCollisionChecker(robot, grid, unique, check, boxes=boxes)]
+        checkers = [checker_of(unique, check)]
     else:
-        checkers = [FootprintCollisionChecker(robot, grid, q, boxes=boxes) for q in unique]
+        checkers = [checker_of(q) for q in unique]
     checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
     modes = None
     if config.stow is not None:
         modes = ArmModes(robot, grid, unique[0], config.stow, carried_checker=checker, boxes=boxes)
-    return HybridAStar(checker, search, modes).plan(
+    return HybridAStar(checker, search, modes, tables).plan(
         start, goal, budget_s=budget_s, start_arm=start_arm
     )

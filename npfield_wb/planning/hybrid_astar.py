@@ -76,6 +76,7 @@ from npfield_wb.planning.motion_primitives import (
     diff_drive_primitives,
 )
 from npfield_wb.planning.se2_collision import AllOfCheckers, FootprintCollisionChecker
+from npfield_wb.planning.search_tables import SearchTables
 from npfield_wb.se2 import transform_points, wrap_angle
 
 OUTCOMES = ("found", "no_path", "start_in_collision", "goal_in_collision", "budget")
@@ -217,6 +218,8 @@ class HybridAStar:
         config: search settings.
         modes: arm modes the search may switch between (their carried checker is `checker`);
             None: the arm keeps its configuration.
+        tables: where the relaxed problems of checkers it holds are kept between searches
+            (`planning.search_tables`); None: built for this search.
     """
 
     def __init__(
@@ -224,11 +227,13 @@ class HybridAStar:
         checker: FootprintCollisionChecker | AllOfCheckers,
         config: HybridAStarConfig | None = None,
         modes: ArmModes | None = None,
+        tables: SearchTables | None = None,
     ):
         if modes is not None and modes.checkers[0] is not checker:
             raise InputError("the arm modes' carried checker must be the search's checker")
         self.checker = checker
         self.modes = modes
+        self.tables = tables
         self.checkers = [checker] if modes is None else list(modes.checkers)
         self.config = config or HybridAStarConfig()
         c, cc = self.config, checker.config
@@ -381,24 +386,33 @@ class HybridAStar:
         """Per queue, per mode, `(field, which node index, reach)`; None where no mode's
         relaxation connects the start to the goal (no path)."""
         c = self.config
+        setting = (
+            c.heuristic_headings,
+            c.rotation_cost_m,
+            c.uncertain_factor,
+            c.clearance_m,
+            c.clearance_weight,
+            c.lateral_factor,
+        )
         while len(self._relaxed) < self._in_use:
             checker = self.checkers[len(self._relaxed)]
-            possible, likely = checker.pose_masks()
-            self._some_heading.append(possible.any(axis=0))
-            self._relaxed.append(
-                RelaxedCostToGo(
+
+            def build(checker=checker) -> tuple[RelaxedCostToGo, np.ndarray]:
+                possible, likely = checker.pose_masks()
+                problem = RelaxedCostToGo(
                     possible,
                     likely,
                     checker.table_distances(),
                     checker.table.resolution,
-                    c.heuristic_headings,
-                    c.rotation_cost_m,
-                    c.uncertain_factor,
-                    c.clearance_m,
-                    c.clearance_weight,
-                    c.lateral_factor,
+                    *setting,
                 )
+                return problem, possible.any(axis=0)
+
+            problem, some_heading = (
+                build() if self.tables is None else self.tables.derived(checker, setting, build)
             )
+            self._relaxed.append(problem)
+            self._some_heading.append(some_heading)
         relaxed, flat = [], []
         for mode, problem in enumerate(self._relaxed[: self._in_use]):
             if mode not in self._fields:
