@@ -224,3 +224,22 @@ def test_replans_with_kept_tables_find_the_paths_fresh_ones_do(robot, monkeypatc
     # Another map (an update) drops what was kept.
     plan_global_path(OccupancyGrid(occ.copy(), 0.1), robot, start, goal, q, config, tables=tables)
     assert len(built) == 2
+
+
+def test_kept_tables_drop_the_least_recently_used_checker(robot):
+    from npfield_wb.planning.search_tables import SearchTables
+
+    grid = OccupancyGrid(_walled(30, 30), 0.1)
+    tables = SearchTables(max_checkers=2)
+    folded, side, out = (
+        tables.checker(robot, grid, preset(n)) for n in ("folded", "side", "outstretched")
+    )
+    assert tables.checker(robot, grid, preset("outstretched")) is out
+    assert tables.checker(robot, grid, preset("side")) is side
+    assert tables.checker(robot, grid, preset("folded")) is not folded  # dropped, built again
+    made = []
+    first = tables.derived(side, ("s",), lambda: made.append(1) or "a")
+    assert tables.derived(side, ("s",), lambda: made.append(1) or "b") == first == "a"
+    tables.checker(robot, grid, preset("outstretched"))  # drops the side arm's, and what it derived
+    assert tables.derived(side, ("s",), lambda: made.append(1) or "c") == "c"  # not kept
+    assert made == [1, 1]

@@ -31,10 +31,13 @@ class SearchTables:
     Args:
         max_checkers: checkers kept, the least recently used dropped first (an arm that moves
             on its trajectory asks for a new swept set at every window).
+        max_bytes: and at most this much in their tables (on the whole Freiburg map at 5 cm,
+            about 220 MB a checker; its relaxed problem holds about half as much again).
     """
 
-    def __init__(self, max_checkers: int = 8):
+    def __init__(self, max_checkers: int = 8, max_bytes: int = 1_000_000_000):
         self.max_checkers = max_checkers
+        self.max_bytes = max_bytes
         self._grid: OccupancyGrid | None = None
         self._boxes: ObstacleBoxes | None = None
         self._checkers: dict[tuple, tuple[WholeBodyRobot, FootprintCollisionChecker]] = {}
@@ -67,9 +70,12 @@ class SearchTables:
         kept = self._checkers.pop(key, None)
         if kept is None:
             kept = (robot, FootprintCollisionChecker(robot, grid, q, config, boxes=boxes))
-            while len(self._checkers) >= self.max_checkers:
-                self._drop(next(iter(self._checkers)))
         self._checkers[key] = kept  # the most recently used last
+        while len(self._checkers) > 1 and (
+            len(self._checkers) > self.max_checkers
+            or sum(_bytes(c) for _, c in self._checkers.values()) > self.max_bytes
+        ):
+            self._drop(next(iter(self._checkers)))
         return kept[1]
 
     def derived(self, checker, setting: tuple, build: Callable[[], object]):
@@ -97,3 +103,7 @@ class SearchTables:
         del self._checkers[key]
         for derived in [d for d in self._derived if key in d[0]]:
             del self._derived[derived]
+
+
+def _bytes(checker: FootprintCollisionChecker) -> int:
+    return checker.table.distance.nbytes + checker.inside.nbytes
