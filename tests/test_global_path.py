@@ -219,11 +219,12 @@ def test_replans_with_kept_tables_find_the_paths_fresh_ones_do(robot, monkeypatc
         np.testing.assert_array_equal(kept.poses, fresh.poses)
         assert kept.expansions == fresh.expansions
         start = fresh.poses[len(fresh.poses) // 3]
-    assert len(built) == 1  # one checker, built at the first plan
-    assert len(relaxed) == 3 + 1  # each fresh plan's, and the kept one
+    # Each fresh plan's checker and relaxed problem, and the kept ones, built at the first plan.
+    assert len(built) == 3 + 1
+    assert len(relaxed) == 3 + 1
     # Another map (an update) drops what was kept.
     plan_global_path(OccupancyGrid(occ.copy(), 0.1), robot, start, goal, q, config, tables=tables)
-    assert len(built) == 2
+    assert len(built) == 3 + 2
 
 
 def test_kept_tables_drop_the_least_recently_used_checker(robot):

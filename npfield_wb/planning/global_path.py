@@ -17,11 +17,9 @@ from npfield_wb.planning.path_centring import PathCentringConfig, centre_path, s
 from npfield_wb.planning.se2_collision import (
     AllOfCheckers,
     CollisionCheckConfig,
-    FootprintCollisionChecker,
 )
 from npfield_wb.planning.search_tables import SearchTables
 from npfield_wb.planning.theta_star import theta_star
-from npfield_wb.potential.whole_body_distance import ObstacleBoxes
 
 GLOBAL_PLANNERS = ("theta_star", "hybrid_astar")
 
@@ -277,20 +275,15 @@ def _search_on(
     grid, robot, start, goal, unique, config, search, start_arm, budget_s, swept_step_m, tables
 ):
     """One SE(2) search on `grid` for the arm configurations `unique (K, 6)`, with `tables`
-    (or None)."""
-    boxes = ObstacleBoxes(grid) if tables is None else tables.boxes(grid)
-
-    def checker_of(q, check=None):
-        if tables is None:
-            return FootprintCollisionChecker(robot, grid, q, check, boxes=boxes)
-        return tables.checker(robot, grid, q, check)
-
+    (None: tables of its own)."""
+    tables = tables if tables is not None else SearchTables()
+    boxes = tables.boxes(grid)
     if swept_step_m is not None and len(unique) > 1:
         check = CollisionCheckConfig()
         check = replace(check, margin_m=check.margin_m + swept_step_m / 2)
-        checkers = [checker_of(unique, check)]
+        checkers = [tables.checker(robot, grid, unique, check)]
     else:
-        checkers = [checker_of(q) for q in unique]
+        checkers = [tables.checker(robot, grid, q) for q in unique]
     checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
     modes = None
     if config.stow is not None:

@@ -40,7 +40,7 @@ class SearchTables:
         self.max_bytes = max_bytes
         self._grid: OccupancyGrid | None = None
         self._boxes: ObstacleBoxes | None = None
-        self._checkers: dict[tuple, tuple[WholeBodyRobot, FootprintCollisionChecker]] = {}
+        self._checkers: dict[tuple, FootprintCollisionChecker] = {}
         self._derived: dict[tuple, object] = {}
 
     def _on(self, grid: OccupancyGrid) -> None:
@@ -65,18 +65,19 @@ class SearchTables:
     ) -> FootprintCollisionChecker:
         """The checker of `q` (`(6,)`, or `(K, 6)` a swept set) on `grid`, built once."""
         qs = np.atleast_2d(np.asarray(q, dtype=float))
-        key = (id(robot), qs.shape, qs.tobytes(), config or CollisionCheckConfig())
+        # The robot itself in the key (hashed by identity): it lives as long as its checker.
+        key = (robot, qs.shape, qs.tobytes(), config or CollisionCheckConfig())
         boxes = self.boxes(grid)
         kept = self._checkers.pop(key, None)
         if kept is None:
-            kept = (robot, FootprintCollisionChecker(robot, grid, q, config, boxes=boxes))
+            kept = FootprintCollisionChecker(robot, grid, q, config, boxes=boxes)
         self._checkers[key] = kept  # the most recently used last
         while len(self._checkers) > 1 and (
             len(self._checkers) > self.max_checkers
-            or sum(_bytes(c) for _, c in self._checkers.values()) > self.max_bytes
+            or sum(_bytes(c) for c in self._checkers.values()) > self.max_bytes
         ):
             self._drop(next(iter(self._checkers)))
-        return kept[1]
+        return kept
 
     def derived(self, checker, setting: tuple, build: Callable[[], object]):
         """What `build()` derives from `checker` (one of this object's, or all of them in
@@ -93,7 +94,7 @@ class SearchTables:
         members = checker.checkers if isinstance(checker, AllOfCheckers) else [checker]
         keys = []
         for member in members:
-            found = [k for k, (_, kept) in self._checkers.items() if kept is member]
+            found = [k for k, kept in self._checkers.items() if kept is member]
             if not found:
                 return None
             keys.append(found[0])
