@@ -11,6 +11,7 @@ from npfield_wb.control.controller import Controller
 from npfield_wb.footprint import WholeBodyRobot, preset
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.controller import MPC, MPCConfig
+from npfield_wb.mpc.dynamics import simulate
 from npfield_wb.mpc.grid_provider import GridPotentialProvider
 from npfield_wb.mpc.providers import ZeroPotential
 from npfield_wb.mpc.safety_filter import SafetyFilter
@@ -49,6 +50,79 @@ def test_progress_never_runs_backwards_and_the_lead_is_bounded():
     assert np.all(np.diff(firsts) >= -1e-12)
     # The robot stays at 0.2 m: the reference goes no more than lead_s (0.5 m) beyond it.
     assert max(firsts) <= 0.2 + 0.5 + 1e-9
+
+
+def turn_then_drive(turn: float = 0.8) -> TimedPath:
+    """A rotation in place of `turn` radians at the origin, then 1 m straight ahead, then 0.5 m
+    back (a cusp at the end of the forward part)."""
+    k = 8
+    theta = np.linspace(0.0, turn, k + 1)
+    ahead = np.linspace(0.0, 1.0, 11)[1:]
+    back = np.linspace(1.0, 0.5, 6)[1:]
+    poses = np.vstack(
+        [
+            np.column_stack([np.zeros(k + 1), np.zeros(k + 1), theta]),
+            np.column_stack([ahead * math.cos(turn), ahead * math.sin(turn), np.full(10, turn)]),
+            np.column_stack([back * math.cos(turn), back * math.sin(turn), np.full(5, turn)]),
+        ]
+    )
+    direction = np.r_[np.zeros(k + 1), np.ones(10), -np.ones(5)].astype(int)
+    return TimedPath(poses, direction, TimedPathConfig())
+
+
+def test_the_reference_waits_at_the_end_of_the_rotation_a_path_starts_with():
+    path = turn_then_drive()
+    np.testing.assert_array_equal(path.holds, [8])  # the rotation's end; the cusp is none
+    follower = TimedPathReference(path, 0.1, 30)
+
+    def along(ref):
+        return ref[:, 0] * math.cos(0.8) + ref[:, 1] * math.sin(0.8)
+
+    # The robot turns slowly (0.2 rad/s, the schedule's rate is 0.8): for all of its 3 s the
+    # whole horizon turns in place.
+    for heading in np.arange(1, 31) * 0.02:
+        ref = follower.next(np.array([0.0, 0.0, 0.0, heading]))
+        np.testing.assert_allclose(ref[:, :3], 0.0, atol=1e-12)
+        assert ref[-1, 3] == pytest.approx(0.8)
+    # Turned to within the tolerance: the horizon drives on.
+    ref = follower.next(np.array([0.0, 0.0, 0.0, 0.7]))
+    assert along(ref)[-1] > 0.5 and np.all(np.diff(along(ref)[:10]) > 0)
+    # A rotation within the heading tolerance, or one after a drive, is no hold.
+    assert len(turn_then_drive(0.1).holds) == 0
+    later = TimedPath(path.poses[::-1].copy(), np.r_[0, -np.ones(15), np.zeros(8)], path.config)
+    assert len(later.holds) == 0
+
+
+def test_a_robot_that_comes_no_closer_to_a_hold_is_let_go_after_the_patience():
+    path = turn_then_drive()
+    follower = TimedPathReference(path, 0.1, 30)
+    short = np.array([0.0, 0.0, 0.0, 0.5])  # 0.3 rad short of the rotation's end, standing
+    refs = [follower.next(short) for _ in range(40)]
+    still = [bool(np.allclose(r[:, :3], 0.0, atol=1e-12)) for r in refs]
+    at_hold = [s and r[0, 3] == pytest.approx(0.8) for s, r in zip(still, refs, strict=True)]
+    # The horizon turns in place until it stands at the hold, waits there the patience's 1 s
+    # (the step it arrives, then 10), then goes on from the hold at its own pace: its start a
+    # step past it.
+    first = still.index(False)
+    assert all(still[:first]) and not any(still[first:])
+    assert sum(at_hold) == 1 + round(path.config.hold_patience_s / 0.1)
+    np.testing.assert_allclose(refs[first][0, :2], 0.06 * np.array([math.cos(0.8), math.sin(0.8)]))
+
+
+def test_the_mpc_turns_in_place_before_it_drives_a_path_that_starts_with_a_rotation():
+    path = turn_then_drive(math.pi / 2)
+    mpc = MPC(ZeroPotential(), MPCConfig())
+    follower = TimedPathReference(path, mpc.config.dt, mpc.config.horizon)
+    state, drifts = np.zeros(4), []
+    for _ in range(60):
+        reference = follower.next(state)
+        params = mpc.provider.step_parameters(None, state[[0, 1, 3]], np.zeros((30, 6)))
+        plan = mpc.solve(state, reference, params)
+        state = simulate(mpc.config.vehicle(), state, plan.controls[:1], mpc.config.dt)[-1]
+        if abs(wrap_angle(state[3] - math.pi / 2)) > path.config.hold_tolerance_rad:
+            drifts.append(np.hypot(state[0], state[1]))
+    assert drifts and max(drifts) < 0.02  # it stood while it turned
+    assert state[1] > 0.3  # then drove on along +y
 
 
 def test_the_stage_clearance_is_the_smaller_of_the_poses_around_it():

@@ -6,6 +6,17 @@ and holds the position, and a reverse segment has a negative reference speed. Th
 progress is a time along that schedule: each control step it moves on by `dt`, never behind
 the robot's own place (the nearest pose ahead, in position and heading) and never more than
 `lead_s` ahead of it. The reference slows to a stop at every cusp and at the goal.
+
+A path that starts with a rotation in place (a replan from where the robot stands, facing
+the wrong way) holds at its end: the reference, horizon included, goes no further until the
+robot has turned to within `hold_tolerance_rad` (and stands within `hold_tolerance_m`), as
+Nav2's rotation shim turns the robot to the path before its controller drives it; or until
+the robot has come no closer for `hold_patience_s` while the reference waits there (a
+diff-drive robot beside a pose can not move sideways onto it; the reference then goes on at
+its own pace). A horizon that showed the drive after the rotation would have the MPC creep
+forward while it turns, off the plan that was checked, where the manoeuvre out of a tight
+place has centimetres to spare. Holds at every cusp and at the end of every rotation in place
+were tried too, and lost more runs than they saved (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -33,6 +44,11 @@ class TimedPathConfig:
             path is looked for.
         lead_s: how far (seconds of schedule) the reference may run ahead of the robot.
         search_s: how far ahead of the last progress the robot's place is looked for.
+        hold_tolerance_m: the hold (the end of the rotation in place a path starts with) is
+            reached within this distance of its position...
+        hold_tolerance_rad: ...and this heading of its heading.
+        hold_patience_s: the hold is given up once the robot has come no closer to it (by 1
+            cm in position plus `heading_weight_m` per radian) for this long.
     """
 
     speed: float = 0.6
@@ -41,9 +57,14 @@ class TimedPathConfig:
     heading_weight_m: float = 0.3
     lead_s: float = 2.5
     search_s: float = 4.0
+    hold_tolerance_m: float = 0.2
+    hold_tolerance_rad: float = 0.15
+    hold_patience_s: float = 1.0
 
     def __post_init__(self):
-        require_positive(self, ("speed", "turn_rate", "decel", "lead_s", "search_s"), "timed path")
+        names = ("speed", "turn_rate", "decel", "lead_s", "search_s")
+        holding = ("hold_tolerance_m", "hold_tolerance_rad", "hold_patience_s")
+        require_positive(self, (*names, *holding), "timed path")
 
 
 class TimedPath:
@@ -94,6 +115,15 @@ class TimedPath:
         self.times = np.r_[0.0, np.cumsum(duration)]
         with np.errstate(invalid="ignore", divide="ignore"):
             self._velocity = np.where(duration > 0, sign * dist / duration, 0.0)
+        # The pose that ends a rotation in place the path starts with (turning steps with no
+        # direction of travel), where that turns more than the hold's heading tolerance (a
+        # robot at the start is within that of a smaller one's end already).
+        rotating = (sign == 0) & (turn > 0)
+        last = len(rotating) if rotating.all() else int(np.argmin(rotating))
+        ends = last < len(poses) - 1 and turn[:last].sum() > config.hold_tolerance_rad
+        self.holds = np.array([last] if ends else [], dtype=np.int64)
+        """`(H,)` indices of the poses the reference waits at (the goal apart): none, or the
+        end of the rotation the path starts with."""
 
     @property
     def duration_s(self) -> float:
@@ -141,16 +171,44 @@ class TimedPath:
         k = np.clip(np.searchsorted(self.times, times, side="right") - 1, 0, last)
         return np.minimum(self.clearance[k], self.clearance[np.minimum(k + 1, last)])
 
-    def reference(self, t0: float, dt: float, horizon: int) -> np.ndarray:
-        """`(horizon + 1, 4)` states `(x, y, v, theta)` from schedule time `t0`, `dt` apart."""
-        t = np.minimum(self.times[-1], float(t0) + dt * np.arange(horizon + 1))
+    def next_hold(self, t: float) -> float:
+        """The schedule time of the first hold after time `t`, or of the goal."""
+        times = self.times[self.holds]
+        later = times[times > t + 1e-9]
+        return float(later[0]) if len(later) else float(self.times[-1])
+
+    def reached(self, state: np.ndarray, t: float) -> bool:
+        """Whether the robot at `state (4,)` stands within the hold tolerances of the pose at
+        schedule time `t`."""
+        c, pose = self.config, self.pose_at(t)
+        return bool(
+            np.hypot(state[0] - pose[0], state[1] - pose[1]) <= c.hold_tolerance_m
+            and abs(float(wrap_angle(state[3] - pose[2]))) <= c.hold_tolerance_rad
+        )
+
+    def gap(self, state: np.ndarray, t: float) -> float:
+        """Metres from the robot at `state (4,)` to the pose at schedule time `t`, a radian of
+        heading counting `heading_weight_m` (as `progress` measures)."""
+        pose = self.pose_at(t)
+        turn = abs(float(wrap_angle(state[3] - pose[2])))
+        return float(np.hypot(state[0] - pose[0], state[1] - pose[1])) + (
+            self.config.heading_weight_m * turn
+        )
+
+    def reference(
+        self, t0: float, dt: float, horizon: int, until: float | None = None
+    ) -> np.ndarray:
+        """`(horizon + 1, 4)` states `(x, y, v, theta)` from schedule time `t0`, `dt` apart,
+        standing at schedule time `until` from there on (None: the goal)."""
+        until = self.times[-1] if until is None else min(float(until), self.times[-1])
+        t = np.minimum(until, float(t0) + dt * np.arange(horizon + 1))
         poses = self.poses_at(t)
         v = np.zeros(horizon + 1)
         if len(self._velocity):
             seg = np.clip(
                 np.searchsorted(self.times, t, side="right") - 1, 0, len(self._velocity) - 1
             )
-            v = np.where(t < self.times[-1], self._velocity[seg], 0.0)
+            v = np.where(t < until, self._velocity[seg], 0.0)
         return np.column_stack([poses[:, :2], v, poses[:, 2]])
 
 
@@ -168,14 +226,35 @@ class TimedPathReference:
         self.path, self.dt, self.horizon = path, dt, horizon
         self._here = 0.0  # the robot's own place on the schedule
         self._t = 0.0  # where the reference starts
+        self._until = path.next_hold(0.0)  # where it waits for the robot
+        self._passed = 0.0  # the last hold it has gone on from
+        self._closest = (np.inf, 0.0)  # the robot's least gap to the hold it waits at, and when
+        self._clock = 0.0  # seconds of steps
 
     def next(self, state: np.ndarray, hold: bool = False) -> np.ndarray:
         """`(horizon + 1, 4)` reference states for the robot at `state (4,)`; `hold` keeps the
         reference at the robot instead of moving it on."""
-        self._here = self.path.progress(state, self._here)
-        self._t = self._here if hold else self.path.lead(self._t, self._here, self.dt)
-        return self.path.reference(self._t, self.dt, self.horizon)
+        path, c = self.path, self.path.config
+        self._clock += self.dt
+        self._here = path.progress(state, self._here)
+        until = path.next_hold(max(self._here, self._passed))
+        waiting = until == self._until and self._t >= until - 1e-9
+        if not waiting:
+            self._closest = (np.inf, self._clock)
+        self._until = until
+        if until < path.duration_s:
+            if waiting:
+                gap = path.gap(state, until)
+                if gap < self._closest[0] - 0.01:
+                    self._closest = (gap, self._clock)
+            stuck = waiting and self._clock - self._closest[1] >= c.hold_patience_s - 1e-9
+            if stuck or path.reached(state, until):
+                self._passed, self._until = until, path.next_hold(until)
+        self._t = self._here if hold else path.lead(self._t, self._here, self.dt)
+        self._t = min(self._t, self._until)
+        return path.reference(self._t, self.dt, self.horizon, self._until)
 
     def clearance(self) -> np.ndarray:
         """`(horizon + 1,)` metres: the path's clearance at the last reference's stages."""
-        return self.path.clearance_at(self._t + self.dt * np.arange(self.horizon + 1))
+        times = self._t + self.dt * np.arange(self.horizon + 1)
+        return self.path.clearance_at(np.minimum(times, self._until))
