@@ -19,13 +19,9 @@ from npfield_wb.planning.arm_motion import ArmMotionConfig
 from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.planning.hybrid_astar import HybridAStar
 from npfield_wb.planning.path_metrics import path_metrics, resample
-from npfield_wb.planning.se2_collision import (
-    AllOfCheckers,
-    CollisionCheckConfig,
-    FootprintCollisionChecker,
-)
+from npfield_wb.planning.search_tables import SearchTables
 from npfield_wb.planning.swept_arm import SWEPT_STEP_M, swept_configurations
-from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
+from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.scenarios import Scenario
 
@@ -114,18 +110,14 @@ def run_se2_search(
     its joint path every 0.02 rad). Its time is the search's, the pose tables built before.
     It stops after `max_expansions` (default: the search's own) or `budget_s` seconds
     (None: no time limit)."""
-    boxes = ObstacleBoxes(problem.grid)
+    tables = SearchTables()
+    boxes = tables.boxes(problem.grid)
     if schedule.moving:
-        check = CollisionCheckConfig()
-        check = replace(check, margin_m=check.margin_m + SWEPT_STEP_M / 2)
         qs = timeless_configurations(robot, schedule)
-        checker = FootprintCollisionChecker(robot, problem.grid, qs, check, boxes=boxes)
+        checker = tables.search_checker(robot, problem.grid, qs, SWEPT_STEP_M)
     else:
-        checkers = [
-            FootprintCollisionChecker(robot, problem.grid, q, boxes=boxes)
-            for q in np.unique(schedule.configurations, axis=0)
-        ]
-        checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
+        qs = np.unique(schedule.configurations, axis=0)
+        checker = tables.search_checker(robot, problem.grid, qs)
     modes = None
     if stow:
         carried = schedule.configurations[0]

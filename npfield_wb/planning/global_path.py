@@ -14,10 +14,6 @@ from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.planning.arm_modes import ArmModes, StowConfig
 from npfield_wb.planning.hybrid_astar import HybridAStar, HybridAStarConfig, SE2Path
 from npfield_wb.planning.path_centring import PathCentringConfig, centre_path, shift_sideways
-from npfield_wb.planning.se2_collision import (
-    AllOfCheckers,
-    CollisionCheckConfig,
-)
 from npfield_wb.planning.search_tables import SearchTables
 from npfield_wb.planning.theta_star import theta_star
 
@@ -278,13 +274,8 @@ def _search_on(
     (None: tables of its own)."""
     tables = tables if tables is not None else SearchTables()
     boxes = tables.boxes(grid)
-    if swept_step_m is not None and len(unique) > 1:
-        check = CollisionCheckConfig()
-        check = replace(check, margin_m=check.margin_m + swept_step_m / 2)
-        checkers = [tables.checker(robot, grid, unique, check)]
-    else:
-        checkers = [tables.checker(robot, grid, q) for q in unique]
-    checker = checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
+    swept = swept_step_m if len(unique) > 1 else None
+    checker = tables.search_checker(robot, grid, unique, swept)
     modes = None
     if config.stow is not None:
         modes = ArmModes(robot, grid, unique[0], config.stow, carried_checker=checker, boxes=boxes)

@@ -12,6 +12,7 @@ path; a different map drops them all.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
@@ -78,6 +79,24 @@ class SearchTables:
         ):
             self._drop(next(iter(self._checkers)))
         return kept
+
+    def search_checker(
+        self,
+        robot: WholeBodyRobot,
+        grid: OccupancyGrid,
+        configurations: np.ndarray,
+        swept_step_m: float | None = None,
+    ) -> FootprintCollisionChecker | AllOfCheckers:
+        """The SE(2) search's check for arm configurations `(K, 6)` on `grid`: with
+        `swept_step_m`, one checker of their swept footprint, keeping `swept_step_m / 2` more
+        margin for the configurations between them; else one checker per configuration, a
+        pose clear where it is clear for all."""
+        if swept_step_m is not None:
+            check = CollisionCheckConfig()
+            check = replace(check, margin_m=check.margin_m + swept_step_m / 2)
+            return self.checker(robot, grid, configurations, check)
+        checkers = [self.checker(robot, grid, q) for q in configurations]
+        return checkers[0] if len(checkers) == 1 else AllOfCheckers(checkers)
 
     def derived(self, checker, setting: tuple, build: Callable[[], object]):
         """What `build()` derives from `checker` (one of this object's, or all of them in
