@@ -66,6 +66,25 @@ def test_a_refreshed_pose_table_equals_a_full_rebuild(robot, appear):
     assert bare.potential is None
 
 
+def test_a_refreshed_pose_table_with_free_space_beyond_the_edge_equals_a_full_rebuild(robot):
+    # Beyond an open edge the distance continues into free space, so a box that appears near
+    # the edge changes table cells whose footprint reaches past it.
+    grid = OccupancyGrid(np.zeros((40, 50), dtype=bool), 0.1)
+    after = applied(grid, [MapEvent(1.0, (2.0, 0.05, 2.2, 0.25))])
+    footprint = robot.footprint(preset("outstretched"))
+    before_table = pose_table(grid, footprint, 16, pad=3, outside_is_obstacle=False)
+    refreshed = refreshed_pose_table(
+        before_table, grid, after, footprint, pad=3, outside_is_obstacle=False
+    )
+    full = pose_table(after, footprint, 16, pad=3, outside_is_obstacle=False)
+    np.testing.assert_array_equal(refreshed.distance, full.distance)
+    np.testing.assert_array_equal(refreshed.potential, full.potential)
+    # Its distance equals the distance on the map with the free space drawn around it.
+    wider = OccupancyGrid(np.pad(after.blocked, 20), 0.1, (-2.0, -2.0))
+    drawn = pose_table(wider, footprint, 16, pad=0)
+    np.testing.assert_array_equal(full.distance, drawn.distance[:, 17:-17, 17:-17])
+
+
 def test_the_grid_provider_takes_a_map_update(robot):
     grid = generate_map(4).window((7.0, 7.0), 90, 0.1)
     q = preset("folded")

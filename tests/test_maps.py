@@ -202,6 +202,25 @@ def test_window_downsampling_keeps_thin_obstacles_and_outside_is_blocked():
     assert not grid.window((0.0, 1.0), 10, 0.1, outside_is_obstacle=False).blocked[:, :5].any()
 
 
+def test_a_window_that_continues_walls_shows_a_walled_side_outward_and_open_ones_free():
+    occupied = np.zeros((6, 8), dtype=bool)
+    occupied[2, 0] = True  # an obstacle on the left edge, which is open
+    occupied[:, -1] = True  # a wall along the right edge
+    grid = OccupancyGrid(occupied, 0.1)
+    window = grid.window((0.4, 0.3), 14, continue_walls=True).blocked  # 3 cells beyond each side
+    # Window rows 0-3 lie below the map, 10-13 above; columns 0-2 left of it, 11-13 right.
+    np.testing.assert_array_equal(window[4:10, 3:11], occupied)
+    assert window[:, 11:].all()  # the wall continues right, beside the map and at its corners
+    assert not window[:, :11][np.r_[0:4, 10:14]].any()  # open below and above
+    assert not window[4:10, :3].any()  # open left, the edge's obstacle not continued
+    closed = grid.closed(1)
+    for centre in ((0.0, 0.0), (0.4, 0.3), (0.9, 0.7)):
+        np.testing.assert_array_equal(
+            closed.window(centre, 14, continue_walls=True).blocked,
+            closed.window(centre, 14).blocked,  # a closed map: obstacles beyond, as before
+        )
+
+
 def test_window_upsampling_takes_the_nearest_cell():
     occupied = np.zeros((4, 4), dtype=bool)
     occupied[2, 1] = True

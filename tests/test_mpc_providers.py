@@ -119,7 +119,8 @@ def test_default_grid_provider_is_the_spline_of_the_map_resolution_table(robot, 
     # The resolution option leaves the default as it was: the table on the map itself, s = 0.1.
     q = preset("side")
     provider = GridPotentialProvider(robot, small_map, [q])
-    spline = table_spline(pose_table(small_map, robot.footprint(q), 48, None, pad=3))
+    table = pose_table(small_map, robot.footprint(q), 48, None, pad=3, outside_is_obstacle=False)
+    spline = table_spline(table)
     rng = np.random.default_rng(6)
     x0, y0, x1, y1 = small_map.extent
     for pose in rng.uniform([x0 + 1, y0 + 1, -3.0], [x1 - 1, y1 - 1, 3.0], (20, 3)):
@@ -317,6 +318,58 @@ def test_a_plan_into_a_wall_is_not_sent_the_robot_brakes(robot):
         closest[name] = (min(distances), braked)
     assert closest["unguarded"][0] < 0 and closest["unguarded"][1] == 0
     assert closest["guarded"][0] > 0 and closest["guarded"][1] > 0
+
+
+def _with_free_border(grid: OccupancyGrid, cells: int) -> OccupancyGrid:
+    """`grid` with `cells` free cells beyond each edge: what its open edge stands for."""
+    shift = cells * grid.resolution
+    occupied = np.pad(grid.blocked, cells, constant_values=False)
+    return OccupancyGrid(
+        occupied, grid.resolution, (grid.origin[0] - shift, grid.origin[1] - shift)
+    )
+
+
+def test_both_potentials_see_beyond_an_open_map_edge_as_free_space(robot):
+    # The exact distance, the planner and the safety filter see no obstacle beyond a map's
+    # edge; a potential that saw a wall there held robots whose arm reached past an open edge
+    # off their goals. Each potential must equal its value on the map with free space around.
+    cut = generate_map(12).cropped((3.0, 3.0), (9.0, 9.0))  # cut through obstacles and free space
+    occupied = cut.occupied.copy()
+    occupied[:3], occupied[-3:], occupied[:, :3], occupied[:, -3:] = False, False, False, False
+    grid = OccupancyGrid(occupied, cut.resolution, cut.origin)  # open all round
+    wider = _with_free_border(grid, 30)
+    q = preset("outstretched")
+    rng = np.random.default_rng(8)
+    x0, y0, x1, _ = grid.extent
+    # Base poses inside the map, within the outstretched arm's reach (1.26 m) of its edge.
+    xy = rng.uniform([x0 + 0.3, y0 + 0.3], [x1 - 0.3, y0 + 1.0], (40, 2))
+    poses = np.column_stack([xy, rng.uniform(-np.pi, np.pi, 40)])
+
+    def values(provider, g):
+        # Each pose with the window (or table) a control step there would use.
+        return np.array(
+            [
+                provider.values(p[None], provider.step_parameters(g, p, q[None]).stage)[0]
+                for p in poses
+            ]
+        )
+
+    npfield = NPField()
+    for make in (
+        lambda g: GridPotentialProvider(robot, g, [q]),
+        lambda g: NPFieldProvider(npfield, robot),
+    ):
+        on_map, with_space = (values(make(g), g) for g in (grid, wider))
+        np.testing.assert_allclose(on_map, with_space, rtol=1e-9, atol=1e-9)
+    # The arm reaches past the edge: where the edge is a wall, both see a contact.
+    walled = grid.closed(1)
+    assert values(GridPotentialProvider(robot, walled, [q]), walled).max() > 40.0
+    assert values(NPFieldProvider(npfield, robot), walled).max() > 40.0
+    # The model's window continues a walled edge outward, as the training windows (on maps
+    # closed by walls) showed what lies beyond it.
+    for centre in poses[:, :2]:
+        window = npfield.window_at(walled, centre).blocked
+        assert np.array_equal(window, walled.window(centre, 50, 0.1).blocked)
 
 
 def test_npfield_provider_keeps_the_scene_bias_while_the_window_stays(robot):

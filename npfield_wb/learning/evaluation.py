@@ -148,11 +148,10 @@ def evaluate(
     """Evaluate on maps, separately for seen (preset) and unseen (random) arm configurations.
 
     Ground truth is the exact (Coal) whole-body signed distance; each pose's window is cropped
-    around it as in one control step (`npfield.placement`). Beyond a map's edge, the windows
-    show obstacles; so that the truth sees what the field is shown, each map is closed by a
-    frame of occupied cells as wide as a window (`OccupancyGrid.closed`) before poses are
-    drawn. Without it, on a map whose edge is open (a MovingAI map), a footprint reaching
-    past the edge is a contact to the field and clear to the truth.
+    around it as in one control step (`npfield.placement`). Each map is closed by a frame of
+    occupied cells as wide as a window (`OccupancyGrid.closed`) before poses are drawn, so a
+    map whose edge is open (a MovingAI map) is judged, as the training maps are, with walls
+    at its edge, which the windows and the truth both see.
     """
     config = config or EvalConfig()
     pc = npfield.potential_config

@@ -114,11 +114,25 @@ class OccupancyGrid:
         y = self.origin[1] + (np.asarray(rows) + 0.5) * self.resolution
         return np.stack(np.broadcast_arrays(x, y), axis=-1)
 
-    def is_blocked_at(self, xy: np.ndarray, outside_is_obstacle: bool = True) -> np.ndarray:
-        """Whether the cells under world points `(..., 2)` are blocked; `(...) bool`."""
+    def is_blocked_at(
+        self, xy: np.ndarray, outside_is_obstacle: bool = True, continue_walls: bool = False
+    ) -> np.ndarray:
+        """Whether the cells under world points `(..., 2)` are blocked; `(...) bool`. A point
+        beyond the map's edge is blocked if `outside_is_obstacle`; with `continue_walls`
+        instead, if it lies beyond a side whose every cell is blocked (a wall along that
+        side, as a map closed by a frame has), and free beyond an open side."""
         row, col = self.cell_of(xy)
         inside = (row >= 0) & (row < self.height) & (col >= 0) & (col < self.width)
-        result = np.full(row.shape, outside_is_obstacle, dtype=bool)
+        if continue_walls:
+            b = self.blocked
+            result = (
+                (b[0].all() & (row < 0))
+                | (b[-1].all() & (row >= self.height))
+                | (b[:, 0].all() & (col < 0))
+                | (b[:, -1].all() & (col >= self.width))
+            )
+        else:
+            result = np.full(row.shape, outside_is_obstacle, dtype=bool)
         result[inside] = self.blocked[row[inside], col[inside]]
         return result
 
@@ -201,6 +215,7 @@ class OccupancyGrid:
         size: int,
         resolution: float | None = None,
         outside_is_obstacle: bool = True,
+        continue_walls: bool = False,
     ) -> OccupancyGrid:
         """Crop an axis-aligned `size x size` local window centred on a world point.
 
@@ -213,6 +228,8 @@ class OccupancyGrid:
             size: cells per side (paper: 50 at 0.10 m, 256 at 0.02 m).
             resolution: metres per window cell (default: the map's).
             outside_is_obstacle: what the window shows beyond the map's edge.
+            continue_walls: beyond the map's edge, show instead a side that is a wall (all
+                its cells blocked) continued outward, and free space beyond an open side.
 
         Returns:
             A grid whose `blocked` is the window (`unknown` unset), with its world origin.
@@ -227,6 +244,7 @@ class OccupancyGrid:
         xs = x0 + (np.arange(size)[:, None] * res + offsets[None, :]).reshape(-1)
         ys = y0 + (np.arange(size)[:, None] * res + offsets[None, :]).reshape(-1)
         px, py = np.meshgrid(xs, ys)
-        samples = self.is_blocked_at(np.stack([px, py], axis=-1), outside_is_obstacle)
+        points = np.stack([px, py], axis=-1)
+        samples = self.is_blocked_at(points, outside_is_obstacle, continue_walls)
         blocked = samples.reshape(size, m, size, m).any(axis=(1, 3))
         return OccupancyGrid(blocked, res, (x0, y0), name=f"{self.name}@({cx:.2f},{cy:.2f})")

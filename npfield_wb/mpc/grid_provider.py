@@ -99,9 +99,16 @@ class GridProviderConfig:
         return self.potential
 
     def table(self, grid: OccupancyGrid, footprint: Footprint) -> PoseTable:
-        """The pose table of a footprint on `grid`, at this resolution, padded for the spline."""
+        """The pose table of a footprint on `grid`, at this resolution, padded for the spline.
+        Beyond the map's edge is free space, as the exact distance, the planner and the
+        safety filter see it (`potential.pose_table.padded_signed_distance`)."""
         return pose_table(
-            self.table_grid(grid), footprint, self.headings, self.potential_on(grid), TABLE_PAD
+            self.table_grid(grid),
+            footprint,
+            self.headings,
+            self.potential_on(grid),
+            TABLE_PAD,
+            outside_is_obstacle=False,
         )
 
     def refreshed(
@@ -116,6 +123,7 @@ class GridProviderConfig:
             footprint,
             self.potential_on(after),
             TABLE_PAD,
+            outside_is_obstacle=False,
         )
 
 

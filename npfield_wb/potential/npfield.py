@@ -121,8 +121,18 @@ class NPField:
         return self.placement.center(grid, *pose, self.image_size)
 
     def window_at(self, grid: OccupancyGrid, center) -> OccupancyGrid:
-        """The model's window of `grid` centred on `center (2,)`."""
-        return grid.window(center, self.image_size, self.resolution)
+        """The model's window of `grid` centred on `center (2,)`. Beyond the map's edge
+        (`OccupancyGrid.window(..., continue_walls=True)`):
+        - an open side shows free space, as the exact distance, the planner and the safety
+          filter see it (`maps.sdf.signed_distance_field`): a wall there that only the field
+          saw held robots whose arm reached past an open edge off their goals;
+        - a side that is a wall (every generated map's, so every training window's) stays a
+          wall outward, as the training windows showed it: free space shown behind such a
+          wall is an image the model never saw, and it changed the field along the wall.
+        Continuing each edge cell outward instead showed obstacles beyond a map cut through
+        them, which the exact distance does not see (docs/benchmarks.md). A map whose outside
+        blocks is closed (`OccupancyGrid.closed`)."""
+        return grid.window(center, self.image_size, self.resolution, continue_walls=True)
 
     def window(self, grid: OccupancyGrid, pose) -> OccupancyGrid:
         """The local window the model sees for a world pose `(x, y, theta)`."""

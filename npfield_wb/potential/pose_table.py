@@ -151,7 +151,9 @@ def pose_table(
             area, as `GridDistance` gives it.
         pad: cells added beyond each edge of the map (so a spline over the table stays valid
             up to the edge).
-        outside_is_obstacle: whether cells beyond the map's edge count as obstacles.
+        outside_is_obstacle: whether cells beyond the map's edge count as obstacles; else
+            they are free space, whose distance to the map's obstacles counts as any free
+            cell's does.
         max_values: the largest table built (100 M values: 0.8 GB per array, and a spline
             over it several times that); a larger one is refused before any work.
         with_potential: False: the table's `potential` is None (on a large map its J_o is a
@@ -167,8 +169,7 @@ def pose_table(
     res = grid.resolution
     reach = int(np.ceil(footprint.radius_m / res)) + 2
     border = pad + reach
-    outside = -0.5 * res if outside_is_obstacle else np.inf
-    sdf = np.pad(signed_distance_field(grid), border, constant_values=outside)
+    sdf = padded_signed_distance(grid, border, outside_is_obstacle)
     angles = -np.pi + 2.0 * np.pi * np.arange(headings) / headings
     offsets = footprint_offsets(footprint, angles, res)
     distance = footprint_minimum(sdf, offsets, reach)
@@ -188,6 +189,19 @@ def pose_table(
     x0 = grid.origin[0] + (0.5 - pad) * res
     y0 = grid.origin[1] + (0.5 - pad) * res
     return PoseTable(distance, potential, x0, y0, res, angles)
+
+
+def padded_signed_distance(
+    grid: OccupancyGrid, border: int, outside_is_obstacle: bool = True
+) -> np.ndarray:
+    """`(H + 2 border, W + 2 border) float64` metres: the map's signed distance field with
+    `border` cells beyond each edge, which are obstacles (`-resolution / 2`, the value of a
+    blocked cell at the border) or free space (their distance to the map's obstacles)."""
+    if outside_is_obstacle:
+        return np.pad(signed_distance_field(grid), border, constant_values=-0.5 * grid.resolution)
+    # The field depends on the cells alone, not on where the map lies.
+    wider = OccupancyGrid(np.pad(grid.blocked, border, constant_values=False), grid.resolution)
+    return signed_distance_field(wider)
 
 
 def obstacle_inside(
@@ -266,16 +280,15 @@ def refreshed_pose_table(
         )
     if before.shape != after.shape or before.resolution != after.resolution:
         raise InputError("a refreshed pose table needs two maps of one shape and resolution")
-    after_sdf = signed_distance_field(after)
-    changed = np.argwhere(signed_distance_field(before) != after_sdf)
-    if len(changed) == 0:
-        return table
     res = after.resolution
     reach = int(np.ceil(footprint.radius_m / res)) + 2
-    outside = -0.5 * res if outside_is_obstacle else np.inf
-    sdf = np.pad(after_sdf, pad + reach, constant_values=outside)
+    border = pad + reach
+    sdf = padded_signed_distance(after, border, outside_is_obstacle)
+    changed = np.argwhere(padded_signed_distance(before, border, outside_is_obstacle) != sdf)
+    if len(changed) == 0:
+        return table
     height, width = table.distance.shape[1:]
-    (r0, c0), (r1, c1) = changed.min(axis=0), changed.max(axis=0)
+    (r0, c0), (r1, c1) = changed.min(axis=0) - border, changed.max(axis=0) - border
     # Table cell (i, j) is map cell (i - pad, j - pad); its footprint spans `reach` cells.
     i0, i1 = max(0, r0 + pad - reach), min(height, r1 + pad + reach + 1)
     j0, j1 = max(0, c0 + pad - reach), min(width, c1 + pad + reach + 1)

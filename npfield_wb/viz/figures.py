@@ -92,7 +92,7 @@ def potential_grids(npfield, labeller, grid, q, footprint_image, center, theta: 
     Returns:
         `(xs, ys, learned (ny, nx), exact (ny, nx), window)`.
     """
-    window = grid.window(center, npfield.image_size, npfield.resolution)
+    window = npfield.window_at(grid, center)
     half = npfield.image_size * npfield.resolution / 2.0 - 0.5
     xs = np.arange(-half, half + 1e-9, step)
     ys = np.arange(-half, half + 1e-9, step)
