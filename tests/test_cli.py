@@ -101,6 +101,28 @@ def write_wall_map(path):
     return path
 
 
+def test_plan_with_a_closed_edge_refuses_a_goal_whose_arm_reaches_past_the_edge(tmp_path, robot):
+    from npfield_wb.footprint import preset
+    from npfield_wb.maps import load_map
+    from npfield_wb.planning.global_path import plan_global_path
+
+    mapfile = write_wall_map(tmp_path / "w.map")
+    # Facing -y, the outstretched arm reaches 1.24 m ahead: 0.64 m past the map's lower edge.
+    start, goal = "1.0,2.0,0.0", "1.5,0.6,-1.5708"
+    path = plan_global_path(
+        load_map(mapfile, 0.1),
+        robot,
+        np.array([1.0, 2.0, 0.0]),
+        np.array([1.5, 0.6, -1.5708]),
+        preset("outstretched")[None],
+    )
+    assert path.se2 is not None and path.se2.outcome == "found"  # beyond an open edge: free
+    args = ["plan", "--map", str(mapfile), "--start", start, "--goal", goal, "--out", str(tmp_path)]
+    result = run(*args, "--arm", "outstretched", "--closed-edge")
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and "goal in collision" in result.stderr
+
+
 def test_map_info_json(tmp_path):
     result = run("map", "info", str(write_wall_map(tmp_path / "w.map")), "--json")
     assert result.returncode == 0, result.stderr

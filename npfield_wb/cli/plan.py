@@ -34,6 +34,12 @@ def add(sub) -> None:
     where.add_argument("--map", type=Path, help="map file")
     where.add_argument("--generated", type=int, help="seed of a generated scenario")
     p.add_argument("--resolution", type=float, help="m per cell for .map/.npy (default 0.1)")
+    p.add_argument(
+        "--closed-edge",
+        action="store_true",
+        help="beyond the map's edge is an obstacle, as in a Nav2 costmap (a frame of occupied "
+        "cells around the map); default: free space",
+    )
     p.add_argument("--start", help="x,y,theta (world frame); default: the scenario's")
     p.add_argument(
         "--goal",
@@ -146,6 +152,9 @@ def _problem(args):
             raise NPFieldError("--start and --goal are needed with --map")
         start = goal = None
         map_ref = {"file": str(args.map.resolve()), "resolution": grid.resolution}
+    if args.closed_edge:
+        grid = grid.closed(1)
+        map_ref["closed_edge"] = True
     if args.start is not None:
         start = floats(args.start, "--start")
     if args.goal is not None:

@@ -83,10 +83,12 @@ def read_run_map(folder: str | Path):
 
     ref = read_run_meta(folder).get("map", {})
     if "generated" in ref:
-        return generated_scenario(int(ref["generated"])).grid
-    if "file" in ref:
-        return load_map(ref["file"], ref.get("resolution"))
-    raise InputError(f"{folder}/run.json names no map")
+        grid = generated_scenario(int(ref["generated"])).grid
+    elif "file" in ref:
+        grid = load_map(ref["file"], ref.get("resolution"))
+    else:
+        raise InputError(f"{folder}/run.json names no map")
+    return grid.closed(1) if ref.get("closed_edge") else grid
 
 
 def read_global_path(folder: str | Path) -> np.ndarray:
