@@ -49,6 +49,7 @@ def test_footprint_custom_q_and_png(tmp_path):
         (["plan", "--generated", "-1"], "seed must be a non-negative integer"),
         (["plan", "--generated", "3", "--speed", "nan"], "must be positive numbers"),
         (["plan", "--generated", "3", "--speed", "3"], "exceeds the vehicle's top speed"),
+        (["plan", "--generated", "3", "--planning-time", "0"], "budget_s must be a positive"),
         (["plan", "--generated", "3", "--goal-tolerance", "0.1,x"], "comma-separated"),
         (["plan", "--generated", "3", "--goal-tolerance", "0.1,0.2,0.3"], "metres,radians"),
         (["plan", "--generated", "3", "--goal-tolerance", "0.1,0"], "must be positive numbers"),

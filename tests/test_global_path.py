@@ -3,7 +3,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from npfield_wb import InputError
+from npfield_wb import InputError, NoPathError
 from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.maps.sdf import signed_distance_field
@@ -112,6 +112,34 @@ def test_a_door_too_narrow_for_the_side_arm_is_not_planned_through(robot):
         wide, robot, start, goal, preset("side")[None], replace(theta, centring=None)
     )
     assert plain.points.shape[0] < 6  # Theta*'s turning points only
+
+
+def test_no_path_says_whether_none_exists_or_the_budget_ran_out_first(robot):
+    def door(rows, wall):
+        blocked = _walled(22, 36)
+        blocked[:, wall] = True
+        blocked[rows, wall] = False
+        return OccupancyGrid(blocked, 0.1)
+
+    folded = preset("folded")[None]
+    start, goal = (0.9, 1.1, 0.0), (2.7, 1.1, 0.0)
+    wide = door(slice(6, 16), slice(17, 19))  # a 1.0 m door
+    assert plan_global_path(wide, robot, start, goal, folded).se2.found
+    # The same problem, out of time before the first expansion: a path may exist.
+    with pytest.raises(NoPathError, match=r"within the SE\(2\) search's budget") as short:
+        plan_global_path(wide, robot, start, goal, folded, GlobalPathConfig(budget_s=1e-9))
+    assert "may still exist" in str(short.value)
+    # Doors the footprint fits at no heading: none exists, and the messages say how it is known.
+    with pytest.raises(NoPathError, match="no sequence of cells and headings") as none:
+        plan_global_path(door(slice(8, 11), 17), robot, start, goal, folded)  # 0.3 m
+    with pytest.raises(NoPathError, match="ran out of poses to try") as tried:
+        # 0.5 m, searched by expansions alone: the outcome does not depend on the machine.
+        unbounded = GlobalPathConfig(budget_s=None)
+        plan_global_path(door(slice(8, 13), slice(17, 19)), robot, start, goal, folded, unbounded)
+    assert "budget" not in str(none.value) + str(tried.value)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(InputError, match="budget_s must be a positive"):
+            GlobalPathConfig(budget_s=bad)
 
 
 def test_se2_falls_back_to_theta_star_where_a_schedule_starts_too_close_for_its_later_arm(robot):

@@ -133,6 +133,14 @@ def add(sub) -> None:
         "--global",
         text=f"global planner: {' | '.join(GLOBAL_PLANNERS)}",
     )
+    config_option(
+        p,
+        GlobalPathConfig,
+        "budget_s",
+        "--planning-time",
+        text="wall-clock seconds each SE(2) plan may search, its heuristics included, as "
+        "Nav2 Smac's max_planning_time ('inf': bounded by its expansions alone)",
+    )
     p.add_argument("--out", type=Path, default=Path("out/plan"), help="run directory")
     add_json(p)
     p.set_defaults(run=run)

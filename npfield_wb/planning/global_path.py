@@ -42,9 +42,11 @@ class GlobalPathConfig:
         hybrid_astar: the SE(2) search's settings: its heuristic weighted 2 (fast, not
             optimal), and a clearance term strong enough that the path keeps off walls where
             it can, since the MPC tracks it with some error (docs/benchmarks.md).
-        budget_s: wall-clock seconds the SE(2) search may take; None: it is bounded by
-            `hybrid_astar.max_expansions` alone, so its result does not depend on how busy
-            the machine is (what the benchmarks use).
+        budget_s: wall-clock seconds the SE(2) search may take, its heuristics included
+            and its pose tables not (as Nav2 Smac's `max_planning_time`); None: it is
+            bounded by `hybrid_astar.max_expansions` alone, so its result does not depend on
+            how busy the machine is (what the benchmarks use). A search that runs out of
+            either says so (`NoPathError`): a path may still exist.
         theta_star_fallback: when the arm takes several configurations on the way and the
             start or goal pose is not clear for all of them (the SE(2) search checks every
             pose with every footprint; a schedule may fold the arm only after the start),
@@ -78,6 +80,10 @@ class GlobalPathConfig:
     window_m: float | None = 4.0
 
     def __post_init__(self):
+        if self.budget_s is not None and not self.budget_s > 0:
+            raise InputError(
+                f"budget_s must be a positive number of seconds or None, got {self.budget_s}"
+            )
         if self.window_m is not None and not (math.isfinite(self.window_m) and self.window_m > 0):
             raise InputError(f"window_m must be a positive number or None, got {self.window_m}")
         if self.stow is not None and self.planner != "hybrid_astar":
@@ -241,14 +247,38 @@ def _hybrid_astar_path(
     if path.outcome in ends and len(unique) > 1 and config.theta_star_fallback:
         return None
     if not path.found:
-        raise NoPathError(
-            f"no global path between start and goal for this footprint (SE(2) search: "
-            f"{path.outcome.replace('_', ' ')} after {path.expansions} expansions)"
-        )
+        raise NoPathError(_no_path_message(path, config))
     points = path.poses[:, :2]
     # Rotations in place repeat a position; the path the MPC follows keeps distinct points.
     keep = np.r_[True, np.any(np.abs(np.diff(points, axis=0)) > 1e-9, axis=1)]
     return GlobalPath(points[keep], 0.0, 0.0, se2=path)
+
+
+def _no_path_message(path: SE2Path, config: GlobalPathConfig) -> str:
+    """What a search that found no path tells the user: whether none exists, the start or
+    the goal is not clear, or the budget ran out first (then a path may still exist)."""
+    what = "no global path between start and goal for this footprint"
+    if path.outcome in ("start_in_collision", "goal_in_collision"):
+        end = path.outcome.split("_")[0]
+        return (
+            f"{what}: the {end} pose is not clear (closer to an obstacle than the SE(2) "
+            f"search's margin, CollisionCheckConfig.margin_m)"
+        )
+    if path.outcome == "budget":
+        spent = f"{path.expansions} expansions"
+        if config.budget_s is not None:
+            spent += f" in {path.planning_s:.1f} s of {config.budget_s:g} s"
+        return (
+            f"{what} found within the SE(2) search's budget ({spent}): a path may still "
+            f"exist, and a larger budget may find it (GlobalPathConfig.budget_s and "
+            f"hybrid_astar.max_expansions; `plan --planning-time`)"
+        )
+    if path.expansions == 0:
+        return (
+            f"{what}: no sequence of cells and headings where it may fit joins the start to "
+            f"the goal (SE(2) search, before any expansion)"
+        )
+    return f"{what}: the SE(2) search ran out of poses to try ({path.expansions} expansions)"
 
 
 def _windows(grid, start, goal, window_m) -> Iterator[OccupancyGrid]:
