@@ -121,7 +121,7 @@ def test_plan_with_a_closed_edge_refuses_a_goal_whose_arm_reaches_past_the_edge(
     args = ["plan", "--map", str(mapfile), "--start", start, "--goal", goal, "--out", str(tmp_path)]
     result = run(*args, "--arm", "outstretched", "--closed-edge")
     assert result.returncode == 2
-    assert result.stderr.count("\n") == 1 and "goal in collision" in result.stderr
+    assert result.stderr.count("\n") == 1 and "the goal pose is not clear" in result.stderr
 
 
 def test_map_info_json(tmp_path):

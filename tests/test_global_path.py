@@ -155,10 +155,10 @@ def test_se2_falls_back_to_theta_star_where_a_schedule_starts_too_close_for_its_
     assert path.se2 is None and path.inflation_m > 0.5  # Theta*, sized for both arms
     folded = plan_global_path(grid, robot, start, goal, preset("folded")[None], config)
     assert folded.se2 is not None and folded.se2.found  # the SE(2) search, headings and all
-    with pytest.raises(InputError, match="start in collision"):
+    with pytest.raises(InputError, match="the start pose is not clear"):
         plan_global_path(grid, robot, start, goal, preset("side")[None], config)
     strict = replace(config, theta_star_fallback=False)
-    with pytest.raises(InputError, match="start in collision"):
+    with pytest.raises(InputError, match="the start pose is not clear"):
         plan_global_path(grid, robot, start, goal, both, strict)
 
 

@@ -9,6 +9,7 @@ from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.maps.generate import generate_map
 from npfield_wb.mpc.grid_provider import GridPotentialProvider, GridProviderConfig
+from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.potential.pose_table import pose_table, refreshed_pose_table
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.map_events import MapEvent, applied, read_map_events
@@ -140,10 +141,12 @@ def test_a_passage_that_closes_mid_run_is_planned_around(robot):
 
 
 def test_a_run_is_the_same_on_a_loaded_machine(robot):
-    """Steps are bounded by iterations, not wall-clock time (`MPCConfig.budget_s` is None):
-    a closed-loop run with a CPU hog on every core beside it is identical, state for state,
-    to the same run on an idle machine. (The whole suite was also run once with such a hog
-    beside it and passed the same: docs/benchmarks.md, "Reliability".)"""
+    """Steps are bounded by iterations, not wall-clock time (`MPCConfig.budget_s` is None),
+    and so is the global search once its time budget is off (`GlobalPathConfig.budget_s`
+    None, as the benchmarks run it; `plan`'s default is 10 s, as Nav2's): a closed-loop run
+    with a CPU hog on every core beside it is identical, state for state, to the same run on
+    an idle machine. (The whole suite was also run once with such a hog beside it and passed
+    the same: docs/benchmarks.md, "Reliability".)"""
     import os
     import subprocess
     import sys
@@ -163,7 +166,7 @@ def test_a_run_is_the_same_on_a_loaded_machine(robot):
             (1.0, 2.0, 0.0),
             (5.0, 2.0, 0.0),
             ArmSchedule.constant(q),
-            loop=LoopConfig(time_limit_s=12.0),
+            loop=LoopConfig(time_limit_s=12.0, global_path=GlobalPathConfig(budget_s=None)),
         )
 
     idle = drive()
