@@ -81,8 +81,7 @@ def test_a_refreshed_pose_table_with_free_space_beyond_the_edge_equals_a_full_re
     np.testing.assert_array_equal(refreshed.distance, full.distance)
     np.testing.assert_array_equal(refreshed.potential, full.potential)
     # Its distance equals the distance on the map with the free space drawn around it.
-    wider = OccupancyGrid(np.pad(after.blocked, 20), 0.1, (-2.0, -2.0))
-    drawn = pose_table(wider, footprint, 16, pad=0)
+    drawn = pose_table(after.framed(20), footprint, 16, pad=0)
     np.testing.assert_array_equal(full.distance, drawn.distance[:, 17:-17, 17:-17])
 
 

@@ -292,6 +292,15 @@ def test_a_closed_map_is_what_its_windows_show():
     assert grid.closed(0).blocked.tolist() == grid.blocked.tolist()
     with pytest.raises(InputError, match="frame"):
         grid.closed(-1)
+    # A free frame: what a window shows beyond an open edge, and the same cells inside.
+    free = grid.framed(5)
+    assert free.origin == closed.origin and not free.blocked[frame].any()
+    np.testing.assert_array_equal(free.is_blocked_at(inside), grid.is_blocked_at(inside))
+    for center in ((1.0, -2.0), (2.4, -1.0), (1.7, -1.4)):
+        np.testing.assert_array_equal(
+            free.window(center, 10).blocked,
+            grid.window(center, 10, outside_is_obstacle=False).blocked,
+        )
 
 
 def test_merge_rectangles_covers_exactly_once():

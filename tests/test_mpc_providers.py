@@ -320,15 +320,6 @@ def test_a_plan_into_a_wall_is_not_sent_the_robot_brakes(robot):
     assert closest["guarded"][0] > 0 and closest["guarded"][1] > 0
 
 
-def _with_free_border(grid: OccupancyGrid, cells: int) -> OccupancyGrid:
-    """`grid` with `cells` free cells beyond each edge: what its open edge stands for."""
-    shift = cells * grid.resolution
-    occupied = np.pad(grid.blocked, cells, constant_values=False)
-    return OccupancyGrid(
-        occupied, grid.resolution, (grid.origin[0] - shift, grid.origin[1] - shift)
-    )
-
-
 def test_both_potentials_see_beyond_an_open_map_edge_as_free_space(robot):
     # The exact distance, the planner and the safety filter see no obstacle beyond a map's
     # edge; a potential that saw a wall there held robots whose arm reached past an open edge
@@ -337,7 +328,7 @@ def test_both_potentials_see_beyond_an_open_map_edge_as_free_space(robot):
     occupied = cut.occupied.copy()
     occupied[:3], occupied[-3:], occupied[:, :3], occupied[:, -3:] = False, False, False, False
     grid = OccupancyGrid(occupied, cut.resolution, cut.origin)  # open all round
-    wider = _with_free_border(grid, 30)
+    wider = grid.framed(30)  # what its open edge stands for
     q = preset("outstretched")
     rng = np.random.default_rng(8)
     x0, y0, x1, _ = grid.extent

@@ -163,9 +163,15 @@ class OccupancyGrid:
         exact distance (`ObstacleBoxes`) and the signed distance field see too. The origin
         moves out by the frame, so every world point keeps its cell, and a window of the
         result equals the same window of this map."""
+        return self.framed(cells, occupied=True)
+
+    def framed(self, cells: int, occupied: bool = False) -> OccupancyGrid:
+        """This map inside a frame of `cells` known cells beyond each edge, free or
+        `occupied` (`closed`); the origin moves out by the frame, so every world point keeps
+        its cell. A free frame is what the exact distance sees beyond an open edge."""
         if not (isinstance(cells, (int, np.integer)) and cells >= 0):
             raise InputError(f"a map's frame must be a whole number of cells >= 0, got {cells}")
-        occupied = np.pad(self.occupied, cells, constant_values=True)
+        occupied = np.pad(self.occupied, cells, constant_values=occupied)
         unknown = None if self.unknown is None else np.pad(self.unknown, cells)
         shift = cells * self.resolution
         return replace(

@@ -199,9 +199,7 @@ def padded_signed_distance(
     blocked cell at the border) or free space (their distance to the map's obstacles)."""
     if outside_is_obstacle:
         return np.pad(signed_distance_field(grid), border, constant_values=-0.5 * grid.resolution)
-    # The field depends on the cells alone, not on where the map lies.
-    wider = OccupancyGrid(np.pad(grid.blocked, border, constant_values=False), grid.resolution)
-    return signed_distance_field(wider)
+    return signed_distance_field(grid.framed(border))
 
 
 def obstacle_inside(
