@@ -80,6 +80,8 @@ from npfield_wb.planning.search_tables import SearchTables
 from npfield_wb.se2 import transform_points, wrap_angle
 
 OUTCOMES = ("found", "no_path", "start_in_collision", "goal_in_collision", "budget")
+_SETTLED = np.empty((0, 3))  # what is left to check of a motion the table settles (read only)
+_SETTLED.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -250,6 +252,25 @@ class HybridAStar:
         self._counts = np.array([len(p.samples) for p in self.primitives])
         self._motion_of = np.repeat(np.arange(len(self.primitives)), self._counts)
         self._starts = np.concatenate([[0], np.cumsum(self._counts)[:-1]])
+        self._directions = [np.full(len(p.samples), p.direction) for p in self.primitives]
+        for directions in self._directions:
+            directions.flags.writeable = False  # shared by every node a primitive reaches
+        t = checker.table
+        a, h, w = t.distance.shape
+        # The geometry of the bins and of the relaxed problem's nodes, as plain floats: the
+        # search bins and places every pose it makes.
+        self._geometry = (
+            t.x0,
+            t.y0,
+            t.resolution,
+            t.resolution / 2,
+            t.resolution * cc.refine,
+            2 * math.pi / self._headings,
+            2 * math.pi / a,
+            a,
+            h,
+            w,
+        )
         # Built at the first plan, then reused, per mode: the relaxed problem, and the cells
         # where some heading may be clear (the 2D estimate's).
         self._relaxed: list[RelaxedCostToGo] = []
@@ -260,16 +281,16 @@ class HybridAStar:
     # ------------------------------------------------------------------ helpers
     def _cell(self, pose) -> tuple[int, int]:
         """(row, col) of the table cell (and of the heuristic's field) holding `pose`."""
-        t = self.checker.table
-        return round((pose[1] - t.y0) / t.resolution), round((pose[0] - t.x0) / t.resolution)
+        x0, y0, r = self._geometry[:3]
+        return round((pose[1] - y0) / r), round((pose[0] - x0) / r)
 
     def _bin(self, pose) -> tuple[int, int, int]:
         """The search's bin of `pose`: a map cell and a heading bin (a finer table does not
         make the bins finer)."""
-        t, size = self.checker.table, self.checker.table.resolution * self.checker.config.refine
-        k = round((float(wrap_angle(pose[2])) + math.pi) / (2 * math.pi / self._headings))
-        row = math.floor((pose[1] - t.y0 + t.resolution / 2) / size)
-        col = math.floor((pose[0] - t.x0 + t.resolution / 2) / size)
+        x0, y0, _, half, size, width = self._geometry[:6]
+        k = round((wrap_angle(float(pose[2])) + math.pi) / width)
+        row = math.floor((pose[1] - y0 + half) / size)
+        col = math.floor((pose[0] - x0 + half) / size)
         return row, col, k % self._headings
 
     def _shortfall(self, table_distance: np.ndarray) -> np.ndarray:
@@ -284,10 +305,10 @@ class HybridAStar:
     def _nodes_of(self, pose) -> tuple[int, int] | None:
         """The relaxed problem's node and the 2D cell index holding `pose`, None off the table."""
         row, col = self._cell(pose)
-        a, h, w = self.checker.table.distance.shape
+        *_, width, a, h, w = self._geometry
         if not (0 <= row < h and 0 <= col < w):
             return None
-        k = round((float(wrap_angle(pose[2])) + math.pi) / (2 * math.pi / a))
+        k = round((wrap_angle(float(pose[2])) + math.pi) / width)
         group = (k % a) * self.config.heuristic_headings // a  # as RelaxedCostToGo.node
         return (group * h + row) * w + col, row * w + col
 
@@ -329,6 +350,8 @@ class HybridAStar:
         per mode `(field, which index, reach)`)."""
         weight = self.config.heuristic_weight
         placed = self._placed(pose, goal)
+        if self._in_use == 1:
+            return [weight * self._mode_values(placed, per_mode)[0] for per_mode in estimates]
         out = []
         for per_mode in estimates:
             values = self._mode_values(placed, per_mode)
@@ -708,20 +731,22 @@ class HybridAStar:
         arriving = nodes.arriving[node]
         world = _compose(pose, self._relative)
         refused, settled, distance = checker.screen(world, self._motion_of)
-        clearance = np.add.reduceat(self._shortfall(distance), self._starts) / self._counts
+        shortfall = np.add.reduceat(self._shortfall(distance), self._starts)
+        clearance = (shortfall / self._counts).tolist()
+        # Motions the table settles at every pose leave nothing for `confirm`.
+        all_settled = np.logical_and.reduceat(settled, self._starts).tolist()
         factor_mode = 1.0 if mode == CARRIED else self.modes.config.stowed_factor
         # Python floats: the per-child binning and estimates below cost less on them than on
         # NumPy scalars, with the same arithmetic.
         ends = world[self._starts + self._counts - 1].tolist()
         goal = goal.tolist()
         offset = 0
-        for k, (prim, bad) in enumerate(zip(self.primitives, refused, strict=True)):
+        for k, (prim, bad) in enumerate(zip(self.primitives, refused.tolist(), strict=True)):
             n = len(prim.samples)
             rows = slice(offset, offset + n)
             offset += n
             if bad:
                 continue
-            samples = world[rows]
             end = ends[k]
             if (*self._bin(end), mode) in closed:
                 continue
@@ -738,12 +763,13 @@ class HybridAStar:
                 continue  # a relaxation has no path from there
             cost = g_node + step * factor_mode
             heading = prim.direction if prim.direction != ROTATE else arriving
+            samples = world[rows]
             child = nodes.add(
                 node,
                 samples,
-                np.full(n, prim.direction),
+                self._directions[k],
                 heading,
-                samples[~settled[rows]],
+                _SETTLED if all_settled[k] else samples[~settled[rows]],
                 mode,
                 cost,
             )

@@ -164,11 +164,14 @@ class FootprintCollisionChecker:
         row = np.rint((poses[:, 1] - t.y0) / t.resolution).astype(np.int64)
         k = np.rint((wrap_angle(poses[:, 2]) + np.pi) / (2 * np.pi / a)).astype(np.int64) % a
         on_map = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+        at = (k * h + row) * w + col
+        if on_map.all():
+            # The search's motions lie on the map: one flat lookup each, no masking.
+            return t.distance.ravel().take(at), self.inside.ravel().take(at)
         distance = np.full(len(poses), -np.inf)
         refused = np.ones(len(poses), dtype=bool)
-        at = (k[on_map], row[on_map], col[on_map])
-        distance[on_map] = t.distance[at]
-        refused[on_map] = self.inside[at]
+        distance[on_map] = t.distance.ravel().take(at[on_map])
+        refused[on_map] = self.inside.ravel().take(at[on_map])
         return distance, refused
 
     def valid(self, poses: np.ndarray, motion: bool = False) -> np.ndarray:
@@ -220,8 +223,8 @@ class FootprintCollisionChecker:
         """
         margin = self._margin(motion)
         d, inside = self._looked_up(poses)
-        refused = np.zeros(int(motions.max()) + 1, dtype=bool)
-        np.logical_or.at(refused, motions, inside | (d + self.upper_m < margin))
+        bad = inside | (d + self.upper_m < margin)
+        refused = np.bincount(motions, weights=bad, minlength=int(motions.max()) + 1) > 0
         return refused, d - self.lower_m >= margin, d
 
     def confirm(self, poses: np.ndarray, motion: bool = True) -> bool:
