@@ -13,7 +13,7 @@ def read_json(folder: str | Path, name: str, kind: str) -> dict:
     path = Path(folder) / name
     try:
         return json.loads(path.read_text())
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):
         raise InputError(f"{folder}: no {name} (not a {kind} directory)") from None
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: not valid JSON ({exc.msg})") from None

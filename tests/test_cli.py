@@ -41,6 +41,7 @@ def test_footprint_custom_q_and_png(tmp_path):
         (["footprint", "--pose", "handstand"], "unknown arm pose"),
         (["footprint", "--bogus"], "unrecognized arguments"),
         (["view", "no/such/run"], "not a run directory"),
+        (["view", __file__], "not a run directory"),  # a file, not a folder
         (["plan", "--generated", "3", "--potential", "grid", "--model", "x.pt"], "--model goes"),
         (["bench", "planning", "--ablation", "w3"], "invalid choice"),
         (["bench", "mpc", "--arms", "waving"], "unknown arm pose"),
@@ -60,6 +61,9 @@ def test_footprint_custom_q_and_png(tmp_path):
         (["plan", "--generated", "3", "--q=0,0,3.1,0,0,0"], "puts ur5_shoulder_link into"),
         (["plan", "--generated", "3", "--q=0,0,0,0,0,9"], "ur5_wrist_3_joint = 9 rad"),
         (["plan", "--generated", "3", "--q=1,2"], "expected 6"),
+        # A value starting with a minus sign is a value (before, "expected one argument").
+        (["footprint", "--q", "-1,2,3"], "expected 6"),
+        (["plan", "--generated", "3", "--start", "-40,2,0"], "start pose (-40, 2) lies off"),
         (["plan", "--generated", "3", "--stow", "folded"], "go with --allow-stow"),
         (["plan", "--generated", "3", "--allow-stow", "--stow", "juggling"], "unknown arm pose"),
         (
@@ -138,6 +142,14 @@ def test_malformed_map_file_is_a_one_line_error(tmp_path):
     bad.write_text("type octile\nheight 2\nwidth 3\nmap\n...\n.\n")
     result = run("map", "info", str(bad))
     assert result.returncode == 2 and "bad.map" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
+
+
+def test_an_empty_numpy_map_is_a_one_line_error(tmp_path):
+    empty = tmp_path / "empty.npy"
+    empty.write_bytes(b"")
+    result = run("map", "info", str(empty))
+    assert result.returncode == 2 and "empty.npy: not a numpy file" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
 
 

@@ -137,6 +137,8 @@ def test_no_path_says_whether_none_exists_or_the_budget_ran_out_first(robot):
         unbounded = GlobalPathConfig(budget_s=None)
         plan_global_path(door(slice(8, 13), slice(17, 19)), robot, start, goal, folded, unbounded)
     assert "budget" not in str(none.value) + str(tried.value)
+    with pytest.raises(NoPathError, match=r"goal pose \(9, 1.1\) lies off the map"):
+        plan_global_path(wide, robot, start, (9.0, 1.1, 0.0), folded)
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(InputError, match="budget_s must be a positive"):
             GlobalPathConfig(budget_s=bad)

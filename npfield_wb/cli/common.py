@@ -22,7 +22,15 @@ class UsageError(NPFieldError):
 
 
 class Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line (raised, for `main` to print)."""
+    """An argument parser whose errors are one line (raised, for `main` to print), and that
+    takes a value starting with a minus sign and a digit as a value, not an option (as
+    Python 3.13's argparse does): `--start -2.5,1,0`, `--q -1.57,0,...`."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # Python 3.11 and 3.12 take only a plain negative number (`-2.5`) as a value, so
+        # every negative coordinate list needed `--start=-2.5,1,0`.
+        self._negative_number_matcher = re.compile(r"-\.?\d")
 
     def error(self, message):
         raise UsageError(f"{self.prog}: error: {message} (see --help)")

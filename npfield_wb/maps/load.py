@@ -23,7 +23,7 @@ def load_numpy_map(path: str | Path, resolution: float | None = None) -> Occupan
         loaded = np.load(path, allow_pickle=False)
     except FileNotFoundError:
         raise InputError(f"{path}: no such map file") from None
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, EOFError) as exc:  # EOFError: an empty or cut-off file
         raise InputError(f"{path}: not a numpy file ({exc})") from None
     if isinstance(loaded, np.ndarray):
         if loaded.ndim != 2:

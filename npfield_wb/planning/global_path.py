@@ -247,19 +247,27 @@ def _hybrid_astar_path(
     if path.outcome in ends and len(unique) > 1 and config.theta_star_fallback:
         return None
     if not path.found:
-        raise NoPathError(_no_path_message(path, config))
+        raise NoPathError(_no_path_message(path, config, grid, start, goal))
     points = path.poses[:, :2]
     # Rotations in place repeat a position; the path the MPC follows keeps distinct points.
     keep = np.r_[True, np.any(np.abs(np.diff(points, axis=0)) > 1e-9, axis=1)]
     return GlobalPath(points[keep], 0.0, 0.0, se2=path)
 
 
-def _no_path_message(path: SE2Path, config: GlobalPathConfig) -> str:
+def _no_path_message(path: SE2Path, config: GlobalPathConfig, grid, start, goal) -> str:
     """What a search that found no path tells the user: whether none exists, the start or
-    the goal is not clear, or the budget ran out first (then a path may still exist)."""
+    the goal is off the map or not clear, or the budget ran out first (then a path may
+    still exist)."""
     what = "no global path between start and goal for this footprint"
     if path.outcome in ("start_in_collision", "goal_in_collision"):
         end = path.outcome.split("_")[0]
+        x, y = (start if end == "start" else goal)[:2]
+        x0, y0, x1, y1 = grid.extent
+        if not (x0 <= x <= x1 and y0 <= y <= y1):
+            return (
+                f"{what}: the {end} pose ({x:g}, {y:g}) lies off the map, which covers x "
+                f"{x0:g} to {x1:g} m and y {y0:g} to {y1:g} m"
+            )
         return (
             f"{what}: the {end} pose is not clear (closer to an obstacle than the SE(2) "
             f"search's margin, CollisionCheckConfig.margin_m)"
