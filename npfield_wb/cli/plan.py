@@ -151,6 +151,8 @@ def _problem(args):
     from npfield_wb.sim.scenarios import generated_scenario
 
     if args.generated is not None:
+        if args.resolution is not None:
+            raise NPFieldError("--resolution goes with --map (a generated scenario has its own)")
         scenario = generated_scenario(args.generated)
         grid, start, goal = scenario.grid, scenario.start, scenario.goal
         map_ref = {"generated": args.generated, "name": grid.name}
