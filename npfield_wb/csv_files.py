@@ -46,9 +46,9 @@ def read_numeric_csv(
     except FileNotFoundError:
         raise InputError(f"{path}: no such {kind}") from None
     except IsADirectoryError:
-        raise InputError(f"{path}: is a folder, not a {kind} (a CSV file)") from None
+        raise InputError(f"{path}: is a folder; the {kind} must be a CSV file") from None
     except (UnicodeDecodeError, csv.Error):
-        raise InputError(f"{path}: not a text file (a {kind} is a CSV)") from None
+        raise InputError(f"{path}: not a text file; the {kind} must be a CSV file") from None
     header = [c.strip() for c in rows[0]] if rows else []
     if columns is not None and header != list(columns):
         raise InputError(f"{path}: the header must be '{','.join(columns)}'")

@@ -48,6 +48,10 @@ def test_footprint_custom_q_and_png(tmp_path):
         (["bench", "tables", "--resolutions", "0.03", "--size", "4"], "divide them evenly"),
         (["bench", "tables", "--resolutions", "0.00001"], "M values, more than 100 M"),
         (["plan", "--generated", "-1"], "seed must be a non-negative integer"),
+        (
+            ["dataset", "generate", "--out", "/nonexistent/ds", "--seed", "-1"],
+            "setting seed must be a non-negative integer",  # before: a worker's traceback
+        ),
         (["plan", "--generated", "3", "--resolution", "0.05"], "--resolution goes with --map"),
         (["plan", "--generated", "3", "--speed", "nan"], "must be positive numbers"),
         (["plan", "--generated", "3", "--speed", "3"], "exceeds the vehicle's top speed"),

@@ -155,6 +155,15 @@ def test_refuses_to_overwrite_or_mix_configs(reference, tmp_path):
         generate_dataset(DatasetConfig(**{**SMALL, "seed": 9}), reference, resume=True)
 
 
+def test_a_seed_that_is_not_a_non_negative_integer_is_refused_before_anything_is_written():
+    from npfield_wb import InputError
+
+    for bad in (-1, 1.5, True):
+        with pytest.raises(InputError, match="seed must be a non-negative integer"):
+            DatasetConfig(**{**SMALL, "seed": bad})
+    assert DatasetConfig(**{**SMALL, "seed": np.int64(3)}).seed == 3
+
+
 def test_samples_hold_what_they_claim(robot, reference):
     arrays = read_npz(reference / shard_name(0))
     config = DatasetConfig(**SMALL)

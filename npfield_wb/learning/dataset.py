@@ -96,6 +96,12 @@ class DatasetConfig:
         for name in positive:
             if int(getattr(self, name)) <= 0:
                 raise InputError(f"dataset setting {name} must be positive")
+        if isinstance(self.seed, bool) or not (
+            isinstance(self.seed, int | np.integer) and self.seed >= 0
+        ):
+            raise InputError(
+                f"dataset setting seed must be a non-negative integer, got {self.seed}"
+            )
         if self.arms_per_window > self.arms_per_shard:
             raise InputError("arms_per_window cannot exceed arms_per_shard")
         if not 0.0 <= self.band_fraction <= 1.0:
