@@ -255,22 +255,7 @@ class HybridAStar:
         self._directions = [np.full(len(p.samples), p.direction) for p in self.primitives]
         for directions in self._directions:
             directions.flags.writeable = False  # shared by every node a primitive reaches
-        t = checker.table
-        a, h, w = t.distance.shape
-        # The geometry of the bins and of the relaxed problem's nodes, as plain floats: the
-        # search bins and places every pose it makes.
-        self._geometry = (
-            t.x0,
-            t.y0,
-            t.resolution,
-            t.resolution / 2,
-            t.resolution * cc.refine,
-            2 * math.pi / self._headings,
-            2 * math.pi / a,
-            a,
-            h,
-            w,
-        )
+        self._grid = _TableGrid.of(checker, self._headings)
         # Built at the first plan, then reused, per mode: the relaxed problem, and the cells
         # where some heading may be clear (the 2D estimate's).
         self._relaxed: list[RelaxedCostToGo] = []
@@ -281,16 +266,16 @@ class HybridAStar:
     # ------------------------------------------------------------------ helpers
     def _cell(self, pose) -> tuple[int, int]:
         """(row, col) of the table cell (and of the heuristic's field) holding `pose`."""
-        x0, y0, r = self._geometry[:3]
-        return round((pose[1] - y0) / r), round((pose[0] - x0) / r)
+        g = self._grid
+        return round((pose[1] - g.y0) / g.resolution), round((pose[0] - g.x0) / g.resolution)
 
     def _bin(self, pose) -> tuple[int, int, int]:
         """The search's bin of `pose`: a map cell and a heading bin (a finer table does not
         make the bins finer)."""
-        x0, y0, _, half, size, width = self._geometry[:6]
-        k = round((wrap_angle(float(pose[2])) + math.pi) / width)
-        row = math.floor((pose[1] - y0 + half) / size)
-        col = math.floor((pose[0] - x0 + half) / size)
+        g = self._grid
+        k = round((wrap_angle(float(pose[2])) + math.pi) / g.bin_rad)
+        row = math.floor((pose[1] - g.y0 + g.resolution / 2) / g.bin_m)
+        col = math.floor((pose[0] - g.x0 + g.resolution / 2) / g.bin_m)
         return row, col, k % self._headings
 
     def _shortfall(self, table_distance: np.ndarray) -> np.ndarray:
@@ -305,10 +290,11 @@ class HybridAStar:
     def _nodes_of(self, pose) -> tuple[int, int] | None:
         """The relaxed problem's node and the 2D cell index holding `pose`, None off the table."""
         row, col = self._cell(pose)
-        *_, width, a, h, w = self._geometry
+        g = self._grid
+        a, h, w = g.headings, g.rows, g.cols
         if not (0 <= row < h and 0 <= col < w):
             return None
-        k = round((wrap_angle(float(pose[2])) + math.pi) / width)
+        k = round((wrap_angle(float(pose[2])) + math.pi) / g.heading_rad)
         group = (k % a) * self.config.heuristic_headings // a  # as RelaxedCostToGo.node
         return (group * h + row) * w + col, row * w + col
 
@@ -350,8 +336,6 @@ class HybridAStar:
         per mode `(field, which index, reach)`)."""
         weight = self.config.heuristic_weight
         placed = self._placed(pose, goal)
-        if self._in_use == 1:
-            return [weight * self._mode_values(placed, per_mode)[0] for per_mode in estimates]
         out = []
         for per_mode in estimates:
             values = self._mode_values(placed, per_mode)
@@ -833,6 +817,49 @@ class HybridAStar:
                 [np.full(len(nodes.samples[k]), nodes.modes[k]) for k in chain]
             ).astype(np.int64),
             reconfigurations=tuple(reconfigurations),
+        )
+
+
+@dataclass(frozen=True)
+class _TableGrid:
+    """The pose table's cells and headings and the search's bins, as plain numbers: the
+    search bins and places every pose it makes, and reads them here rather than through
+    the checker's table and settings.
+
+    Attributes:
+        x0, y0: world metres of the table's first cell centre.
+        resolution: metres per table cell.
+        bin_m: metres per side of a search bin (the map's cell, however fine the table).
+        bin_rad: radians per search heading bin.
+        heading_rad: radians per table heading.
+        headings, rows, cols: the table's shape `(A, H, W)`.
+    """
+
+    x0: float
+    y0: float
+    resolution: float
+    bin_m: float
+    bin_rad: float
+    heading_rad: float
+    headings: int
+    rows: int
+    cols: int
+
+    @classmethod
+    def of(cls, checker, heading_bins: int) -> _TableGrid:
+        t = checker.table
+        a, h, w = t.distance.shape
+        r = t.resolution
+        return cls(
+            t.x0,
+            t.y0,
+            r,
+            r * checker.config.refine,
+            2 * math.pi / heading_bins,
+            2 * math.pi / a,
+            a,
+            h,
+            w,
         )
 
 
