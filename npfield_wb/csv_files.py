@@ -41,7 +41,7 @@ def read_numeric_csv(
     """
     path = Path(path)
     try:
-        with path.open(newline="") as handle:
+        with path.open(newline="", encoding="utf-8-sig") as handle:  # a BOM is not text
             rows = list(csv.reader(handle))
     except FileNotFoundError:
         raise InputError(f"{path}: no such {kind}") from None

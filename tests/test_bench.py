@@ -1,6 +1,7 @@
 """The MPC study and the planning benchmark, in their smallest form: records, resume, report."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -28,8 +29,16 @@ def test_mpc_study_records_runs_and_resumes(tmp_path):
     again = run_study(config, tmp_path)
     assert (tmp_path / RUNS_FILE).read_text().splitlines() == lines
     assert again["providers"]["grid"]["success_rate"] == grid["success_rate"]
+    # Before, a resumed folder kept its records and the summary claimed the new setting.
+    with pytest.raises(InputError, match=r"max_iter 2 \(now 3\); use a new folder"):
+        run_study(replace(config, max_iter=3), tmp_path)
+    assert (tmp_path / RUNS_FILE).read_text().splitlines() == lines
+    more = run_study(replace(config, arms=("folded", "side")), tmp_path)  # chooses runs only
+    assert more["providers"]["grid"]["runs"] == 2
     with pytest.raises(InputError, match="unknown arm"):
         MPCStudyConfig(arms=("waving",))
+    with pytest.raises(InputError, match="at least one scenario, arm and provider"):
+        MPCStudyConfig(arms=())
 
 
 def test_planning_benchmark_writes_the_table(tmp_path):

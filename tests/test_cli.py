@@ -47,10 +47,44 @@ def test_footprint_custom_q_and_png(tmp_path):
         (["bench", "mpc", "--arms", "waving"], "unknown arm pose"),
         (["bench", "tables", "--resolutions", "0.03", "--size", "4"], "divide them evenly"),
         (["bench", "tables", "--resolutions", "0.00001"], "M values, more than 100 M"),
-        (["plan", "--generated", "-1"], "seed must be a non-negative integer"),
+        (["plan", "--generated", "-1"], "a seed is a non-negative integer, got '-1'"),
         (
             ["dataset", "generate", "--out", "/nonexistent/ds", "--seed", "-1"],
-            "setting seed must be a non-negative integer",  # before: a worker's traceback
+            "a seed is a non-negative integer",  # before: a worker's traceback
+        ),
+        # What a new user met (before: tracebacks, or nonsense taken without a word).
+        (["bench", "soak", "--runs", "1.5"], "--runs: invalid int value"),
+        (["bench", "labels", "--seed", "-1"], "a seed is a non-negative integer"),
+        (["footprint", "--nav2", "--padding", "inf"], "a finite number >= 0 metres"),
+        (["footprint", "--size", "100000000"], "cells per side is more than 8192"),
+        (["footprint", "--q=1,,0,0,0,0,0"], "comma-separated numbers"),
+        (["footprint", "--q=0,1.57,0,0,0,0"], "puts base_link into ur5_upper_arm_link"),
+        (["bench", "tables", "--size", "nan"], "must be finite"),
+        (["bench", "scene", "--size", "1e6"], "cells, more than 1e+08"),
+        (
+            ["dataset", "generate", "--out", "/nonexistent/ds", "--map-size", "nan"],
+            "must be finite",
+        ),
+        (["bench", "planning", "--planners", ","], "an empty name"),
+        (["bench", "mpc", "--providers", ","], "an empty name"),
+        (["bench", "global", "--arms", ","], "--arms must be comma-separated names"),
+        (
+            ["query", "--map", "m.map", "--poses", "p.csv", "--w1", "20"],
+            "--w1, --w2 and --s go with --potential",
+        ),
+        (
+            [
+                "query",
+                "--map",
+                "m.map",
+                "--poses",
+                "p.csv",
+                "--potential",
+                "exact",
+                "--out",
+                "p.csv",
+            ],
+            "is the pose file itself",
         ),
         (["plan", "--generated", "3", "--resolution", "0.05"], "--resolution goes with --map"),
         (["plan", "--generated", "3", "--speed", "nan"], "must be positive numbers"),
@@ -101,7 +135,30 @@ def test_unwritable_png_path_is_a_one_line_error(tmp_path):
     result = run("footprint", "--png", str(blocker / "fp.png"))
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1
-    assert "a-file" in result.stderr and "Traceback" not in result.stderr
+    assert "Traceback" not in result.stderr
+    # Before: "[Errno 17] File exists: '.../a-file'".
+    assert "a-file is a file, so no folder can be made there" in result.stderr
+
+
+def test_a_benchmark_with_no_problems_and_an_eval_with_no_near_poses_say_so(tmp_path):
+    from npfield_wb.cli.evaluate import _summary
+
+    empty = tmp_path / "no-maps"
+    empty.mkdir()
+    result = run(
+        "bench", "planning", "--scenarios", "0", "--maps", str(empty), "--out", str(tmp_path / "b")
+    )
+    assert result.returncode == 2 and "no problems to run" in result.stderr
+    assert "Traceback" not in result.stderr  # before: matplotlib's boxplot of nothing
+    figures = {
+        "collision_f1": 1.0,
+        "false_alarm_rate": 0.0,
+        "grad_cosine": None,  # no pose near an obstacle: before, a TypeError
+        "rmse": 2.5,
+        "arm_only_recall": None,
+        "arm_only_contacts": 0,
+    }
+    assert "grad cos -, RMSE 2.50, arm-only recall - of 0" in _summary("unseen", figures)
 
 
 def write_wall_map(path):

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -288,3 +289,43 @@ def test_without_the_fixes_windows_miss_their_slices_and_footprints_their_window
             placed = shapely.affinity.affine_transform(polygons[a], [c, -s, s, c, x, y])
             outside += not window.contains(placed)
     assert off_grid > 0 and outside > 0
+
+
+def test_a_malformed_manifest_is_named_not_a_traceback(tmp_path):
+    from npfield_wb import InputError
+
+    cases = {
+        b"[1, 2]": "not a JSON object",
+        b"{}": "dataset format None",
+        b'{"format_version": 99}': "dataset format 99, this library reads format 1",
+        b'{"format_version": 1}': "not a valid dataset manifest (no 'config')",
+        b"\xff\xfe": "not UTF-8 text",
+    }
+    for text, needle in cases.items():
+        (tmp_path / "manifest.json").write_bytes(text)
+        with pytest.raises(InputError, match=re.escape(needle)):
+            inspect_dataset(tmp_path)
+
+
+def test_a_bad_dataset_config_or_map_file_is_refused_before_the_manifest_is_written(tmp_path):
+    from npfield_wb import InputError
+
+    for size in (0.0, float("nan"), 1e9):
+        with pytest.raises(InputError, match="generated map"):
+            DatasetConfig(**{**SMALL, "map_size_m": size})
+    bad = tmp_path / "bad.map"
+    bad.write_text("x\n")
+    config = DatasetConfig(**{**SMALL, "map_kinds": (), "map_files": (str(bad),)})
+    with pytest.raises(InputError, match=r"bad\.map:1"):
+        generate_dataset(config, tmp_path / "ds")
+    assert not (tmp_path / "ds" / "manifest.json").exists()  # so the folder takes a new run
+
+
+def test_resuming_with_fewer_shards_is_refused(reference, tmp_path):
+    from npfield_wb import InputError
+
+    folder = tmp_path / "copy"
+    shutil.copytree(reference, folder)
+    with pytest.raises(InputError, match="holds a dataset of 5 shards; resuming it with 2"):
+        generate_dataset(DatasetConfig(**{**SMALL, "shards": 2}), folder, resume=True)
+    assert inspect_dataset(folder)["samples"] == 5 * 2 * 2 * 20

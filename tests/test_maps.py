@@ -1,5 +1,6 @@
 """Map loaders (each format written by the test), frames, windows, rectangles, generator."""
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -128,6 +129,7 @@ def test_map_server_rgb_flip_origin_and_unknown(tmp_path):
         ({"mode": "fancy"}, "mode"),
         ({"colour": 3}, "unknown key 'colour'"),
         ({"free_thresh": 0.9}, "free_thresh <= occupied_thresh"),
+        ({"origin": "[0, 0, .nan]"}, "'origin' must be a finite number, got nan"),
     ],
 )
 def test_malformed_map_server_names_file_and_key(tmp_path, change, needle):
@@ -174,6 +176,33 @@ def test_numpy_maps_round_trip(tmp_path):
     np.savez(tmp_path / "d.npz", occupied=array, resolution="abc")
     with pytest.raises(InputError, match="'resolution' and 'origin' must be numbers"):
         load_map(tmp_path / "d.npz")
+
+
+def test_map_files_a_new_user_may_give(tmp_path):
+    # Before: a UnicodeEncodeError, a UnicodeDecodeError, a map of scale 0.1 m, "[Errno 21]",
+    # 120 occupied cells for an all-white 1-bit picture, and "must be a number, got '5e-2'".
+    (tmp_path / "euro.map").write_text("type octile\nheight 1\nwidth 3\nmap\n.\u20acG\n")
+    grid = load_map(tmp_path / "euro.map")
+    assert grid.blocked.tolist() == [[False, True, False]]  # any other character blocks
+    (tmp_path / "binary.yaml").write_bytes(b"\xff\xfe")
+    with pytest.raises(InputError, match="not a YAML text file"):
+        load_map(tmp_path / "binary.yaml")
+    np.savez(tmp_path / "res0.npz", occupied=np.zeros((2, 2)), resolution=0.0)
+    with pytest.raises(InputError, match=r"'resolution' must be a positive number, got 0\.0"):
+        load_map(tmp_path / "res0.npz")
+    (tmp_path / "folder.map").mkdir()
+    with pytest.raises(InputError, match="is a directory, not a map file"):
+        load_map(tmp_path / "folder.map")
+    Image.fromarray(np.ones((2, 3), dtype=bool)).save(tmp_path / "map.png")
+    (tmp_path / "map.yaml").write_text("image: map.png\nresolution: 5e-2\norigin: [0, 0, 0]\n")
+    grid = load_map(tmp_path / "map.yaml")
+    assert grid.resolution == 0.05 and grid.counts() == {"occupied": 0, "free": 6, "unknown": 0}
+
+
+def test_a_window_that_would_sample_too_many_points_is_refused():
+    grid = OccupancyGrid(np.zeros((50, 50), dtype=bool), 1e-6)
+    with pytest.raises(InputError, match=r"samples 2\.5e\+13 points"):
+        grid.window((0.0, 0.0), 50, 0.1)  # before: 182 TiB asked of the allocator
 
 
 def test_unknown_format_and_missing_file(tmp_path):
@@ -367,6 +396,20 @@ def test_the_generator_draws_diagonal_curved_and_one_cell_walls():
 def test_generator_refuses_unknown_kind():
     with pytest.raises(InputError, match="unknown map kind"):
         MapGeneratorConfig(kind="forest")
+
+
+@pytest.mark.parametrize(
+    "size,resolution,needle",
+    [
+        (float("nan"), 0.1, "must be finite"),
+        (float("inf"), 0.1, "must be finite"),
+        (1e6, 0.1, "would have 1e+14 cells, more than 1e+08"),
+        (20.0, 0.0, "resolution must be positive"),
+    ],
+)
+def test_generator_refuses_a_size_it_cannot_make(size, resolution, needle):
+    with pytest.raises(InputError, match=re.escape(needle)):
+        MapGeneratorConfig(size_m=(size, size), resolution=resolution)
 
 
 @pytest.mark.skipif(not SHARED_MAPS.is_dir(), reason="../shared/maps is not present")

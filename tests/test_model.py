@@ -2,6 +2,7 @@
 
 import copy
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -155,6 +156,14 @@ def test_train_writes_resumable_checkpoints(tiny_dataset, tmp_path):
     other = TrainConfig(epochs=3, model=ModelConfig(), groups_per_batch=4)
     with pytest.raises(InputError, match="another architecture"):
         train(tiny_dataset, tmp_path, other, resume=True)
+    # Before, a changed rate or seed was taken, and last.pt then recorded settings that did
+    # not make it; fewer epochs than trained did nothing without a word.
+    faster = replace(longer, learning_rate=0.5, seed=7)
+    with pytest.raises(InputError, match=r"learning_rate 0.002 \(given 0.5\), seed 0 \(given 7\)"):
+        train(tiny_dataset, tmp_path, faster, resume=True)
+    with pytest.raises(InputError, match="has trained 3 epochs already, more than the 2"):
+        train(tiny_dataset, tmp_path, replace(longer, epochs=2), resume=True)
+    assert TrainConfig.from_dict(longer.to_dict()) == longer
     model, potential, payload = load_model(tmp_path / "best.pt")
     assert model.config == TINY and potential.w1 == 15.0
     assert payload["dataset"]["config_hash"]

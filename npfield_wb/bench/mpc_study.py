@@ -13,8 +13,13 @@ from pathlib import Path
 import numpy as np
 
 from npfield_wb.bench.planning import arm_schedule
-from npfield_wb.bench.records import append_record, read_records
-from npfield_wb.bench.run_keys import checkpoint_bytes, load_checkpoint, make_records
+from npfield_wb.bench.records import append_record, check_settings, read_records
+from npfield_wb.bench.run_keys import (
+    checkpoint_bytes,
+    checkpoint_digest,
+    load_checkpoint,
+    make_records,
+)
 from npfield_wb.errors import InputError, NoPathError
 from npfield_wb.footprint.arm_poses import ARM_PRESETS
 from npfield_wb.footprint.robot import WholeBodyRobot
@@ -72,8 +77,8 @@ class MPCStudyConfig:
     max_iter: int = 2
 
     def __post_init__(self):
-        if self.scenarios <= 0:
-            raise InputError("the study needs at least one scenario")
+        if self.scenarios <= 0 or not self.arms or not self.providers:
+            raise InputError("the study needs at least one scenario, arm and provider")
         for arm in self.arms:
             if arm not in (*ARM_PRESETS, "sweep"):
                 known = ", ".join((*ARM_PRESETS, "sweep"))
@@ -123,11 +128,15 @@ def run_study(
     written as they arrive, so a folder resumes across local and Ray runs."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    setup = StudySetup(config, checkpoint_bytes(model))
+    # The others choose which runs are made; these shape each run's record.
+    shaping = ("time_limit_s", "speed", "compile", "max_iter")
+    settings = {name: getattr(config, name) for name in shaping}
+    check_settings(folder, {**settings, "model_sha256": checkpoint_digest(setup.model)})
     done = read_records(folder)
     jobs = config.jobs()
     if progress:
         progress(sum(_key(j) in done for j in jobs))
-    setup = StudySetup(config, checkpoint_bytes(model))
     todo = [_key(job) for job in jobs if _key(job) not in done]
     for record in make_records(setup, todo, ray):
         append_record(folder, record)

@@ -34,8 +34,13 @@ from npfield_wb.bench.planning_runs import (
     run_se2_search,
     timeless_configurations,
 )
-from npfield_wb.bench.records import append_record, read_records
-from npfield_wb.bench.run_keys import checkpoint_bytes, load_checkpoint, make_records
+from npfield_wb.bench.records import append_record, check_settings, read_records
+from npfield_wb.bench.run_keys import (
+    checkpoint_bytes,
+    checkpoint_digest,
+    load_checkpoint,
+    make_records,
+)
 from npfield_wb.bench.sampling_planners import (
     REEDS_SHEPP_PLANNERS,
     SE2_PLANNERS,
@@ -159,8 +164,10 @@ class PlanningBenchConfig:
                 raise InputError(f"unknown arm case '{case}' (known: {', '.join(ARM_CASES)})")
         if self.ablation is not None and self.ablation not in ABLATIONS:
             raise InputError(f"unknown ablation '{self.ablation}' (known: {', '.join(ABLATIONS)})")
-        if self.scenarios < 0:
-            raise InputError("scenarios must be >= 0")
+        if self.scenarios < 0 or self.crops_per_map < 0:
+            raise InputError("scenarios and crops_per_map must be >= 0")
+        if not self.planners or not self.arm_cases:
+            raise InputError("the benchmark needs at least one planner and one arm case")
         if self.sampling_checks is None and self.sampling_time_s is None:
             raise InputError("the sampling planners need sampling_checks or sampling_time_s")
         for name in ("sampling_checks", "sampling_time_s", "se2_budget_s", "solvable_time_s"):
@@ -310,10 +317,21 @@ def run_benchmark(
             ) from None
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    done = read_records(folder)
     shared = RunsSetup(config, checkpoint_bytes(model), compile_solver)
+    chosen = {"scenarios", "first_seed", "maps", "crops_per_map", "arm_cases", "planners"}
+    chosen.add("ablation")  # its variants are rows of their own
+    settings = {k: v for k, v in asdict(config).items() if k not in chosen}
+    settings |= {"model_sha256": checkpoint_digest(shared.model), "compile": compile_solver}
+    check_settings(folder, settings)  # the others choose which runs are made
+    done = read_records(folder)
     robot = WholeBodyRobot()
     problems = benchmark_problems(config, robot)
+    if not problems:
+        raise InputError(
+            f"no problems to run: {config.scenarios} generated and {len(config.maps)} map "
+            f"files x {config.crops_per_map} crops (a map may also hold no crop with a clear "
+            "start and goal)"
+        )
     # Made here, the runs share this process's robot and problems.
     runner = PlanningRuns(shared, robot, problems) if ray is None else None
     keys = [f"{problems[k].name}/{case}/{planner}" for k, case, planner in config.jobs(problems)]

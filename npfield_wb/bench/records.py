@@ -6,7 +6,10 @@ import json
 import math
 from pathlib import Path
 
+from npfield_wb.errors import InputError
+
 RUNS_FILE = "runs.jsonl"
+SETTINGS_FILE = "settings.json"
 
 
 def read_records(folder: str | Path) -> dict[str, dict]:
@@ -22,6 +25,27 @@ def read_records(folder: str | Path) -> dict[str, dict]:
                 continue
             records[record["key"]] = record
     return records
+
+
+def check_settings(folder: str | Path, settings: dict) -> None:
+    """Keep in `folder` the settings that shape its records (`settings`, JSON values), or
+    refuse a run whose settings differ from those kept there: the records it would resume
+    were made with the others, and its summary would be taken as made with these."""
+    path = Path(folder) / SETTINGS_FILE
+    settings = json.loads(json.dumps(settings))
+    if not path.exists():
+        path.write_text(json.dumps(settings, indent=1, sort_keys=True) + "\n")
+        return
+    try:
+        saved = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise InputError(f"{path}: not valid JSON; remove it or use a new folder") from None
+    changed = sorted(k for k in set(saved) | set(settings) if saved.get(k) != settings.get(k))
+    if changed:
+        was = ", ".join(f"{k} {saved.get(k)!r} (now {settings.get(k)!r})" for k in changed)
+        raise InputError(
+            f"{folder} holds runs made with {was}; use a new folder for these settings"
+        )
 
 
 def append_record(folder: str | Path, record: dict) -> None:

@@ -5,6 +5,7 @@ resumes across local and Ray runs."""
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -77,6 +78,12 @@ def checkpoint_bytes(model: str | Path | None) -> bytes | None:
     if not path.is_file():
         raise InputError(f"{path}: no such model checkpoint")
     return path.read_bytes()
+
+
+def checkpoint_digest(data: bytes | None) -> str | None:
+    """The SHA-256 of `checkpoint_bytes`'s result (None: the shipped model), for a folder's
+    settings (`bench.records.check_settings`)."""
+    return None if data is None else hashlib.sha256(data).hexdigest()
 
 
 def load_checkpoint(data: bytes | None):

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from npfield_wb.bench.records import append_record, read_records
+from npfield_wb.bench.records import append_record, check_settings, read_records
+from npfield_wb.bench.run_keys import checkpoint_bytes, checkpoint_digest
 from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.errors import InputError, NoPathError
 from npfield_wb.footprint import preset
@@ -95,6 +96,9 @@ def run_soak(
     """Every run not yet recorded in `folder` (records resume), then the summary."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    # A run's key is its index, so every setting but the count shapes its record.
+    settings = {k: v for k, v in asdict(config).items() if k != "runs"}
+    check_settings(folder, {**settings, "model_sha256": checkpoint_digest(checkpoint_bytes(model))})
     done = read_records(folder)
     robot = WholeBodyRobot()
     problems = soak_problems(config, robot)

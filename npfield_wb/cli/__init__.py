@@ -24,7 +24,7 @@ from npfield_wb.cli import (
     train,
     view,
 )
-from npfield_wb.cli.common import PROG, Parser, UsageError, one_line
+from npfield_wb.cli.common import PROG, Parser, UsageError, file_problem, one_line
 from npfield_wb.errors import NPFieldError
 
 COMMAND_GROUPS = (footprint, maps, query, dataset, train, evaluate, export, plan, demo, view, bench)
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except OSError as exc:  # a file the user named cannot be read or written
-        print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
+        print(f"{PROG}: error: {file_problem(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)

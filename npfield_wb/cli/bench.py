@@ -14,6 +14,7 @@ from npfield_wb.cli.common import (
     config_option,
     emit,
     floats,
+    names,
     parameter_option,
     write_result,
 )
@@ -363,7 +364,7 @@ def _run_bench_global(args) -> None:
     from npfield_wb.bench.global_timing import bench_global
     from npfield_wb.footprint import WholeBodyRobot
 
-    arms = tuple(a for a in args.arms.split(",") if a)
+    arms = names(args.arms, "--arms")
     if args.scenarios <= 0 or not args.budget > 0:
         raise NPFieldError("--scenarios and --budget must be positive")
     with tqdm(total=args.scenarios * len(arms), desc="plans", file=sys.stderr, disable=None) as bar:

@@ -8,6 +8,7 @@ import dataclasses
 import inspect
 import json
 import re
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -39,9 +40,37 @@ class Parser(argparse.ArgumentParser):
 def floats(text: str, what: str) -> np.ndarray:
     """`(K,) float64` from comma-separated numbers; `what` names the option in errors."""
     try:
-        return np.array([float(v) for v in text.replace(" ", "").split(",") if v != ""])
+        return np.array([float(v) for v in _items(text)])
     except ValueError:
         raise NPFieldError(f"{what} must be comma-separated numbers, got '{text}'") from None
+
+
+def names(text: str, what: str) -> tuple[str, ...]:
+    """Names from a comma-separated list; `what` names the option in errors."""
+    try:
+        return tuple(_items(text))
+    except ValueError:
+        raise NPFieldError(f"{what} must be comma-separated names, got '{text}'") from None
+
+
+def _items(text: str) -> list[str]:
+    """The comma-separated items of `text`, spaces removed; an empty one is refused, so that
+    `1,,0` is not read as two numbers."""
+    items = text.replace(" ", "").split(",")
+    if "" in items:
+        raise ValueError(f"an empty item in '{text}'")
+    return items
+
+
+def seed(text: str) -> int:
+    """A seed option's value: a non-negative integer (what NumPy's generators take)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"a seed is a non-negative integer, got '{text}'")
+    return value
 
 
 def emit(result: dict, as_json: bool, human: str) -> None:
@@ -145,7 +174,9 @@ def config_option(
     if kind is None:
         kind = _tuple_of_strings if isinstance(default, tuple) else type(default)
         if default is None:
-            kind = float
+            kind = _optional_type(cls, name)
+        if name.endswith("seed"):
+            kind = seed
     metavar = flag.lstrip("-").replace("-", "_").upper()
     parser.add_argument(
         flag,
@@ -157,8 +188,22 @@ def config_option(
     )
 
 
+def _optional_type(cls, name: str):
+    """The type `X` of a field annotated `X | None` (`int | None` takes `--runs 3`, not 3.0)."""
+    hint = typing.get_type_hints(cls)[name]
+    kinds = [k for k in typing.get_args(hint) if k is not type(None)]
+    if len(kinds) != 1 or kinds[0] not in (int, float, str):
+        raise NPFieldError(f"{cls.__name__}.{name}: no command-line type for {hint}")
+    return kinds[0]
+
+
 def _tuple_of_strings(text: str) -> tuple[str, ...]:
-    return tuple(v for v in text.replace(" ", "").split(",") if v)
+    try:
+        return tuple(_items(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated names, got '{text}' (an empty name)"
+        ) from None
 
 
 def config_changes(args: argparse.Namespace, cls) -> dict:
@@ -190,7 +235,7 @@ def parameter_option(
     default = inspect.signature(function).parameters[name].default
     if default is inspect.Parameter.empty:
         raise NPFieldError(f"{function.__name__}({name}) has no default")
-    kind = type(default)
+    kind = seed if name.endswith("seed") else type(default)
     if isinstance(default, tuple):
         kind = str
         default = ",".join(str(v) for v in default)
@@ -200,3 +245,22 @@ def parameter_option(
 
 def one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
+
+
+def file_problem(exc: OSError) -> str:
+    """What an operating-system error on a file the user named says, in words (not
+    `[Errno 17] File exists: 'a.png'`)."""
+    name = exc.filename
+    if name is None:
+        return one_line(exc)
+    if isinstance(exc, FileExistsError):
+        if Path(name).is_dir():
+            return f"{name} exists already"
+        return f"{name} is a file, so no folder can be made there for the output"
+    if isinstance(exc, NotADirectoryError):
+        return f"{name}: a part of this path is a file, not a folder"
+    if isinstance(exc, IsADirectoryError):
+        return f"{name} is a folder, not a file"
+    if isinstance(exc, PermissionError):
+        return f"{name}: permission denied"
+    return f"{name}: {(exc.strerror or one_line(exc)).lower()}"

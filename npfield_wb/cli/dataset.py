@@ -120,11 +120,20 @@ def _run_dataset_inspect(args) -> None:
     from npfield_wb.learning.generation import inspect_dataset
 
     report = inspect_dataset(args.folder)
+    checks = "ok"
+    if not report["checksums_ok"]:
+        missing, corrupt = report["missing_shards"], report["corrupt_shards"]
+        checks = "FAILED: " + "; ".join(
+            f"{what} shards {', '.join(str(i) for i in shards)}"
+            for what, shards in (("missing", missing), ("corrupt", corrupt))
+            if shards
+        )
+        checks += " (dataset generate --resume makes them again)"
     emit(
         report,
         args.json,
         f"{report['samples']} samples, {report['maps']} maps, {report['arm_configs']} arm "
-        f"configurations; checksums {'ok' if report['checksums_ok'] else 'FAILED'}",
+        f"configurations; checksums {checks}",
     )
     if not report["checksums_ok"]:
-        raise SystemExit(1)
+        raise SystemExit(1)  # like `sha256sum --check`: the data is bad, the command was not

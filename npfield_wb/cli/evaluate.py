@@ -55,10 +55,14 @@ def _run_eval(args) -> None:
 
 
 def _summary(which: str, m: dict) -> str:
-    arm_only = m["arm_only_recall"]
-    arm_only = "-" if arm_only is None else f"{arm_only:.3f}"
     return (
-        f"{which} arms: F1 {m['collision_f1']:.3f}, false alarms {m['false_alarm_rate']:.3f}, "
-        f"grad cos {m['grad_cosine']:.3f}, RMSE {m['rmse']:.2f}, "
-        f"arm-only recall {arm_only} of {m['arm_only_contacts']}"
+        f"{which} arms: F1 {_figure(m['collision_f1'])}, false alarms "
+        f"{_figure(m['false_alarm_rate'])}, grad cos {_figure(m['grad_cosine'])}, RMSE "
+        f"{_figure(m['rmse'], '.2f')}, arm-only recall {_figure(m['arm_only_recall'])} of "
+        f"{m['arm_only_contacts']}"
     )
+
+
+def _figure(value: float | None, spec: str = ".3f") -> str:
+    """A figure, or "-" where no sample measures it (no pose near an obstacle, no contact)."""
+    return "-" if value is None else format(value, spec)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from npfield_wb.cli.common import add_json, config_option, emit, floats, option_value
+from npfield_wb.cli.common import add_json, config_option, emit, floats, option_value, seed
 from npfield_wb.errors import NPFieldError
 from npfield_wb.potential.config import PotentialConfig
 
@@ -21,7 +21,7 @@ def add(sub) -> None:
         "--pose", default="folded", help="folded | outstretched | side | random (default folded)"
     )
     group.add_argument("--q", help="six joint angles in radians, 'q1,...,q6' (write --q=-1,...)")
-    p.add_argument("--seed", type=int, default=0, help="seed for --pose random")
+    p.add_argument("--seed", type=seed, default=0, help="seed for --pose random")
     config_option(p, PotentialConfig, "resolution", text="metres per image cell")
     config_option(p, PotentialConfig, "window_size", "--size", text="image cells per side")
     p.add_argument("--max-height", type=float, default=None, help="ignore geometry above (m)")
@@ -45,7 +45,7 @@ def arm_configuration(robot, q_text: str | None, pose: str, seed: int = 0):
     from npfield_wb.footprint import ARM_PRESETS, preset, sample_arm_configurations
 
     if q_text is not None:
-        return robot.validate_q(floats(q_text, "--q")), "custom"
+        return robot.require_valid(floats(q_text, "--q")), "custom"
     if pose == "random":
         return sample_arm_configurations(robot, 1, seed)[0], "random"
     if pose in ARM_PRESETS:
@@ -80,6 +80,10 @@ def run(args) -> None:
     nav2_only = args.padding != 0.0 or args.vertices is not None or args.concave
     if nav2_only and not args.nav2:
         raise NPFieldError("--padding, --vertices and --concave go with --nav2")
+    if args.png:
+        from npfield_wb.viz.figures import plot_footprint
+
+        result["png"] = str(plot_footprint(footprint, args.png, resolution, size))
     if args.nav2:
         from npfield_wb.ros.footprint_polygon import footprint_points, nav2_footprint
 
@@ -87,10 +91,6 @@ def run(args) -> None:
         result["nav2_footprint"] = nav2_footprint(points)
         emit(result, args.json, result["nav2_footprint"])
         return
-    if args.png:
-        from npfield_wb.viz.figures import plot_footprint
-
-        result["png"] = str(plot_footprint(footprint, args.png, resolution, size))
     bbox = ", ".join(f"{v:.3f}" for v in footprint.bbox)
     emit(
         result,

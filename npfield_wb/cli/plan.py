@@ -17,6 +17,7 @@ from npfield_wb.cli.common import (
     field_default,
     floats,
     load_map_arg,
+    seed,
 )
 from npfield_wb.errors import NPFieldError
 
@@ -32,7 +33,7 @@ def add(sub) -> None:
     p = sub.add_parser(NAME, help=HELP)
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--map", type=Path, help="map file")
-    where.add_argument("--generated", type=int, help="seed of a generated scenario")
+    where.add_argument("--generated", type=seed, help="seed of a generated scenario")
     p.add_argument("--resolution", type=float, help="m per cell for .map/.npy (default 0.1)")
     p.add_argument(
         "--closed-edge",

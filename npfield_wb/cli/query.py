@@ -6,7 +6,14 @@ from pathlib import Path
 
 import numpy as np
 
-from npfield_wb.cli.common import add_json, config_from_args, config_option, emit, load_map_arg
+from npfield_wb.cli.common import (
+    add_json,
+    config_changes,
+    config_from_args,
+    config_option,
+    emit,
+    load_map_arg,
+)
 from npfield_wb.errors import NPFieldError
 
 NAME = "query"
@@ -38,10 +45,17 @@ def _run_query(args) -> None:
     from npfield_wb.potential.config import PotentialConfig
     from npfield_wb.potential.query import query_poses, read_pose_table, write_query_csv
 
-    grid = load_map_arg(args.map, args.resolution)
-    table = read_pose_table(args.poses)
     if args.potential is not None and args.model is not None:
         raise NPFieldError("give either --potential or --model, not both")
+    if args.potential is None and config_changes(args, PotentialConfig):
+        raise NPFieldError(
+            "--w1, --w2 and --s go with --potential: the model answers with the settings it "
+            "was trained with"
+        )
+    if args.out is not None and args.out.resolve() == args.poses.resolve():
+        raise NPFieldError(f"--out {args.out} is the pose file itself; give another file")
+    grid = load_map_arg(args.map, args.resolution)
+    table = read_pose_table(args.poses)
     if args.potential is None:
         from npfield_wb.potential.query import query_model
 

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from npfield_wb.cli.common import add_json, config_from_args, config_option, emit
+from npfield_wb.errors import NPFieldError
 
 NAME = "train"
 HELP = "train the NPField network on a dataset (resumable)"
@@ -41,7 +42,7 @@ def _run_train(args) -> None:
     from npfield_wb.learning.train_config import TrainConfig
     from npfield_wb.learning.training import train
 
-    config = config_from_args(args, TrainConfig)
+    config = config_from_args(args, TrainConfig, base=_resumed_config(args))
     bar = tqdm(desc="training", unit="step", file=sys.stderr, disable=None)
 
     def progress(done, total, running):
@@ -64,3 +65,21 @@ def _run_train(args) -> None:
     emit(
         summary, args.json, f"trained {len(result['history'])} epochs; best model {result['best']}"
     )
+
+
+def _resumed_config(args):
+    """With `--resume` and a run in `--out`, the settings it was trained with: a resumed run
+    keeps them, and the command line need not repeat them. None otherwise."""
+    from npfield_wb.learning.train_config import TrainConfig
+    from npfield_wb.potential.checkpoint import read_checkpoint
+
+    last = args.out / "last.pt"
+    if not (args.resume and last.exists()):
+        return None
+    saved = read_checkpoint(last).get("train_config")
+    if not isinstance(saved, dict):
+        raise NPFieldError(f"{last}: holds no training settings to resume with")
+    try:
+        return TrainConfig.from_dict(saved)
+    except (TypeError, ValueError, KeyError) as exc:
+        raise NPFieldError(f"{last}: its training settings do not read ({exc})") from None

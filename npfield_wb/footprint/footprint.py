@@ -21,6 +21,11 @@ shipped model's); `overlap`, when any piece overlaps the cell (conservative: a t
 covers no cell centre still shows)."""
 
 
+MAX_IMAGE_CELLS = 8192
+"""The largest footprint image, cells per side (64 M cells; the paper's images have 50 or
+256)."""
+
+
 def rasterize_convex(pieces, resolution: float, size: int, raster: str = "centre") -> np.ndarray:
     """Cells of a centred `size x size` grid that the convex polygons mark (`RASTERS`): whose
     centres lie in one of them, or (`overlap`) that one of them overlaps or touches.
@@ -39,6 +44,8 @@ def rasterize_convex(pieces, resolution: float, size: int, raster: str = "centre
         raise InputError(
             f"an image needs a positive resolution and cell count, got {resolution} m, {size}"
         )
+    if size > MAX_IMAGE_CELLS:
+        raise InputError(f"an image of {size} cells per side is more than {MAX_IMAGE_CELLS}")
     if raster not in RASTERS:
         raise InputError(f"unknown footprint raster '{raster}' (known: {', '.join(RASTERS)})")
     image = np.zeros((size, size), dtype=bool)

@@ -111,7 +111,11 @@ class DatasetConfig:
         if self.label not in LABEL_METHODS:
             raise InputError(f"label must be one of {LABEL_METHODS}, got {self.label!r}")
         for kind in self.map_kinds:
-            MapGeneratorConfig(kind=kind)
+            MapGeneratorConfig(
+                kind=kind,
+                size_m=(self.map_size_m, self.map_size_m),
+                resolution=self.potential.resolution,
+            )
         for name in self.presets:
             preset(name)
         if not self.map_kinds and not self.map_files:

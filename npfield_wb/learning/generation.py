@@ -26,6 +26,7 @@ from npfield_wb.learning.shard_io import (
     write_json_atomic,
     write_npz,
 )
+from npfield_wb.maps.load import load_map
 
 MANIFEST = "manifest.json"
 FORMAT_VERSION = 1
@@ -66,7 +67,26 @@ def config_hash(config: DatasetConfig) -> str:
 
 
 def read_manifest(folder: Path) -> dict:
-    return read_json(folder, MANIFEST, "dataset")
+    """The manifest of the dataset in `folder`, checked: its format, a config that
+    `DatasetConfig` takes, a config hash and a shard table."""
+    manifest = read_json(folder, MANIFEST, "dataset")
+    path = Path(folder) / MANIFEST
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise InputError(
+            f"{path}: dataset format {manifest.get('format_version')!r}, this library reads "
+            f"format {FORMAT_VERSION}"
+        )
+    try:
+        DatasetConfig.from_dict(manifest["config"])
+        shards = manifest["shards"]
+        if not isinstance(manifest["config_hash"], str) or not all(
+            isinstance(e["sha256"], str) and isinstance(e["samples"], int) for e in shards.values()
+        ):
+            raise TypeError("a shard entry or the config hash has the wrong type")
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        detail = f"no {exc}" if isinstance(exc, KeyError) else str(exc)
+        raise InputError(f"{path}: not a valid dataset manifest ({detail})") from None
+    return manifest
 
 
 def generate_dataset(
@@ -107,8 +127,16 @@ def generate_dataset(
         manifest = read_manifest(folder)
         if manifest.get("config_hash") != config_hash(config):
             raise InputError(f"{folder} holds a dataset made with another config; use a new folder")
+        had = DatasetConfig.from_dict(manifest["config"]).shards
+        if config.shards < had:
+            raise InputError(
+                f"{folder} holds a dataset of {had} shards; resuming it with {config.shards} "
+                "would drop shards (give --shards of at least that, or none)"
+            )
         manifest["config"] = config.to_dict()  # the shard count may grow
     else:
+        for path in config.map_files:  # a file that does not read fails before anything is written
+            load_map(path, config.potential.resolution)
         manifest = _manifest_for(config)
         write_json_atomic(manifest_path, manifest)
     # What a killed run was writing: a shard or a manifest never renamed into place.

@@ -68,3 +68,12 @@ class TrainConfig:
         d = dataclasses.asdict(self)
         d["model"] = self.model.to_dict()
         return d
+
+    @classmethod
+    def from_dict(cls, data: dict) -> TrainConfig:
+        """The config `to_dict` wrote (a checkpoint's `train_config`)."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        values = {k: v for k, v in data.items() if k in known}
+        if "model" in values:
+            values["model"] = ModelConfig.from_dict(values["model"])
+        return cls(**values)

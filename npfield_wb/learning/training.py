@@ -183,6 +183,30 @@ def evaluate_loss(model, data: GroupedData, config: TrainConfig, device, batch_g
     return {k: v / max(count, 1) for k, v in totals.items()}
 
 
+RESUMABLE_SETTINGS = ("epochs", "threads", "device")
+"""The training settings a resumed run may change; the others shape what was trained so far."""
+
+
+def _check_resumed_settings(saved: dict, config: TrainConfig, epoch: int, path: Path) -> None:
+    """Refuse to resume `path` (its last finished epoch `epoch`, 0-based) with settings other
+    than those it was trained with, or with fewer epochs than it has trained."""
+    given = config.to_dict()
+    changed = sorted(
+        k for k in given if k not in RESUMABLE_SETTINGS and k in saved and saved[k] != given[k]
+    )
+    if changed:
+        parts = ", ".join(f"{k} {saved[k]!r} (given {given[k]!r})" for k in changed)
+        raise InputError(
+            f"{path}: was trained with {parts}; a resumed run keeps its settings (only "
+            f"{', '.join(RESUMABLE_SETTINGS)} may change)"
+        )
+    if config.epochs < epoch + 1:
+        raise InputError(
+            f"{path}: has trained {epoch + 1} epochs already, more than the "
+            f"{config.epochs} asked for"
+        )
+
+
 def train(
     dataset: str | Path,
     out: str | Path,
@@ -243,6 +267,7 @@ def train(
         check_compatible(payload, last, model_config=config.model)
         if payload.get("dataset", {}).get("config_hash") != dataset_info["config_hash"]:
             raise InputError(f"{last}: was trained on another dataset")
+        _check_resumed_settings(payload.get("train_config", {}), config, payload["epoch"], last)
         model.load_state_dict(payload["state_dict"])
         optimiser.load_state_dict(payload["optimizer"])
         schedule.load_state_dict(payload["scheduler"])

@@ -4,6 +4,7 @@ same layouts turned to a random angle, and cluttered ground with curved and one-
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -15,6 +16,11 @@ MAP_KINDS = ("city", "corridors", "rotated", "cluttered")
 """`city` and `corridors` are axis-aligned; `rotated` and `cluttered` carry what real maps
 (MovingAI cities, SLAM maps) have and those lack: diagonal walls, curves, one-cell walls,
 clutter and ragged borders, so that no real map is needed for training."""
+
+
+MAX_GENERATED_CELLS = 100_000_000
+"""The largest generated map (cells): 100 M cells is 100 MB as a mask, and several times that
+for its signed distance."""
 
 
 @dataclass(frozen=True)
@@ -46,8 +52,22 @@ class MapGeneratorConfig:
     def __post_init__(self):
         if self.kind not in MAP_KINDS:
             raise InputError(f"unknown map kind '{self.kind}' (known: {', '.join(MAP_KINDS)})")
+        if not all(math.isfinite(v) for v in (*self.size_m, self.resolution)):
+            raise InputError(
+                f"generated map size {self.size_m} m and resolution {self.resolution} m must "
+                "be finite"
+            )
         if min(self.size_m) < 4.0:
             raise InputError("generated maps must be at least 4 m on a side")
+        if not self.resolution > 0:
+            raise InputError(f"generated map resolution must be positive, got {self.resolution}")
+        cells = math.prod(_cells(v, self.resolution) for v in self.size_m)
+        if cells > MAX_GENERATED_CELLS:
+            raise InputError(
+                f"a generated map of {self.size_m[0]:g} x {self.size_m[1]:g} m at "
+                f"{self.resolution:g} m would have {cells:.3g} cells, more than "
+                f"{MAX_GENERATED_CELLS:.0e}"
+            )
 
 
 def _cells(metres: float, resolution: float) -> int:

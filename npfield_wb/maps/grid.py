@@ -246,6 +246,12 @@ class OccupancyGrid:
         cx, cy = (float(v) for v in center)
         x0, y0 = cx - size * res / 2.0, cy - size * res / 2.0
         m = max(1, int(np.ceil(res / self.resolution - 1e-9)))
+        if (size * m) ** 2 > 100_000_000:
+            raise InputError(
+                f"a {size}-cell window at {res:g} m samples {(size * m) ** 2:.3g} points of "
+                f"a map at {self.resolution:g} m, more than 1e8: give the map at a resolution "
+                "nearer the window's"
+            )
         offsets = (np.arange(m) + 0.5) / m * res
         xs = x0 + (np.arange(size)[:, None] * res + offsets[None, :]).reshape(-1)
         ys = y0 + (np.arange(size)[:, None] * res + offsets[None, :]).reshape(-1)

@@ -38,10 +38,13 @@ def load_numpy_map(path: str | Path, resolution: float | None = None) -> Occupan
             raise InputError(f"{path}: 'occupied' must be 2D, got shape {occupied.shape}")
         occupied = _numeric_cells(occupied, path, "'occupied'")
         try:
-            res = resolution or (float(loaded["resolution"]) if "resolution" in loaded else None)
+            stored = float(loaded["resolution"]) if "resolution" in loaded else None
             origin = tuple(float(v) for v in loaded["origin"]) if "origin" in loaded else (0, 0)
         except (TypeError, ValueError):
             raise InputError(f"{path}: 'resolution' and 'origin' must be numbers") from None
+        if stored is not None and not (np.isfinite(stored) and stored > 0):
+            raise InputError(f"{path}: 'resolution' must be a positive number, got {stored}")
+        res = resolution or stored
         unknown = loaded["unknown"] if "unknown" in loaded else None
         return OccupancyGrid(
             occupied != 0, res or DEFAULT_RESOLUTION, origin, unknown=unknown, name=path.name
@@ -79,6 +82,8 @@ def load_map(
         unknown_is_obstacle: for map_server maps, whether unknown cells block.
     """
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path} is a directory, not a map file")
     suffix = path.suffix.lower()
     if suffix == ".map":
         return load_movingai_map(path, resolution or DEFAULT_RESOLUTION)

@@ -66,6 +66,10 @@ def load_map_server(path: str | Path, unknown_is_obstacle: bool = True) -> Occup
         meta = yaml.safe_load(path.read_text())
     except FileNotFoundError:
         raise InputError(f"{path}: no such map file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path} is a directory, not a map file") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a YAML text file") from None
     except yaml.YAMLError as exc:
         raise InputError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(meta, dict):
@@ -77,10 +81,16 @@ def load_map_server(path: str | Path, unknown_is_obstacle: bool = True) -> Occup
     if unknown_keys:
         raise InputError(f"{path}: unknown key '{unknown_keys[0]}' (known: {', '.join(_KNOWN)})")
 
-    def number(key, default=None):
-        value = meta.get(key, default)
+    def number(key, default=None, value=None):
+        value = meta.get(key, default) if value is None else value
+        if isinstance(value, str):
+            # PyYAML reads 5e-2 (no dot) as a string; map_server's yaml-cpp reads a number.
+            try:
+                value = float(value)
+            except ValueError:
+                pass
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-            raise InputError(f"{path}: key '{key}' must be a number, got {value!r}")
+            raise InputError(f"{path}: key '{key}' must be a finite number, got {value!r}")
         return float(value)
 
     resolution = number("resolution")
@@ -97,10 +107,9 @@ def load_map_server(path: str | Path, unknown_is_obstacle: bool = True) -> Occup
     if mode not in ("trinary", "scale", "raw"):
         raise InputError(f"{path}: key 'mode' must be trinary, scale or raw, got {mode!r}")
     origin = meta["origin"]
-    if not (isinstance(origin, list) and len(origin) == 3) or not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in origin
-    ):
+    if not (isinstance(origin, list) and len(origin) == 3):
         raise InputError(f"{path}: key 'origin' must be [x, y, yaw], got {origin!r}")
+    origin = [number("origin", value=v) for v in origin]
     if abs(origin[2]) > 1e-9:
         raise InputError(
             f"{path}: key 'origin' has yaw {origin[2]}; rotated maps are not supported"
@@ -118,6 +127,8 @@ def load_map_server(path: str | Path, unknown_is_obstacle: bool = True) -> Occup
         raise InputError(f"{path}: image '{meta['image']}' not found at {image_path}") from None
     except (UnidentifiedImageError, OSError) as exc:
         raise InputError(f"{path}: cannot read image {image_path}: {exc}") from None
+    if pixels.dtype == bool:  # a 1-bit image: True is white
+        pixels = pixels.astype(np.uint8) * 255
     if pixels.ndim == 3:
         shade = pixels[..., :3].astype(float).mean(axis=-1)
     elif pixels.ndim == 2:

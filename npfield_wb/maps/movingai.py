@@ -19,6 +19,8 @@ def _read_lines(path: Path) -> list[str]:
         return Path(path).read_text().splitlines()
     except FileNotFoundError:
         raise InputError(f"{path}: no such map file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path} is a directory, not a map file") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text file") from None
 
@@ -66,8 +68,9 @@ def load_movingai_map(path: str | Path, resolution: float = 0.10) -> OccupancyGr
             raise InputError(
                 f"{path}:{k + i + 1}: map row has {len(row)} characters, header says width {width}"
             )
-    chars = np.frombuffer("".join(rows).encode("latin-1"), dtype=np.uint8).reshape(height, width)
-    free = np.isin(chars, np.frombuffer("".join(sorted(FREE_CHARACTERS)).encode(), dtype=np.uint8))
+    # One code point per cell: any character other than the free ones blocks, even a non-ASCII one.
+    chars = np.frombuffer("".join(rows).encode("utf-32-le"), dtype=np.uint32)
+    free = np.isin(chars, [ord(ch) for ch in FREE_CHARACTERS]).reshape(height, width)
     return OccupancyGrid(np.flipud(~free), resolution, (0.0, 0.0), name=path.name)
 
 

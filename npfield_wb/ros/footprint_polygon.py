@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 
 import numpy as np
@@ -31,8 +32,8 @@ def footprint_points(
         InputError: a negative padding, fewer than 3 vertices asked for, `max_vertices`
             with `convex=False`, or a non-convex outline that is not one polygon.
     """
-    if not padding_m >= 0:
-        raise InputError(f"footprint padding must be >= 0 metres, got {padding_m}")
+    if not (math.isfinite(padding_m) and padding_m >= 0):
+        raise InputError(f"footprint padding must be a finite number >= 0 metres, got {padding_m}")
     if max_vertices is not None and max_vertices < 3:
         raise InputError(f"a footprint polygon needs at least 3 vertices, not {max_vertices}")
     if max_vertices is not None and not convex:
