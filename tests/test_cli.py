@@ -69,6 +69,11 @@ def test_footprint_custom_q_and_png(tmp_path):
         (["bench", "mpc", "--providers", ","], "an empty name"),
         (["bench", "global", "--arms", ","], "--arms must be comma-separated names"),
         (
+            ["bench", "mpc", "--providers", "grid", "--model", "x.pt"],
+            "--model goes with the npfield",
+        ),
+        (["bench", "planning", "--planners", "grid_mpc", "--model", "x.pt"], "--model goes with"),
+        (
             ["query", "--map", "m.map", "--poses", "p.csv", "--w1", "20"],
             "--w1, --w2 and --s go with --potential",
         ),

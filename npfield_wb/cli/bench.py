@@ -246,6 +246,7 @@ def _run_bench_mpc(args) -> None:
     from npfield_wb.bench.mpc_study import MPCStudyConfig, run_study
 
     config = config_from_args(args, MPCStudyConfig, compile=not args.no_compile)
+    _check_model(args.model, "npfield" in config.providers, "the npfield provider")
     # Runs already in --out are kept: an interrupted study resumes.
     with tqdm(total=len(config.jobs()), desc="runs", file=sys.stderr, disable=None) as bar:
         result = run_study(config, args.out, args.model, bar.update, ray=args.ray)
@@ -257,6 +258,18 @@ def _run_bench_mpc(args) -> None:
             f"step median {entry['step_ms_median']:.1f} ms, p95 {entry['step_ms_p95']:.1f} ms"
         )
     emit(result, args.json, "\n".join(lines))
+
+
+def _check_model(model: Path | None, used: bool, user: str) -> None:
+    """Refuse `--model` where nothing runs the model, and a file that is not a checkpoint
+    before any run (named as the user gave it, not as a worker's copy)."""
+    if model is None:
+        return
+    if not used:
+        raise NPFieldError(f"--model goes with {user}; nothing here runs the model")
+    from npfield_wb.potential.checkpoint import read_checkpoint
+
+    read_checkpoint(model)
 
 
 def _real_maps(folder: Path | None) -> tuple[str, ...]:
@@ -284,6 +297,7 @@ def _run_bench_soak(args) -> None:
         config = config_from_args(
             args, SoakConfig, maps=_real_maps(args.maps), compile=compile_solver
         )
+    _check_model(args.model, config.potential == "npfield", "--potential npfield")
     # Runs already in --out are kept: an interrupted soak resumes.
     with tqdm(total=config.runs, desc="soak runs", file=sys.stderr, disable=None) as bar:
         result = run_soak(config, args.out, args.model, bar.update)
@@ -311,6 +325,8 @@ def _run_bench_planning(args) -> None:
         config = config_from_args(
             args, PlanningBenchConfig, maps=_real_maps(args.maps), ablation=args.ablation
         )
+    npfield_rows = any(p.startswith("npfield") for p in config.all_planners)
+    _check_model(args.model, npfield_rows, "an npfield_mpc row")
     with tqdm(desc="planning runs", file=sys.stderr, disable=None) as bar:
 
         def progress(done: int, total: int | None = None) -> None:
