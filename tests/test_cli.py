@@ -73,6 +73,8 @@ def test_footprint_custom_q_and_png(tmp_path):
             "--model goes with the npfield",
         ),
         (["bench", "planning", "--planners", "grid_mpc", "--model", "x.pt"], "--model goes with"),
+        # Refused before the work, not after it (before: 25 s of labels, then the error).
+        (["bench", "labels", "--out", "/proc/x.json"], "/proc/x.json cannot be written"),
         (
             ["query", "--map", "m.map", "--poses", "p.csv", "--w1", "20"],
             "--w1, --w2 and --s go with --potential",
@@ -142,7 +144,7 @@ def test_unwritable_png_path_is_a_one_line_error(tmp_path):
     assert len(result.stderr.strip().splitlines()) == 1
     assert "Traceback" not in result.stderr
     # Before: "[Errno 17] File exists: '.../a-file'".
-    assert "a-file is a file, so no folder can be made there" in result.stderr
+    assert "a-file is a file, so" in result.stderr and "fp.png cannot be made" in result.stderr
 
 
 def test_a_benchmark_with_no_problems_and_an_eval_with_no_near_poses_say_so(tmp_path):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from npfield_wb.cli import (
     bench,
@@ -24,7 +25,15 @@ from npfield_wb.cli import (
     train,
     view,
 )
-from npfield_wb.cli.common import PROG, Parser, UsageError, file_problem, one_line
+from npfield_wb.cli.common import (
+    OUTPUT_OPTIONS,
+    PROG,
+    Parser,
+    UsageError,
+    check_output,
+    file_problem,
+    one_line,
+)
 from npfield_wb.errors import NPFieldError
 
 COMMAND_GROUPS = (footprint, maps, query, dataset, train, evaluate, export, plan, demo, view, bench)
@@ -59,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         argv = sys.argv[1:] if argv is None else list(argv)
         args = build_parser(argv).parse_args(argv)
+        for name in OUTPUT_OPTIONS:
+            if isinstance(getattr(args, name, None), Path):
+                check_output(getattr(args, name))
         args.run(args)
     except UsageError as exc:
         print(one_line(exc), file=sys.stderr)

@@ -7,6 +7,7 @@ import argparse
 import dataclasses
 import inspect
 import json
+import os
 import re
 import typing
 from pathlib import Path
@@ -76,6 +77,27 @@ def seed(text: str) -> int:
 def emit(result: dict, as_json: bool, human: str) -> None:
     """Print the result as one JSON object, or the human line."""
     print(json.dumps(result) if as_json else human)
+
+
+OUTPUT_OPTIONS = ("out", "png")
+"""Options that name a file or folder a command writes; `check_output` checks them first."""
+
+
+def check_output(path: Path) -> None:
+    """Refuse an output path that cannot be written before any work is done: where a part of
+    it is a file, or its nearest existing folder is not writable (a long run that fails only
+    when it writes its result loses the run)."""
+    existing = next(p for p in (path, *path.parents) if p.exists() or p == Path(p.anchor))
+    if existing != path and not existing.is_dir():
+        raise NPFieldError(f"{existing} is a file, so {path} cannot be made")
+    if existing.is_dir() and not os.access(existing, os.W_OK):
+        raise NPFieldError(f"{existing}: permission denied, so {path} cannot be written")
+    if existing == path.parent:
+        try:  # the one test some folders (/proc, a read-only mount) answer truly
+            path.touch(exist_ok=False)
+            path.unlink()
+        except OSError as exc:
+            raise NPFieldError(f"{path} cannot be written ({file_problem(exc)})") from None
 
 
 def write_result(result: dict, path: Path | None) -> None:
