@@ -9,6 +9,27 @@ import math
 
 import numpy as np
 
+from npfield_wb.errors import InputError
+
+
+def as_poses(poses, what: str = "base poses") -> np.ndarray:
+    """`poses` as `(N, 3) float64` (one `(3,)` pose becomes `(1, 3)`), checked: each row a
+    finite `x, y` (metres) and `theta` (radians). `what` names them in the error.
+
+    Raises:
+        InputError: another shape, or a NaN or infinite value (the row is named).
+    """
+    try:
+        array = np.atleast_2d(np.asarray(poses, dtype=float))
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{what} must be numbers x, y, theta: {exc}") from None
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise InputError(f"{what} must be (N, 3) rows x, y, theta, got shape {array.shape}")
+    bad = np.flatnonzero(~np.isfinite(array).all(axis=1))
+    if len(bad):
+        raise InputError(f"{what}: row {bad[0]} is {array[bad[0]].tolist()}, not finite")
+    return array
+
 
 def wrap_angle(angle):
     """Angles wrapped to `[-pi, pi)`, same shape as `angle` (radians); one number (a Python

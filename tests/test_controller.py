@@ -53,6 +53,31 @@ def test_commands_and_statuses(robot):
     goal = scenario.goal
     done = controller.step(goal, 0.0, 1.0)
     assert done.status == "reached" and done.v == 0.0 and done.omega == 0.0
+    # Before: an IndexError deep in the grid lookups, and a NaN-to-integer error.
+    with pytest.raises(InputError, match=r"the pose: row 0 is \[nan"):
+        controller.step([np.nan, 1.0, 0.0], 0.0, 1.1)
+    with pytest.raises(InputError, match="must be \\(N, 3\\) rows"):
+        controller.step([1.0, 1.0], 0.0, 1.1)
+    with pytest.raises(InputError, match="the speed v and the time t must be finite"):
+        controller.step(goal, np.nan, 1.1)
+    # Before: a map from another origin was taken, its obstacles 3 m off where they are.
+    moved = OccupancyGrid(scenario.grid.occupied, scenario.grid.resolution, (3.0, 3.0))
+    with pytest.raises(InputError, match="a map update must keep the map's"):
+        controller.update_map(moved, goal, 1.2)
+
+
+@pytest.mark.parametrize(
+    "change,needle",
+    [
+        ({"goal_relax_m": np.nan}, "goal_relax_m=nan"),  # before: a solver error at step()
+        ({"lead_m": -1.0}, "lead_m=-1"),
+        ({"progress_m": np.nan}, "progress_m=nan"),
+        ({"max_recoveries": -1}, "max_recoveries must be an integer >= 0"),
+    ],
+)
+def test_loop_settings_a_loop_cannot_run_with_are_refused(change, needle):
+    with pytest.raises(InputError, match=needle):
+        LoopConfig(**change)
 
 
 def test_the_simulator_drives_the_controller_and_nothing_else(robot):

@@ -183,3 +183,15 @@ def test_thin_arm_links_cover_no_cell_centre_and_the_overlap_raster_shows_each(r
             for raster in missed:
                 missed[raster] += not rasterize_convex([piece], 0.1, 50, raster).any()
     assert pieces > 100 and missed["centre"] > 10 and missed["overlap"] == 0
+
+
+def test_a_count_of_arm_configurations_that_is_not_a_count_is_refused(robot):
+    from npfield_wb import InputError
+
+    # Before: a count of -1 gave 3,931 configurations.
+    for bad in (-1, 2.5, True):
+        with pytest.raises(InputError, match="must be an integer >= 0"):
+            sample_arm_configurations(robot, bad)
+    with pytest.raises(InputError, match="seed must be a non-negative integer, got nan"):
+        sample_arm_configurations(robot, 1, float("nan"))
+    assert sample_arm_configurations(robot, 0).shape == (0, 6)

@@ -203,3 +203,48 @@ def test_a_start_inside_a_motions_margin_is_left(robot):
     assert path.found
     # Every pose between the path's samples too, every millimetre and milliradian.
     assert checker.clearance(densify(path.poses, 1e-3, 1e-3)).min() >= margin
+
+
+@pytest.mark.parametrize(
+    "change,needle",
+    [
+        # Before: a negative rotation or clearance cost let the relaxed problem's Dijkstra
+        # take gigabytes and abort the process (std::bad_alloc).
+        ({"rotation_cost_m": -1.0}, "rotation_cost_m must be finite numbers >= 0"),
+        ({"clearance_m": -1.0}, "clearance_m must be finite numbers >= 0"),
+        ({"change_penalty_m": -5.0}, "change_penalty_m"),  # before: a path of cost -30
+        ({"reverse_penalty": math.nan}, "reverse_penalty must be at least 1"),
+        ({"analytic_every": 0}, "analytic_every must be a positive integer"),  # ZeroDivision
+        ({"heading_bins": math.nan}, "heading_bins must be a positive integer"),
+        ({"max_expansions": 2.5}, "max_expansions must be a positive integer"),
+    ],
+)
+def test_search_settings_that_would_break_the_search_are_refused(change, needle):
+    from dataclasses import replace
+
+    from npfield_wb import InputError
+    from npfield_wb.planning.hybrid_astar import HybridAStarConfig
+
+    with pytest.raises(InputError, match=needle):
+        replace(HybridAStarConfig(), **change)
+
+
+def test_a_nan_inflation_or_start_is_refused_not_planned_through_a_wall(robot):
+    from npfield_wb import InputError
+    from npfield_wb.planning.global_path import GlobalPathConfig, plan_global_path
+    from npfield_wb.planning.theta_star import theta_star
+
+    blocked = np.zeros((60, 60), dtype=bool)
+    blocked[:, 29:31] = True  # a wall at x 2.9 to 3.1 m
+    grid = OccupancyGrid(blocked, 0.1)
+    with pytest.raises(InputError, match="inflation_m and margin_m must be finite"):
+        GlobalPathConfig(planner="theta_star", inflation_m=math.nan)
+    # Before: every cell counted free, and the path went straight through the wall.
+    with pytest.raises(InputError, match="inflation radius must be a finite number"):
+        theta_star(grid, (1.5, 4.5), (4.5, 4.5), math.nan)
+    config = GlobalPathConfig(planner="theta_star")
+    with pytest.raises(InputError, match="the start must be two finite numbers"):
+        plan_global_path(
+            grid, robot, (math.nan, 4.5, 0), (4.5, 4.5, 0), preset("folded")[None], config
+        )
+    assert theta_star(grid, (1.5, 4.5), (4.5, 4.5), 0.3) is None  # the wall closes the map

@@ -429,3 +429,16 @@ def test_shared_maps_load_and_crop():
     assert counts["occupied"] > 0 and counts["unknown"] > 0 and counts["free"] > counts["occupied"]
     window = slam.window((20.0, 9.0), 50, resolution=0.1)
     assert window.shape == (50, 50) and 0 < window.blocked.mean() < 1
+
+
+def test_a_grid_refuses_cells_and_settings_that_are_not_numbers():
+    # Before: NaN cells and string cells ("0" too) all counted as occupied.
+    with pytest.raises(InputError, match="holds NaN or infinite cells"):
+        OccupancyGrid(np.full((3, 3), np.nan), 0.1)
+    with pytest.raises(InputError, match="must hold numbers"):
+        OccupancyGrid(np.full((3, 3), "0"), 0.1)
+    with pytest.raises(InputError, match="resolution must be a number and origin two"):
+        OccupancyGrid(np.zeros((3, 3)), 0.1, 0.0)  # before: "'float' object is not iterable"
+    with pytest.raises(InputError, match="the resolution must be a positive number, got 0"):
+        load_map(Path("any.npy"), resolution=0)  # before: 0.1 m, without a word
+    assert OccupancyGrid(np.eye(3), 0.1).occupied.sum() == 3

@@ -49,6 +49,12 @@ def test_an_arm_trajectory_interpolates_between_its_rows(tmp_path):
     np.testing.assert_array_equal(read_arm_schedule(path).at(1.9), folded)
     samples = trajectory.sampled(0.1)
     assert samples.shape == (21, 6) and np.allclose(samples[10], trajectory.at(1.0))
+    # Before the first row it holds the first (before: extrapolated beyond joint limits).
+    np.testing.assert_array_equal(trajectory.at(-1.0), folded)
+    with pytest.raises(InputError, match="sampling needs a positive step"):
+        trajectory.sampled(0.0)  # before: a ZeroDivisionError
+    with pytest.raises(InputError, match="more than 1e6 samples"):
+        trajectory.sampled(1e-12)  # before: 7 TiB asked of the allocator
 
 
 def test_a_bad_trajectory_row_is_named(robot, tmp_path):

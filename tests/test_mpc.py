@@ -322,3 +322,23 @@ def test_hpipm_solves_the_controllers_qps_at_least_as_well_as_qrqp(robot, model)
         state = simulate(mpc.config.vehicle(), state, plan.controls[:1], mpc.config.dt)[-1]
     assert near > 10  # the potential shaped these QPs
     assert compared >= 50 and worst < 1e-4
+
+
+@pytest.mark.parametrize(
+    "change,needle",
+    [
+        # Before: taken, and every step then fell back with a zero command.
+        ({"v_max": -1.0}, "v_max=-1"),
+        ({"omega_max": float("nan")}, "omega_max=nan"),
+        ({"potential_weight": -1.0}, "potential_weight must be a finite number >= 0"),
+        ({"state_weights": (1.0, 1.0, float("nan"), 1.0)}, "state_weights must be 4 finite"),
+        # Before: CasADi's own errors.
+        ({"horizon": 2.5}, "horizon must be a positive integer"),
+        ({"control_weights": (1.0,)}, "control_weights must be 2 finite numbers"),
+        ({"model": "bicycle", "wheelbase": 0.0}, "wheelbase=0"),  # a ZeroDivisionError
+        ({"dt": float("inf")}, "dt=inf"),
+    ],
+)
+def test_mpc_settings_that_would_stop_or_break_the_controller_are_refused(change, needle):
+    with pytest.raises(InputError, match=needle):
+        MPCConfig(**change)

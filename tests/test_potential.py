@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import shapely
 
+from npfield_wb import InputError
 from npfield_wb.footprint import RobotDescription, WholeBodyRobot, preset
 from npfield_wb.maps import OccupancyGrid, generate_map, signed_distance_field
 from npfield_wb.potential import PotentialConfig, repulsive_potential
@@ -263,3 +264,25 @@ def test_integral_aggregation_counts_each_cell_once(robot):
     assert 0 < far < near
     # J_o decays like 1 / d: 1.5 m from the wall the sum over the cells is a small fraction.
     assert far < 0.2 * near
+
+
+def test_distances_refuse_poses_that_are_not_finite_rows_of_three():
+    robot = WholeBodyRobot()
+    occupied = np.zeros((40, 40), dtype=bool)
+    occupied[:, 35:] = True
+    grid = OccupancyGrid(occupied, 0.1)
+    exact = WholeBodyDistance(robot, grid)
+    q = preset("folded")
+    # Before: a NaN pose measured 0.0 m (a contact), and the grid raised an IndexError.
+    with pytest.raises(InputError, match=r"row 1 is \[nan, 2.0, 0.0\], not finite"):
+        exact.distance([[1.5, 2.0, 0.0], [np.nan, 2.0, 0.0]], q)
+    with pytest.raises(InputError, match="not finite"):
+        GridDistance(grid).label(robot.footprint(q), [[1.5, np.inf, 0.0]])
+    with pytest.raises(InputError, match="must be \\(N, 3\\) rows"):
+        exact.distance([[1.5, 2.0]], q)
+    with pytest.raises(InputError, match="chunk must be a positive integer"):
+        GridDistance(grid).label(robot.footprint(q), [[1.5, 2.0, 0.0]], chunk=-1)
+    with pytest.raises(InputError, match="search_m must be positive"):
+        WholeBodyDistance(robot, grid, search_m=0.0)  # before: the search never ended
+    assert exact.along(np.zeros((0, 3)), np.zeros((0, 6))).distance.shape == (0,)
+    assert exact.distance([[1.5, 2.0, 0.0]], q).distance[0] > 0.5  # a finite pose still measures

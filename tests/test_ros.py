@@ -187,3 +187,16 @@ def test_the_example_node_imports_without_ros_and_reads_joint_states(robot):
     assert arm_from_joint_state(names[:4], [0.0] * 4) is None
     half = SimpleNamespace(x=0.0, y=0.0, z=np.sin(0.4), w=np.cos(0.4))
     assert yaw_of(half) == pytest.approx(0.8)
+
+
+def test_occupancy_values_out_of_range_are_refused_before_they_wrap():
+    from npfield_wb.maps import OccupancyGrid
+
+    message = message_from_grid(OccupancyGrid(np.zeros((3, 4), dtype=bool), 0.1))
+    # Before: cast to int16 first, 65536 became 0 (free) and passed the range check.
+    for bad in (np.full(12, 65536), np.full(12, np.nan), np.full(12, 50.5)):
+        message["data"] = list(bad)
+        with pytest.raises(InputError, match="data values must be -1"):
+            grid_from_message(message)
+    message["data"] = [100] * 12
+    assert grid_from_message(message).occupied.all()

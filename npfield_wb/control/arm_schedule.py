@@ -4,6 +4,7 @@ schedule: the arm changes at the listed times) or interpolated in joint space be
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,9 +71,10 @@ class ArmSchedule:
         return float(self.times[-1])
 
     def at(self, t: float) -> np.ndarray:
-        """`(6,)` radians, the configuration at time `t` (seconds)."""
+        """`(6,)` radians, the configuration at time `t` (seconds): before the first entry's
+        time the first configuration, after the last the last (never extrapolated)."""
         k = max(int(np.searchsorted(self.times, t, side="right")) - 1, 0)
-        if not self.interpolate or k + 1 >= len(self.times):
+        if not self.interpolate or k + 1 >= len(self.times) or t <= self.times[k]:
             return self.configurations[k]
         s = (t - self.times[k]) / (self.times[k + 1] - self.times[k])
         a, b = self.configurations[k], self.configurations[k + 1]
@@ -82,6 +84,12 @@ class ArmSchedule:
         """`(M, 6)` the configurations at `0, step_s, 2 step_s, ...` up to `until_s` (default
         the last entry's time), both ends included."""
         end = self.duration_s if until_s is None else float(until_s)
+        if not (math.isfinite(step_s) and step_s > 0 and math.isfinite(end)):
+            raise InputError(
+                f"sampling needs a positive step and a finite end, got {step_s} and {end}"
+            )
+        if end / step_s > 1e6:
+            raise InputError(f"sampling every {step_s:g} s to {end:g} s is more than 1e6 samples")
         count = int(np.floor(end / step_s + 1e-9)) + 1
         return np.stack([self.at(t) for t in np.round(step_s * np.arange(count), 9)])
 

@@ -47,7 +47,7 @@ from npfield_wb.planning.path_metrics import path_length
 from npfield_wb.planning.search_tables import SearchTables
 from npfield_wb.planning.swept_arm import SWEPT_STEP_M, swept_configurations
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
-from npfield_wb.se2 import wrap_angle
+from npfield_wb.se2 import as_poses, wrap_angle
 
 MAX_CHECKED_CONFIGURATIONS = 8  # beyond this many, a path is checked with their swept footprint
 
@@ -169,9 +169,22 @@ class LoopConfig:
         require_positive(self, (*names, "progress_window_s", "backup_m", "arm_window_s"), "loop")
         if self.replan_period_s is not None:
             require_positive(self, ("replan_period_s",), "loop")
-        if not self.clear_potential_s >= 0:
+        at_least_zero = ("clear_potential_s", "goal_relax_m", "goal_relax_min", "tight_weight")
+        at_least_zero += ("tight_clearance_m", "lead_m", "progress_m", "progress_rad")
+        at_least_zero += ("reconfigure_within_m",)
+        bad = [
+            f"{n}={getattr(self, n)}"
+            for n in at_least_zero
+            if not (math.isfinite(getattr(self, n)) and getattr(self, n) >= 0)
+        ]
+        if self.lead_hold_potential is not None and not math.isfinite(self.lead_hold_potential):
+            bad.append(f"lead_hold_potential={self.lead_hold_potential}")
+        if bad:
+            raise InputError(f"loop settings must be finite numbers >= 0, got {', '.join(bad)}")
+        recoveries = self.max_recoveries
+        if isinstance(recoveries, bool) or not (isinstance(recoveries, int) and recoveries >= 0):
             raise InputError(
-                f"loop setting clear_potential_s must be >= 0, got {self.clear_potential_s}"
+                f"loop setting max_recoveries must be an integer >= 0, got {recoveries}"
             )
 
 
@@ -381,8 +394,15 @@ class Controller:
         the exact checks use the new one, and the global path is planned again when the
         rest of it no longer keeps the filter's clearance, or where cells were freed (a
         shorter way may have opened). Returns the record kept in `map_updates`."""
-        freed = bool(np.any(self.grid.blocked & ~grid.blocked))
-        pose = np.asarray(pose, dtype=float)
+        old = self.grid
+        if (grid.shape, grid.resolution, grid.origin) != (old.shape, old.resolution, old.origin):
+            raise InputError(
+                f"a map update must keep the map's {old.shape} cells at {old.resolution} m "
+                f"from origin {old.origin}, got {grid.shape} at {grid.resolution} m from "
+                f"{grid.origin}"
+            )
+        freed = bool(np.any(old.blocked & ~grid.blocked))
+        pose = as_poses(np.reshape(pose, (1, -1)), "the pose")[0]
         self._t = float(t)
         self.grid = grid
         self.exact = WholeBodyDistance(self.robot, grid)
@@ -418,8 +438,10 @@ class Controller:
         """One tick at time `t` (seconds) with the robot at `pose (x, y, theta)` moving at
         `v` m/s. `fault` injects a solver failure for soak tests (`MPC.solve`)."""
         started, planned_before = time.perf_counter(), self.global_time_s
+        pose = as_poses(np.reshape(pose, (1, -1)), "the pose")[0]
+        if not (math.isfinite(v) and math.isfinite(t)):
+            raise InputError(f"the speed v and the time t must be finite, got {v} and {t}")
         self._t = float(t)
-        pose = np.asarray(pose, dtype=float)
         seen = np.array([pose[0], pose[1], float(v), pose[2]])
         c, mpc_config = self.config, self.mpc_config
         dt, n = mpc_config.dt, mpc_config.horizon

@@ -53,7 +53,14 @@ def sample_arm_configurations(
     Raises:
         RuntimeError: when fewer than `count` valid draws were found within the budget.
     """
-    if not isinstance(seed, np.random.Generator) and not (int(seed) == seed and seed >= 0):
+    if isinstance(count, bool) or not (isinstance(count, int | np.integer) and count >= 0):
+        raise InputError(f"the count of arm configurations must be an integer >= 0, got {count}")
+    if not isinstance(seed, np.random.Generator) and not (
+        isinstance(seed, int | float | np.integer | np.floating)
+        and np.isfinite(seed)
+        and int(seed) == seed
+        and seed >= 0
+    ):
         raise InputError(f"seed must be a non-negative integer, got {seed}")
     rng = np.random.default_rng(seed)
     found = []

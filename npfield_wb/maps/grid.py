@@ -15,6 +15,19 @@ import numpy as np
 from npfield_wb.errors import InputError
 
 
+def _cells(cells, name: str, what: str) -> np.ndarray:
+    """`cells` as a bool array (non-zero is set), refusing what is not a number (a string,
+    whose every non-empty value would count as set) and NaN."""
+    raw = np.asarray(cells)
+    if raw.dtype == bool:
+        return raw
+    if not np.issubdtype(raw.dtype, np.number):
+        raise InputError(f"map {name!r}: the {what} must hold numbers, not {raw.dtype}")
+    if np.issubdtype(raw.dtype, np.inexact) and not np.isfinite(raw).all():
+        raise InputError(f"map {name!r}: the {what} holds NaN or infinite cells")
+    return raw.astype(bool)
+
+
 @dataclass(frozen=True, eq=False)
 class OccupancyGrid:
     """A 2D occupancy grid.
@@ -37,19 +50,26 @@ class OccupancyGrid:
     _blocked: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
-        occupied = np.asarray(self.occupied, dtype=bool)
+        occupied = _cells(self.occupied, self.name, "occupancy")
         if occupied.ndim != 2 or occupied.size == 0:
             raise InputError(f"map {self.name!r}: occupancy must be a non-empty 2D array")
-        if not (np.isfinite(self.resolution) and self.resolution > 0):
+        try:
+            resolution = float(self.resolution)
+            origin = tuple(float(v) for v in self.origin)
+        except (TypeError, ValueError):
+            raise InputError(
+                f"map {self.name!r}: resolution must be a number and origin two numbers, got "
+                f"{self.resolution!r} and {self.origin!r}"
+            ) from None
+        if not (np.isfinite(resolution) and resolution > 0):
             raise InputError(
                 f"map {self.name!r}: resolution must be positive, got {self.resolution}"
             )
-        origin = tuple(float(v) for v in self.origin)
         if len(origin) != 2 or not all(np.isfinite(origin)):
             raise InputError(f"map {self.name!r}: origin must be two finite numbers")
         unknown = None
         if self.unknown is not None:
-            unknown = np.asarray(self.unknown, dtype=bool)
+            unknown = _cells(self.unknown, self.name, "unknown mask")
             if unknown.shape != occupied.shape:
                 raise InputError(f"map {self.name!r}: unknown mask shape differs from the map's")
             unknown = unknown & ~occupied

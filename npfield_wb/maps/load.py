@@ -82,6 +82,8 @@ def load_map(
         unknown_is_obstacle: for map_server maps, whether unknown cells block.
     """
     path = Path(path)
+    if resolution is not None and not (np.isfinite(resolution) and resolution > 0):
+        raise InputError(f"{path}: the resolution must be a positive number, got {resolution}")
     if path.is_dir():
         raise InputError(f"{path} is a directory, not a map file")
     suffix = path.suffix.lower()

@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 
 from npfield_wb.codegen import compile_function
-from npfield_wb.errors import InputError
+from npfield_wb.errors import InputError, require_positive
 from npfield_wb.mpc.dynamics import Bicycle, DiffDrive, motion_between, rk4_function, simulate
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
 from npfield_wb.resources import cache_dir
@@ -120,10 +120,23 @@ class MPCConfig:
     def __post_init__(self):
         if self.model not in MODELS:
             raise InputError(f"unknown vehicle model '{self.model}' (known: {', '.join(MODELS)})")
-        if self.horizon <= 0 or self.dt <= 0:
-            raise InputError("horizon and dt must be positive")
-        if self.max_iter < 1:
-            raise InputError("max_iter must be at least 1")
+        for name in ("horizon", "max_iter"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
+                raise InputError(f"MPC setting {name} must be a positive integer, got {value}")
+        positive = ("dt", "wheelbase", "v_max", "omega_max", "a_max", "delta_max", "step_tol")
+        require_positive(self, positive, "MPC")
+        for name in ("terminal_factor", "potential_weight"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise InputError(f"MPC setting {name} must be a finite number >= 0, got {value}")
+        for name, size in (("state_weights", 4), ("control_weights", 2)):
+            weights = np.asarray(getattr(self, name), dtype=float).reshape(-1)
+            if weights.shape != (size,) or not (np.isfinite(weights) & (weights >= 0)).all():
+                raise InputError(
+                    f"MPC setting {name} must be {size} finite numbers >= 0, got "
+                    f"{getattr(self, name)}"
+                )
         if self.qp_solver not in QP_SOLVERS:
             raise InputError(
                 f"unknown QP solver '{self.qp_solver}' (known: {', '.join(QP_SOLVERS)})"

@@ -80,6 +80,12 @@ class GlobalPathConfig:
     window_m: float | None = 4.0
 
     def __post_init__(self):
+        inflation = 0.0 if self.inflation_m is None else self.inflation_m
+        if not all(math.isfinite(v) and v >= 0 for v in (inflation, self.margin_m)):
+            raise InputError(
+                f"inflation_m and margin_m must be finite numbers >= 0 (inflation_m may be "
+                f"None), got {self.inflation_m} and {self.margin_m}"
+            )
         if self.budget_s is not None and not self.budget_s > 0:
             raise InputError(
                 f"budget_s must be a positive number of seconds or None, got {self.budget_s}"

@@ -164,8 +164,22 @@ class HybridAStarConfig:
                 raise InputError(f"SE(2) planner setting {name} must be at least 1")
         if not (math.isfinite(self.departure_m) and self.departure_m >= 0):
             raise InputError("SE(2) planner setting departure_m must be >= 0")
-        if self.reverse_penalty < 1:
+        if not (math.isfinite(self.reverse_penalty) and self.reverse_penalty >= 1):
             raise InputError("SE(2) planner setting reverse_penalty must be at least 1")
+        # A negative cost would let the search loop (and its relaxed problem's Dijkstra
+        # fail); NaN would make every cost NaN.
+        costs = ("turn_penalty", "rotation_cost_m", "change_penalty_m", "clearance_m")
+        costs += ("clearance_weight", "analytic_radius_m", "fine_rotate_rad")
+        bad = [n for n in costs if not (math.isfinite(getattr(self, n)) and getattr(self, n) >= 0)]
+        if bad:
+            raise InputError(f"SE(2) planner settings {', '.join(bad)} must be finite numbers >= 0")
+        counts = ("analytic_every", "max_expansions", "heading_bins")
+        for name in counts:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
+                raise InputError(
+                    f"SE(2) planner setting {name} must be a positive integer, got {value}"
+                )
 
 
 @dataclass
@@ -563,6 +577,8 @@ class HybridAStar:
         if down is None or (budget_s is not None and budget_s <= 0):
             return None
         limit = self.config.max_expansions if max_expansions is None else max_expansions
+        if limit < 1:
+            return None
         search = HybridAStar(
             modes.checkers[STOWED], dataclasses.replace(self.config, max_expansions=limit)
         )

@@ -16,6 +16,8 @@ _NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1,
 
 def inflate(grid: OccupancyGrid, radius_m: float) -> np.ndarray:
     """Cells whose centre lies within `radius_m` of a blocked cell's centre; `(H, W) bool`."""
+    if not math.isfinite(radius_m):
+        raise InputError(f"the inflation radius must be a finite number, got {radius_m}")
     if radius_m <= 0:
         return grid.blocked.copy()
     distance = distance_transform_edt(~grid.blocked) * grid.resolution
@@ -99,6 +101,14 @@ def plan_cells(blocked: np.ndarray, start, goal, any_angle: bool = True):
     return _search(np.asarray(blocked, dtype=bool), tuple(start), tuple(goal), any_angle)
 
 
+def _point(xy, name: str) -> np.ndarray:
+    """`(2,)` finite metres, or an `InputError` that names the `name` point."""
+    point = np.asarray(xy, dtype=float).reshape(-1)
+    if point.shape != (2,) or not np.isfinite(point).all():
+        raise InputError(f"the {name} must be two finite numbers x, y, got {point.tolist()}")
+    return point
+
+
 def theta_star(
     grid: OccupancyGrid, start_xy, goal_xy, inflation_m: float = 0.0, any_angle: bool = True
 ) -> np.ndarray | None:
@@ -112,8 +122,8 @@ def theta_star(
         NoPathError: the start or the goal lies in an obstacle of the inflated map.
     """
     blocked = inflate(grid, inflation_m)
-    start = grid.cell_of(np.asarray(start_xy, dtype=float))
-    goal = grid.cell_of(np.asarray(goal_xy, dtype=float))
+    start_xy, goal_xy = (_point(p, name) for p, name in ((start_xy, "start"), (goal_xy, "goal")))
+    start, goal = grid.cell_of(start_xy), grid.cell_of(goal_xy)
     cells = plan_cells(
         blocked, (int(start[0]), int(start[1])), (int(goal[0]), int(goal[1])), any_angle
     )

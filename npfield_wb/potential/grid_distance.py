@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
+from npfield_wb.errors import InputError
 from npfield_wb.footprint.footprint import Footprint
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.sdf import signed_distance_field
 from npfield_wb.potential.config import PotentialConfig
-from npfield_wb.se2 import transform_points
+from npfield_wb.se2 import as_poses, transform_points
 
 GRID_BOUND_CELLS = float(np.sqrt(2.0)) - 0.25
 """Cells by which the grid distance of a footprint's sample points (`GridDistance.label`) can
@@ -92,7 +93,7 @@ class GridDistance:
         """`(N,)` metres that the exact whole-body distance at `poses (N, 3)` is not below
         where this is positive: the grid distance of the footprint's sample points `(M, 2)`
         (`footprint_samples`) less `GRID_BOUND_CELLS` cells."""
-        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        poses = as_poses(poses)
         points = np.asarray(points, dtype=float)
         height, width = self.grid.shape
         res, (x0, y0) = self.grid.resolution, self.grid.origin
@@ -111,7 +112,9 @@ class GridDistance:
     ) -> tuple[np.ndarray, np.ndarray]:
         """`label` for footprint sample points `(M, 2)` metres, base frame, computed before
         (`footprint_samples`), as a caller that checks one footprint often keeps them."""
-        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        poses = as_poses(poses)
+        if not (isinstance(chunk, int) and chunk >= 1):
+            raise InputError(f"chunk must be a positive integer, got {chunk}")
         distance = np.empty(len(poses))
         potential = np.empty(len(poses))
         height, width = self.grid.shape

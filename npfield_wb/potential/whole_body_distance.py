@@ -12,6 +12,7 @@ calling Coal on a handful of pairs per pose.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import coal
@@ -27,7 +28,7 @@ from npfield_wb.footprint.convex import convex_polygons_2d, is_axis_aligned_rect
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.rectangles import merge_rectangles, rectangles_to_world
-from npfield_wb.se2 import rotation
+from npfield_wb.se2 import as_poses, rotation
 
 BOX_Z = (-10.0, 10.0)
 """Vertical extent of obstacle boxes, metres: far beyond the robot, so that no pose escapes a
@@ -140,6 +141,8 @@ class WholeBodyDistance:
             raise InputError("the whole-body distance needs at least one robot piece")
         self.obstacles = grid if isinstance(grid, ObstacleBoxes) else ObstacleBoxes(grid)
         self.search_m = float(search_m)
+        if not (math.isfinite(self.search_m) and self.search_m > 0):
+            raise InputError(f"the search radius search_m must be positive, got {search_m}")
         self._request = coal.DistanceRequest()
         self._request.enable_signed_distance = True
         self._result = coal.DistanceResult()
@@ -205,7 +208,7 @@ class WholeBodyDistance:
             q: `(6,)` radians.
         """
         q = self.robot.validate_q(q)
-        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        poses = as_poses(poses)
         n = len(poses)
         if n >= PRUNE_FROM_POSES or configuration_key(q) in self._posed:
             posed = self._posed(q)
@@ -245,7 +248,7 @@ class WholeBodyDistance:
                 starts=np.concatenate([p.starts + o for p, o in zip(parts, offsets, strict=True)]),
                 reach=max(p.reach for p in parts),
             )
-        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        poses = as_poses(poses)
         return np.array([self._pose_distance(posed, *pose)[0] for pose in poses])
 
     def along(self, poses: np.ndarray, arm: np.ndarray) -> WholeBodyDistanceResult:
@@ -255,7 +258,7 @@ class WholeBodyDistance:
             poses: `(N, 3)` world `x, y` metres, `theta` radians.
             arm: `(N, 6)` radians, the configuration at each pose.
         """
-        poses = np.atleast_2d(np.asarray(poses, dtype=float))
+        poses = as_poses(poses)
         arm = np.atleast_2d(np.asarray(arm, dtype=float))
         if len(arm) != len(poses):
             raise InputError(
@@ -265,6 +268,8 @@ class WholeBodyDistance:
         out = WholeBodyDistanceResult(
             np.empty(n), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
         )
+        if n == 0:
+            return out
         for q, rows in group_by_configuration(arm):
             part = self.distance(poses[rows], q)
             for name in ("distance", "gradient", "robot_point", "obstacle_point"):

@@ -60,14 +60,22 @@ def grid_from_message(
     yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
     if abs(qx) > 1e-9 or abs(qy) > 1e-9 or abs(yaw) > 1e-9:
         raise InputError("occupancy grid: a rotated or tilted origin is not supported")
-    data = np.asarray(field_of(message, "data"), dtype=np.int16).ravel()
+    raw = np.asarray(field_of(message, "data")).ravel()
+    # Checked before the cast: int16 would wrap 65536 to 0 (free), and NaN has no integer.
+    if raw.size and (
+        not np.issubdtype(raw.dtype, np.number)
+        or not np.isfinite(raw).all()
+        or raw.min() < -1
+        or raw.max() > 100
+        or (np.issubdtype(raw.dtype, np.inexact) and not (raw == np.round(raw)).all())
+    ):
+        raise InputError("occupancy grid: data values must be -1 (unknown) or 0 to 100")
+    data = raw.astype(np.int16)
     if width <= 0 or height <= 0 or data.size != width * height:
         raise InputError(
             f"occupancy grid: {width} x {height} cells need {width * height} values, "
             f"data has {data.size}"
         )
-    if data.min() < -1 or data.max() > 100:
-        raise InputError("occupancy grid: data values must be -1 (unknown) or 0 to 100")
     cells = data.reshape(height, width)
     known = cells >= 0
     occupied = known & (cells >= occupied_thresh * 100.0)

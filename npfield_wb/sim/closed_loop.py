@@ -11,6 +11,7 @@ import numpy as np
 
 from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.control.controller import Controller, LoopConfig
+from npfield_wb.errors import InputError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.controller import MPCConfig
@@ -189,6 +190,11 @@ def run_closed_loop(
     dt = mpc_config.dt
     if faults is not None:
         provider = FaultyPotential(provider, faults)
+    if not isinstance(schedule, ArmSchedule):
+        schedule = ArmSchedule.constant(robot.validate_q(schedule))  # as `Controller.set_arm`
+    for event in map_events:
+        if not isinstance(event, MapEvent):
+            raise InputError(f"a map event must be a sim.map_events.MapEvent, got {event!r}")
     controller = Controller(grid, robot, provider, mpc_config, loop)
     controller.set_arm(schedule, planned_schedule)
     start = np.asarray(start, dtype=float)
