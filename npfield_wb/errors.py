@@ -38,3 +38,15 @@ def require_positive(config, names: tuple[str, ...], what: str) -> None:
             bad.append(f"{name}={value}")
     if bad:
         raise InputError(f"{what} settings must be positive numbers, got {', '.join(bad)}")
+
+
+def require_non_negative(config, names: tuple[str, ...], what: str) -> None:
+    """Raise `InputError` naming every field of `names` of `config` that is not a finite
+    number at least 0 (`what` says whose settings they are)."""
+    bad = []
+    for name in names:
+        value = getattr(config, name)
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+            bad.append(f"{name}={value}")
+    if bad:
+        raise InputError(f"{what} settings must be finite numbers >= 0, got {', '.join(bad)}")

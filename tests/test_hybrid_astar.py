@@ -210,8 +210,8 @@ def test_a_start_inside_a_motions_margin_is_left(robot):
     [
         # Before: a negative rotation or clearance cost let the relaxed problem's Dijkstra
         # take gigabytes and abort the process (std::bad_alloc).
-        ({"rotation_cost_m": -1.0}, "rotation_cost_m must be finite numbers >= 0"),
-        ({"clearance_m": -1.0}, "clearance_m must be finite numbers >= 0"),
+        ({"rotation_cost_m": -1.0}, "must be finite numbers >= 0, got rotation_cost_m=-1.0"),
+        ({"clearance_m": -1.0}, "must be finite numbers >= 0, got clearance_m=-1.0"),
         ({"change_penalty_m": -5.0}, "change_penalty_m"),  # before: a path of cost -30
         ({"reverse_penalty": math.nan}, "reverse_penalty must be at least 1"),
         ({"analytic_every": 0}, "analytic_every must be a positive integer"),  # ZeroDivision

@@ -330,7 +330,7 @@ def test_hpipm_solves_the_controllers_qps_at_least_as_well_as_qrqp(robot, model)
         # Before: taken, and every step then fell back with a zero command.
         ({"v_max": -1.0}, "v_max=-1"),
         ({"omega_max": float("nan")}, "omega_max=nan"),
-        ({"potential_weight": -1.0}, "potential_weight must be a finite number >= 0"),
+        ({"potential_weight": -1.0}, "must be finite numbers >= 0, got potential_weight=-1.0"),
         ({"state_weights": (1.0, 1.0, float("nan"), 1.0)}, "state_weights must be 4 finite"),
         # Before: CasADi's own errors.
         ({"horizon": 2.5}, "horizon must be a positive integer"),

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from npfield_wb.control.arm_schedule import ArmSchedule, validate_schedule
-from npfield_wb.errors import InputError, NoPathError, require_positive
+from npfield_wb.errors import InputError, NoPathError, require_non_negative, require_positive
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.controller import MPC, MPCConfig, Plan
@@ -172,15 +172,12 @@ class LoopConfig:
         at_least_zero = ("clear_potential_s", "goal_relax_m", "goal_relax_min", "tight_weight")
         at_least_zero += ("tight_clearance_m", "lead_m", "progress_m", "progress_rad")
         at_least_zero += ("reconfigure_within_m",)
-        bad = [
-            f"{n}={getattr(self, n)}"
-            for n in at_least_zero
-            if not (math.isfinite(getattr(self, n)) and getattr(self, n) >= 0)
-        ]
+        require_non_negative(self, at_least_zero, "loop")
         if self.lead_hold_potential is not None and not math.isfinite(self.lead_hold_potential):
-            bad.append(f"lead_hold_potential={self.lead_hold_potential}")
-        if bad:
-            raise InputError(f"loop settings must be finite numbers >= 0, got {', '.join(bad)}")
+            raise InputError(
+                f"loop setting lead_hold_potential must be finite or None, got "
+                f"{self.lead_hold_potential}"
+            )
         recoveries = self.max_recoveries
         if isinstance(recoveries, bool) or not (isinstance(recoveries, int) and recoveries >= 0):
             raise InputError(

@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 
 from npfield_wb.codegen import compile_function
-from npfield_wb.errors import InputError, require_positive
+from npfield_wb.errors import InputError, require_non_negative, require_positive
 from npfield_wb.mpc.dynamics import Bicycle, DiffDrive, motion_between, rk4_function, simulate
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
 from npfield_wb.resources import cache_dir
@@ -126,10 +126,7 @@ class MPCConfig:
                 raise InputError(f"MPC setting {name} must be a positive integer, got {value}")
         positive = ("dt", "wheelbase", "v_max", "omega_max", "a_max", "delta_max", "step_tol")
         require_positive(self, positive, "MPC")
-        for name in ("terminal_factor", "potential_weight"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise InputError(f"MPC setting {name} must be a finite number >= 0, got {value}")
+        require_non_negative(self, ("terminal_factor", "potential_weight"), "MPC")
         for name, size in (("state_weights", 4), ("control_weights", 2)):
             weights = np.asarray(getattr(self, name), dtype=float).reshape(-1)
             if weights.shape != (size,) or not (np.isfinite(weights) & (weights >= 0)).all():

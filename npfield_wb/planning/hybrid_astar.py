@@ -65,7 +65,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from npfield_wb.errors import InputError, require_positive
+from npfield_wb.errors import InputError, require_non_negative, require_positive
 from npfield_wb.planning.arm_modes import CARRIED, STOWED, ArmModes, Reconfiguration
 from npfield_wb.planning.heuristic import RelaxedCostToGo, cost_to_go_2d
 from npfield_wb.planning.motion_primitives import (
@@ -162,17 +162,13 @@ class HybridAStarConfig:
         for name in ("uncertain_factor", "heuristic_reach", "lateral_factor"):
             if not getattr(self, name) >= 1:
                 raise InputError(f"SE(2) planner setting {name} must be at least 1")
-        if not (math.isfinite(self.departure_m) and self.departure_m >= 0):
-            raise InputError("SE(2) planner setting departure_m must be >= 0")
         if not (math.isfinite(self.reverse_penalty) and self.reverse_penalty >= 1):
             raise InputError("SE(2) planner setting reverse_penalty must be at least 1")
         # A negative cost would let the search loop (and its relaxed problem's Dijkstra
         # fail); NaN would make every cost NaN.
         costs = ("turn_penalty", "rotation_cost_m", "change_penalty_m", "clearance_m")
-        costs += ("clearance_weight", "analytic_radius_m", "fine_rotate_rad")
-        bad = [n for n in costs if not (math.isfinite(getattr(self, n)) and getattr(self, n) >= 0)]
-        if bad:
-            raise InputError(f"SE(2) planner settings {', '.join(bad)} must be finite numbers >= 0")
+        costs += ("clearance_weight", "analytic_radius_m", "fine_rotate_rad", "departure_m")
+        require_non_negative(self, costs, "SE(2) planner")
         counts = ("analytic_every", "max_expansions", "heading_bins")
         for name in counts:
             value = getattr(self, name)
