@@ -279,11 +279,13 @@ def _no_path_message(path: SE2Path, config: GlobalPathConfig, grid, start, goal)
             f"search's margin, CollisionCheckConfig.margin_m)"
         )
     if path.outcome == "budget":
-        spent = f"{path.expansions} expansions"
+        spent = f"{path.expansions} of {config.hybrid_astar.max_expansions} expansions"
         if config.budget_s is not None:
             spent += f" in {path.planning_s:.1f} s of {config.budget_s:g} s"
+        ended = "the time limit" if path.limit == "time" else "the expansion limit"
         return (
-            f"{what} found within the SE(2) search's budget ({spent}): a path may still "
+            f"{what} found within the SE(2) search's budget ({spent}; {ended} ended it): "
+            f"a path may still "
             f"exist, and a larger budget may find it (GlobalPathConfig.budget_s and "
             f"hybrid_astar.max_expansions; `plan --planning-time`)"
         )

@@ -25,14 +25,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.sparse import coo_matrix, csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from numba import njit
 
 from npfield_wb.errors import InputError
 
+# Steps to a neighbouring cell, each with its reverse: (dr, dc).
+_STEPS = np.array([[0, 1], [1, 0], [1, 1], [1, -1], [0, -1], [-1, 0], [-1, -1], [-1, 1]])
+
 
 class RelaxedCostToGo:
-    """The relaxed problem's graph for one set of masks; `field` gives the cost-to-go of a goal.
+    """The relaxed problem for one set of masks; `field` gives the cost-to-go of a goal.
 
     Args:
         possible: `(A, H, W) bool`, per table heading and cell: some pose there may be clear.
@@ -50,7 +52,14 @@ class RelaxedCostToGo:
             (and half a group) off the group's heading axis, forward or back: a diff-drive
             base does not slide sideways, and the digital line of a straight drive steps
             only to neighbours within 45 degrees of it.
+
+    The graph is implicit (a node's factor, and per group the factor of each step), so
+    building it costs what the per-node factors cost; `field` runs Dijkstra over it in
+    compiled code. The fields of the latest goals are kept (`KEPT_GOALS`), so a replan to
+    the same goal (from a stall, on the same map and arm) costs no Dijkstra.
     """
+
+    KEPT_GOALS = 4
 
     def __init__(
         self,
@@ -74,32 +83,23 @@ class RelaxedCostToGo:
         every = likely.reshape(groups, a // groups, h, w).all(axis=1)
         factor *= np.where(every, 1.0, uncertain_factor)
         factor[~_grouped(possible, groups)] = np.inf
-        index = np.arange(groups * h * w).reshape(self.shape)
-        turn = rotation_cost_m * 2 * math.pi / groups
-        rows, cols, costs = [], [], []
-        for dk, dr, dc, length in (
-            (0, 0, 1, resolution),
-            (0, 1, 0, resolution),
-            (0, 1, 1, resolution * math.sqrt(2)),
-            (0, 1, -1, resolution * math.sqrt(2)),
-            (1, 0, 0, turn),
-        ):
-            ra, ca, rb, cb = _neighbours(h, w, dr, dc)
-            # The neighbour's heading group wraps around the turn (a roll copies even by 0).
-            other_index = (np.roll(index, -dk, axis=0) if dk else index)[:, rb, cb]
-            other_factor = (np.roll(factor, -dk, axis=0) if dk else factor)[:, rb, cb]
-            cost = length * np.maximum(factor[:, ra, ca], other_factor)
-            if not dk:
-                cost *= np.where(self._aligned(dr, dc), 1.0, lateral_factor)[:, None, None]
-            keep = np.isfinite(cost)
-            rows.append(index[:, ra, ca][keep])
-            cols.append(other_index[keep])
-            costs.append(cost[keep])
-        size = groups * h * w
-        self._graph: csr_matrix = coo_matrix(
-            (np.concatenate(costs), (np.concatenate(rows), np.concatenate(cols))),
-            shape=(size, size),
-        ).tocsr()
+        self._factor = np.ascontiguousarray(factor).ravel()
+        # Per group and step: its length, and the lateral factor of a step off the axis.
+        lengths = np.array([resolution * math.hypot(dr, dc) for dr, dc in _STEPS[:4]])
+        self._step_length = np.concatenate([lengths, lengths])
+        lateral = np.stack(
+            [np.where(self._aligned(dr, dc), 1.0, lateral_factor) for dr, dc in _STEPS[:4]],
+            axis=1,
+        )
+        self._lateral = np.ascontiguousarray(np.concatenate([lateral, lateral], axis=1))
+        self._turn = rotation_cost_m * 2 * math.pi / groups
+        # With two groups or fewer, a turn to the next group and to the one before are the
+        # same pair of nodes: one edge.
+        self._both_ways = groups > 2
+        self.resolution = resolution
+        self.some_heading = possible.any(axis=0)
+        """`(H, W) bool`: cells where some heading may be clear (the 2D estimate's)."""
+        self._kept: dict[tuple[str, int], tuple[float, np.ndarray]] = {}
 
     def _aligned(self, dr: int, dc: int) -> np.ndarray:
         """`(groups,) bool`: the step `(dr, dc)` lies near each group's heading axis."""
@@ -116,16 +116,54 @@ class RelaxedCostToGo:
 
     def field(self, goal_node: int, limit: float = np.inf) -> np.ndarray:
         """`(groups, H, W)` metres of relaxed travel to `goal_node` (`node`); inf beyond
-        `limit` and where nothing passable leads."""
-        out = dijkstra(self._graph, directed=False, indices=goal_node, limit=limit)
-        return out.reshape(self.shape)
+        `limit` and where nothing passable leads. Read only: it may be kept for later.
 
+        A field kept for the goal out to a limit at least `limit` gives this one exactly:
+        a node's cost is at most `limit` exactly when its shortest path's is, and Dijkstra's
+        cost of it does not depend on how far it runs."""
+        kept = self._kept.get(("relaxed", goal_node))
+        if kept is not None and kept[0] >= limit:
+            values = kept[1]
+            if kept[0] == limit:
+                return values
+            out = np.where(values <= limit, values, np.inf)
+            out.flags.writeable = False
+            return out
+        g, h, w = self.shape
+        out = _relaxed_dijkstra(
+            self._factor,
+            g,
+            h,
+            w,
+            _STEPS,
+            self._step_length,
+            self._lateral,
+            self._turn,
+            self._both_ways,
+            int(goal_node),
+            float(limit),
+        ).reshape(self.shape)
+        self._keep(("relaxed", goal_node), limit, out)
+        return out
 
-def _neighbours(h: int, w: int, dr: int, dc: int) -> tuple[slice, slice, slice, slice]:
-    """Row and column slices of the cells of an `(h, w)` grid whose neighbour `(dr, dc)` away
-    is inside it, and of those neighbours."""
-    ra, ca = slice(max(0, -dr), h - max(0, dr)), slice(max(0, -dc), w - max(0, dc))
-    return ra, ca, slice(ra.start + dr, ra.stop + dr), slice(ca.start + dc, ca.stop + dc)
+    def flat_field(self, goal_cell: int) -> np.ndarray:
+        """`(H, W)` metres: `cost_to_go_2d` to the cell `goal_cell` (flat index) through
+        `some_heading` and the goal's own cell. Read only: it may be kept for later."""
+        kept = self._kept.get(("flat", goal_cell))
+        if kept is not None:
+            return kept[1]
+        free = self.some_heading.copy()
+        free.flat[goal_cell] = True
+        out = cost_to_go_2d(free, goal_cell, self.resolution)
+        self._keep(("flat", goal_cell), np.inf, out)
+        return out
+
+    def _keep(self, key: tuple[str, int], limit: float, values: np.ndarray) -> None:
+        values.flags.writeable = False
+        self._kept.pop(key, None)
+        self._kept[key] = (limit, values)
+        while len(self._kept) > 2 * self.KEPT_GOALS:
+            del self._kept[next(iter(self._kept))]
 
 
 def _grouped(mask: np.ndarray, groups: int) -> np.ndarray:
@@ -139,15 +177,121 @@ def cost_to_go_2d(free: np.ndarray, goal_index: int, resolution: float) -> np.nd
     """`(H, W)` metres of 8-connected travel to the cell of flat index `goal_index` through
     `free (H, W) bool` cells (inf elsewhere)."""
     h, w = free.shape
-    index = np.arange(h * w).reshape(h, w)
-    rows, cols, costs = [], [], []
-    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        ra, ca, rb, cb = _neighbours(h, w, dr, dc)
-        both = free[ra, ca] & free[rb, cb]
-        rows.append(index[ra, ca][both])
-        cols.append(index[rb, cb][both])
-        costs.append(np.full(int(both.sum()), math.hypot(dr, dc) * resolution))
-    graph = coo_matrix(
-        (np.concatenate(costs), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w,) * 2
-    ).tocsr()
-    return dijkstra(graph, directed=False, indices=goal_index).reshape(h, w)
+    factor = np.where(free, 1.0, np.inf).ravel()
+    lengths = np.array([math.hypot(dr, dc) * resolution for dr, dc in _STEPS])
+    out = _relaxed_dijkstra(
+        factor,
+        1,
+        h,
+        w,
+        _STEPS,
+        lengths,
+        np.ones((1, 8)),
+        0.0,
+        False,
+        int(goal_index),
+        np.inf,
+        turns=False,
+    )
+    return out.reshape(h, w)
+
+
+@njit(cache=True)
+def _push(heap_d, heap_n, size, d, n):
+    i = size
+    heap_d[i], heap_n[i] = d, n
+    while i > 0:
+        parent = (i - 1) >> 1
+        if heap_d[parent] <= heap_d[i]:
+            break
+        heap_d[i], heap_d[parent] = heap_d[parent], heap_d[i]
+        heap_n[i], heap_n[parent] = heap_n[parent], heap_n[i]
+        i = parent
+    return size + 1
+
+
+@njit(cache=True)
+def _pop(heap_d, heap_n, size):
+    d, n = heap_d[0], heap_n[0]
+    size -= 1
+    heap_d[0], heap_n[0] = heap_d[size], heap_n[size]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= size:
+            break
+        best = left
+        if left + 1 < size and heap_d[left + 1] < heap_d[left]:
+            best = left + 1
+        if heap_d[best] >= heap_d[i]:
+            break
+        heap_d[i], heap_d[best] = heap_d[best], heap_d[i]
+        heap_n[i], heap_n[best] = heap_n[best], heap_n[i]
+        i = best
+    return d, n, size
+
+
+@njit(cache=True)
+def _relaxed_dijkstra(
+    factor, groups, h, w, steps, lengths, lateral, turn, both_ways, goal, limit, turns=True
+):
+    """Dijkstra from `goal` over the nodes (group, row, col) of `factor (groups * H * W)`:
+    a step to a neighbouring cell costs its length times the larger factor of its two
+    nodes, times its group's lateral factor; a turn to the next group (or the one before)
+    costs `turn` times the larger factor. Nodes of infinite factor are not entered; nodes
+    farther than `limit` stay inf. The sums are those of SciPy's Dijkstra on the same
+    edges (each node's cost is the least of its neighbours' plus the edge's), so the
+    values are bit for bit what it gives."""
+    size_n = groups * h * w
+    dist = np.full(size_n, np.inf)
+    done = np.zeros(size_n, np.bool_)
+    if not np.isfinite(factor[goal]):
+        # SciPy's Dijkstra starts from the goal even where no edge reaches it.
+        dist[goal] = 0.0
+        return dist
+    cap = 1024
+    heap_d = np.empty(cap)
+    heap_n = np.empty(cap, np.int64)
+    size = 0
+    dist[goal] = 0.0
+    size = _push(heap_d, heap_n, size, 0.0, goal)
+    plane = h * w
+    while size > 0:
+        d, u, size = _pop(heap_d, heap_n, size)
+        if done[u]:
+            continue
+        done[u] = True
+        g = u // plane
+        cell = u - g * plane
+        r = cell // w
+        c = cell - r * w
+        fu = factor[u]
+        for s in range(len(steps) + (2 if turns else 0)):
+            if s < len(steps):
+                rr, cc = r + steps[s, 0], c + steps[s, 1]
+                if not (0 <= rr < h and 0 <= cc < w):
+                    continue
+                v = g * plane + rr * w + cc
+                weight = lengths[s] * max(fu, factor[v]) * lateral[g, s]
+            else:
+                if s == len(steps) + 1 and not both_ways:
+                    continue
+                gg = (g + 1) % groups if s == len(steps) else (g - 1) % groups
+                if gg == g:
+                    continue
+                v = gg * plane + cell
+                weight = turn * max(fu, factor[v])
+            if done[v] or not weight < np.inf:
+                continue
+            nd = d + weight
+            if nd <= limit and nd < dist[v]:
+                dist[v] = nd
+                if size == cap:
+                    cap *= 2
+                    grown_d = np.empty(cap)
+                    grown_n = np.empty(cap, np.int64)
+                    grown_d[:size] = heap_d[:size]
+                    grown_n[:size] = heap_n[:size]
+                    heap_d, heap_n = grown_d, grown_n
+                size = _push(heap_d, heap_n, size, nd, v)
+    return dist

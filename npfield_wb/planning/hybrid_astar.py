@@ -57,27 +57,29 @@ pose and the reconfigurations.
 from __future__ import annotations
 
 import dataclasses
-import heapq
 import itertools
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba.typed import List
 
 from npfield_wb.errors import InputError, require_non_negative, require_positive
+from npfield_wb.planning import search_core as core
 from npfield_wb.planning.arm_modes import CARRIED, STOWED, ArmModes, Reconfiguration
-from npfield_wb.planning.heuristic import RelaxedCostToGo, cost_to_go_2d
+from npfield_wb.planning.heuristic import RelaxedCostToGo
 from npfield_wb.planning.motion_primitives import (
-    FORWARD,
-    REVERSE,
     ROTATE,
-    arc_samples,
     diff_drive_primitives,
 )
-from npfield_wb.planning.se2_collision import AllOfCheckers, FootprintCollisionChecker
+from npfield_wb.planning.se2_collision import (
+    AllOfCheckers,
+    Certificates,
+    FootprintCollisionChecker,
+)
 from npfield_wb.planning.search_tables import SearchTables
-from npfield_wb.se2 import transform_points, wrap_angle
+from npfield_wb.se2 import wrap_angle
 
 OUTCOMES = ("found", "no_path", "start_in_collision", "goal_in_collision", "budget")
 _SETTLED = np.empty((0, 3))  # what is left to check of a motion the table settles (read only)
@@ -193,6 +195,8 @@ class SE2Path:
         modes: `(K,)` the arm mode at each pose (`arm_modes.CARRIED` throughout without
             arm modes).
         reconfigurations: the arm motions along the path, in order.
+        limit: with the outcome `budget`, which limit ended the search: `expansions`
+            (`max_expansions`) or `time` (the wall-clock budget); None otherwise.
     """
 
     outcome: str
@@ -203,6 +207,7 @@ class SE2Path:
     planning_s: float = 0.0
     modes: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
     reconfigurations: tuple[Reconfiguration, ...] = ()
+    limit: str | None = None
 
     @property
     def found(self) -> bool:
@@ -257,146 +262,40 @@ class HybridAStar:
             cc.step_rad,
             c.reverse,
         )
-        self._headings = c.heading_bins
-        self._relative = np.vstack([p.samples for p in self.primitives])
-        self._counts = np.array([len(p.samples) for p in self.primitives])
-        self._motion_of = np.repeat(np.arange(len(self.primitives)), self._counts)
-        self._starts = np.concatenate([[0], np.cumsum(self._counts)[:-1]])
-        self._directions = [np.full(len(p.samples), p.direction) for p in self.primitives]
-        for directions in self._directions:
-            directions.flags.writeable = False  # shared by every node a primitive reaches
-        self._grid = _TableGrid.of(checker, self._headings)
-        # Built at the first plan, then reused, per mode: the relaxed problem, and the cells
-        # where some heading may be clear (the 2D estimate's).
+        self._prims = (
+            np.ascontiguousarray(np.vstack([p.samples for p in self.primitives])),
+            np.concatenate([[0], np.cumsum([len(p.samples) for p in self.primitives])[:-1]]),
+            np.array([len(p.samples) for p in self.primitives], np.int64),
+            np.array([p.direction for p in self.primitives], np.int64),
+            np.array([p.length_m for p in self.primitives]),
+            np.array([p.turn_rad for p in self.primitives]),
+        )
+        self._members = [
+            member
+            for mode_checker in self.checkers
+            for member in (
+                mode_checker.checkers if isinstance(mode_checker, AllOfCheckers) else [mode_checker]
+            )
+        ]
+        self._tabs = _tables(self.checkers, self._members)
+        self._par, self._ipar = _parameters(self.config, self._members, self.checkers)
+        # Built at the first plan, then reused, per mode: the relaxed problem (with the
+        # cells where some heading may be clear, the 2D estimate's).
         self._relaxed: list[RelaxedCostToGo] = []
-        self._some_heading: list[np.ndarray] = []
         self._in_use = len(self.checkers)  # the arm modes the current search may use
         self._fields: dict[int, tuple] = {}  # per mode, the current goal's estimates
 
-    # ------------------------------------------------------------------ helpers
-    def _cell(self, pose) -> tuple[int, int]:
-        """(row, col) of the table cell (and of the heuristic's field) holding `pose`."""
-        g = self._grid
-        return round((pose[1] - g.y0) / g.resolution), round((pose[0] - g.x0) / g.resolution)
-
-    def _bin(self, pose) -> tuple[int, int, int]:
-        """The search's bin of `pose`: a map cell and a heading bin (a finer table does not
-        make the bins finer)."""
-        g = self._grid
-        k = round((wrap_angle(float(pose[2])) + math.pi) / g.bin_rad)
-        row = math.floor((pose[1] - g.y0 + g.resolution / 2) / g.bin_m)
-        col = math.floor((pose[0] - g.x0 + g.resolution / 2) / g.bin_m)
-        return row, col, k % self._headings
-
-    def _shortfall(self, table_distance: np.ndarray) -> np.ndarray:
-        """Metres each tabulated distance lies below `clearance_m` (0 to `clearance_m`)."""
-        c = self.config
-        return np.clip(c.clearance_m - table_distance, 0.0, c.clearance_m)
-
-    def _clearance_cost(self, mean_shortfall: float, length: float) -> float:
-        """Cost (metres) of driving `length` (rotations count as 5 cm) at this mean shortfall."""
-        return self.config.clearance_weight * float(mean_shortfall) * max(length, 0.05)
-
     def _nodes_of(self, pose) -> tuple[int, int] | None:
         """The relaxed problem's node and the 2D cell index holding `pose`, None off the table."""
-        row, col = self._cell(pose)
-        g = self._grid
-        a, h, w = g.headings, g.rows, g.cols
+        t = self.checker.table
+        a, h, w = t.distance.shape
+        row = round((pose[1] - t.y0) / t.resolution)
+        col = round((pose[0] - t.x0) / t.resolution)
         if not (0 <= row < h and 0 <= col < w):
             return None
-        k = round((wrap_angle(float(pose[2])) + math.pi) / g.heading_rad)
+        k = round((wrap_angle(float(pose[2])) + math.pi) / (2 * math.pi / a))
         group = (k % a) * self.config.heuristic_headings // a  # as RelaxedCostToGo.node
         return (group * h + row) * w + col, row * w + col
-
-    def _switches(self, mode: int, other: int) -> float:
-        """Least cost of the switches from `mode` to driving in `other`, then carried."""
-        if self._in_use == 1:
-            return 0.0
-        if mode == CARRIED:
-            count = 0 if other == CARRIED else 2
-        else:
-            count = 1 if other in (CARRIED, mode) else 2
-        return count * self._least_switch
-
-    def _placed(self, pose, goal) -> tuple[tuple[int, int] | None, float]:
-        """What the estimates of `pose` need: its nodes (`_nodes_of`) and its straight-line
-        estimate (within the goal tolerance of its position: the turn in place still
-        needed)."""
-        dist = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
-        if dist < self.config.goal_tolerance_m:
-            turn = abs(float(wrap_angle(goal[2] - pose[2])))
-            euclid = self.config.rotation_cost_m * max(0.0, turn - self.config.goal_tolerance_rad)
-        else:
-            euclid = dist
-        return self._nodes_of(pose), euclid
-
-    def _mode_values(self, placed, per_mode) -> list[float]:
-        """The unweighted estimate in each mode of a pose `placed` there (`_placed`) from one
-        queue's `per_mode` fields (each `(field, which index, reach)`): the field's value (or
-        its reach beyond it), at least the straight-line estimate."""
-        where, euclid = placed
-        out = []
-        for values, which, reach in per_mode:
-            value = math.inf if where is None else values[where[which]]
-            out.append(max(reach if value == math.inf else float(value), euclid))
-        return out
-
-    def _heuristics(self, pose, mode, goal, estimates) -> list[float]:
-        """The pose's weighted estimate in `mode` of each queue of `estimates` (per queue,
-        per mode `(field, which index, reach)`)."""
-        weight = self.config.heuristic_weight
-        placed = self._placed(pose, goal)
-        out = []
-        for per_mode in estimates:
-            values = self._mode_values(placed, per_mode)
-            out.append(
-                min(weight * v + self._switches(mode, other) for other, v in enumerate(values))
-            )
-        return out
-
-    def _analytic(self, pose, goal) -> tuple[np.ndarray, np.ndarray, float] | None:
-        """Rotate, drive straight (forward or in reverse), rotate: samples, directions, cost."""
-        c, cc = self.config, self.checker.config
-        dx, dy = goal[0] - pose[0], goal[1] - pose[1]
-        dist = math.hypot(dx, dy)
-        best = None
-        for direction in (FORWARD, REVERSE) if c.reverse else (FORWARD,):
-            if dist < 1e-9:
-                facing = pose[2]
-            else:
-                facing = math.atan2(dy, dx) + (0.0 if direction == FORWARD else math.pi)
-            turn1 = float(wrap_angle(facing - pose[2]))
-            turn2 = float(wrap_angle(goal[2] - facing))
-            parts, dirs = [], []
-            start = np.asarray(pose, dtype=float)
-            for length, turn, kind in (
-                (0.0, turn1, ROTATE),
-                (direction * dist, 0.0, direction),
-                (0.0, turn2, ROTATE),
-            ):
-                if abs(length) < 1e-9 and abs(turn) < 1e-9:
-                    continue
-                rel = arc_samples(length, turn, cc.step_m, cc.step_rad)
-                world = _compose(start, rel)
-                parts.append(world)
-                dirs.append(np.full(len(world), kind))
-                start = world[-1]
-            if not parts:
-                continue
-            samples = np.vstack(parts)
-            length_cost = dist * (1.0 if direction == FORWARD else c.reverse_penalty)
-            cost = (
-                length_cost
-                + c.rotation_cost_m * (abs(turn1) + abs(turn2))
-                + self._clearance_cost(
-                    self._shortfall(self.checker.table_distance(samples)).mean(), dist
-                )
-            )
-            if best is not None and cost >= best[2]:
-                continue
-            if self.checker.valid_motions(samples, np.zeros(len(samples), np.int64))[0]:
-                best = (samples, np.concatenate(dirs), cost)
-        return best
 
     # ------------------------------------------------------------------ search
     def _estimates(self, start_at, goal_at, start, goal) -> list[list[tuple]] | None:
@@ -414,22 +313,19 @@ class HybridAStar:
         while len(self._relaxed) < self._in_use:
             checker = self.checkers[len(self._relaxed)]
 
-            def build(checker=checker) -> tuple[RelaxedCostToGo, np.ndarray]:
+            def build(checker=checker) -> RelaxedCostToGo:
                 possible, likely = checker.pose_masks()
-                problem = RelaxedCostToGo(
+                return RelaxedCostToGo(
                     possible,
                     likely,
                     checker.table_distances(),
                     checker.table.resolution,
                     *setting,
                 )
-                return problem, possible.any(axis=0)
 
-            problem, some_heading = (
+            self._relaxed.append(
                 build() if self.tables is None else self.tables.derived(checker, setting, build)
             )
-            self._relaxed.append(problem)
-            self._some_heading.append(some_heading)
         relaxed, flat = [], []
         for mode, problem in enumerate(self._relaxed[: self._in_use]):
             if mode not in self._fields:
@@ -438,9 +334,7 @@ class HybridAStar:
                 if not np.isfinite(values[start_at[0]]):
                     reach = math.inf
                     values = problem.field(goal_at[0]).ravel()
-                some_heading = self._some_heading[mode].copy()
-                some_heading.flat[goal_at[1]] = True
-                field2d = cost_to_go_2d(some_heading, goal_at[1], self.checker.table.resolution)
+                field2d = problem.flat_field(goal_at[1])
                 self._fields[mode] = ((values, 0, reach), (field2d.ravel(), 1, math.inf))
             relaxed.append(self._fields[mode][0])
             flat.append(self._fields[mode][1])
@@ -457,6 +351,7 @@ class HybridAStar:
         `start_arm`: with arm modes, the arm's configuration `(6,)` at the start (default the
         carried one); the path ends carried.
         """
+        core.warm_up()  # compiled code is loaded before the clock starts
         began = time.perf_counter()
         start = np.asarray(start, dtype=float)
         goal = np.asarray(goal, dtype=float)
@@ -623,309 +518,250 @@ class HybridAStar:
             estimates = self._estimates(start_at, goal_at, start, goal)
             if estimates is None:
                 return result("no_path"), None
-            frontier = _Frontier(estimates, _Nodes(start, start_mode, arm))
+            frontier = _Frontier.new(estimates, start, start_mode, arm, self)
             # Nodes whose motions are checked finely (`departure_m`), as the start may be.
             if c.departure_m > 0 and not self.checkers[start_mode].valid(start[None], True)[0]:
-                frontier.departing.add(0)
-            # One queue per estimate, popped in turn, sharing the tree and the visited set (a
-            # multi-heuristic search): where one estimate misleads, the other keeps the search
-            # going. The start first in each queue (popped at once; the second pop finds it
-            # closed).
-            frontier.heaps = [[(0.0, 0.0, 0)] for _ in estimates]
+                frontier.tree[6][0] |= core.DEPARTING
         f = frontier
-        estimates, nodes, departing, closed, heaps = (
-            f.estimates,
-            f.nodes,
-            f.departing,
-            f.closed,
-            f.heaps,
-        )
-        while any(heaps):
-            heap = heaps[f.turn % len(heaps)]
-            f.turn += 1
-            if not heap:
-                continue
-            popped = heapq.heappop(heap)
-            node = popped[2]
-            g_node = nodes.costs[node]  # raised where a switch's motion took longer
-            pose, mode = nodes.poses[node], nodes.modes[node]
-            key = (*self._bin(pose.tolist()), mode)
-            if key in closed:
-                continue
-            pending = nodes.pending[node]
-            parent = nodes.parents[node]
-            if parent in departing and not nodes.switch_pending[node]:
-                checker = self.checkers[mode]
-                if not checker.confirm_departure(nodes.poses[parent], nodes.samples[node]):
-                    continue
-                if (
-                    math.hypot(pose[0] - start[0], pose[1] - start[1]) <= c.departure_m
-                    and not checker.valid(pose[None], True)[0]
-                ):
-                    departing.add(node)
-            # Lazy: the exact part of a motion's check runs only for motions the search pops.
-            elif len(pending) and not self.checkers[mode].confirm(pending):
-                continue
-            if nodes.switch_pending[node]:
-                extra = self._confirm_switch(node, nodes)
-                if extra is None:
-                    continue
-                if extra > 1e-9:
-                    # The motion takes longer than the straight one the node was queued with.
-                    nodes.costs[node] = g_node + extra
-                    for heap_k, h in zip(
-                        heaps, self._heuristics(pose, mode, goal, estimates), strict=True
-                    ):
-                        heapq.heappush(heap_k, (g_node + extra + h, g_node + extra, node))
-                    continue
-            if f.expansions >= max_expansions or (
-                budget_s is not None and time.perf_counter() - began > budget_s
-            ):
-                # Put the node back where it was, so that a search going on from here makes
-                # the expansions an uninterrupted one would.
-                heapq.heappush(heap, popped)
-                f.turn -= 1
-                return result("budget", expansions=f.expansions + 1), f
-            closed.add(key)
-            f.expansions += 1
-            near = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
-            if mode == CARRIED:
-                if near <= c.goal_tolerance_m and (
-                    abs(float(wrap_angle(goal[2] - pose[2]))) <= c.goal_tolerance_rad
-                ):
-                    return self._path(node, nodes, g_node, f.expansions, began), None
-                if f.expansions % c.analytic_every == 0 or near <= c.analytic_radius_m:
-                    shot = self._analytic(pose, goal)
-                    if shot is not None:
-                        samples, dirs, cost = shot
-                        last = nodes.add(
-                            node, samples, dirs, int(dirs[-1]), np.empty((0, 3)), mode, 0.0
-                        )
-                        return self._path(last, nodes, g_node + cost, f.expansions, began), None
-            self._expand(node, pose, mode, g_node, goal, estimates, closed, heaps, nodes)
-        return result("no_path", expansions=f.expansions), None
+        f.counters[core.C_MAX] = max_expansions
+        f.counters[core.C_IN_USE] = self._in_use
+        if self.modes is not None:
+            self._par[core.P_LEAST_SWITCH] = self._least_switch
+            self._par[core.P_STOWED_FACTOR] = self.modes.config.stowed_factor
+        stores = [m.certificates for m in self._members]
+        for store in stores:
+            # Room for about an exact distance every other expansion: what fills it up
+            # meanwhile is measured again when needed, not kept.
+            store.reserve(4096 + (max_expansions - int(f.counters[core.C_EXPANSIONS])) // 2)
+            store.in_use = True
+        certs = Certificates.as_members(stores)
+        callbacks = _SearchCallbacks(self, f, start, began, budget_s)
+        try:
+            with core.using(callbacks):
+                how, f.tree, f.queues, shot, shot_dirs = core.search(
+                    np.asarray(goal, dtype=float),
+                    self._prims,
+                    self._tabs,
+                    certs,
+                    f.fields,
+                    self._par,
+                    self._ipar,
+                    f.tree,
+                    f.queues,
+                    f.closed,
+                    f.counters,
+                    f.out,
+                )
+        finally:
+            for store in stores:
+                store.in_use = False
+        expansions = int(f.counters[core.C_EXPANSIONS])
+        if how == core.BUDGET:
+            limit = "time" if callbacks.late else "expansions"
+            return result("budget", expansions=expansions + 1, limit=limit), f
+        if how == core.NO_PATH:
+            return result("no_path", expansions=expansions), None
+        end = int(f.counters[core.C_END])
+        tail = (shot, shot_dirs) if how == core.FOUND_ANALYTIC else None
+        return self._path(f, end, float(f.out[0]), tail, expansions, began), None
 
-    def _confirm_switch(self, node, nodes) -> float | None:
-        """Plan the arm motion of a switch node the search popped: None where the pose is not
-        clear in the new mode or no motion is; else the cost beyond the one it was queued
-        with."""
-        nodes.switch_pending[node] = False
-        pose, mode = nodes.poses[node], nodes.modes[node]
+    def _switched(self, f: _Frontier, node: int, pose, mode: int, parents) -> tuple[bool, float]:
+        """Plan the arm motion of a switch node the search popped: `(False, 0)` where the pose
+        is not clear in the new mode or no motion is; else `(True, the cost beyond the one it
+        was queued with)`."""
         if not self.checkers[mode].valid(pose[None])[0]:
-            return None
-        parent = nodes.parents[node]
-        motion = self.modes.motion(pose, nodes.arm[parent], mode)
+            return False, 0.0
+        motion = self.modes.motion(pose, f.arm_of(int(parents[node]), parents), mode)
         if motion is None:
-            return None
-        nodes.motions[node] = motion
-        nodes.arm[node] = motion.end
-        return self.modes.cost(motion) - self._least_switch
+            return False, 0.0
+        f.motions[node] = motion
+        return True, self.modes.cost(motion) - self._least_switch
 
-    def _expand(self, node, pose, mode, g_node, goal, estimates, closed, heaps, nodes) -> None:
-        c = self.config
-        checker = self.checkers[mode]
-        arriving = nodes.arriving[node]
-        world = _compose(pose, self._relative)
-        refused, settled, distance = checker.screen(world, self._motion_of)
-        shortfall = np.add.reduceat(self._shortfall(distance), self._starts)
-        clearance = (shortfall / self._counts).tolist()
-        # Motions the table settles at every pose leave nothing for `confirm`.
-        all_settled = np.logical_and.reduceat(settled, self._starts).tolist()
-        factor_mode = 1.0 if mode == CARRIED else self.modes.config.stowed_factor
-        # Python floats: the per-child binning and estimates below cost less on them than on
-        # NumPy scalars, with the same arithmetic.
-        ends = world[self._starts + self._counts - 1].tolist()
-        goal = goal.tolist()
-        offset = 0
-        for k, (prim, bad) in enumerate(zip(self.primitives, refused.tolist(), strict=True)):
-            n = len(prim.samples)
-            rows = slice(offset, offset + n)
-            offset += n
-            if bad:
-                continue
-            end = ends[k]
-            if (*self._bin(end), mode) in closed:
-                continue
-            if prim.direction == ROTATE:
-                step = c.rotation_cost_m * abs(prim.turn_rad)
-            else:
-                factor = 1.0 if prim.direction == FORWARD else c.reverse_penalty
-                step = prim.length_m * factor + c.turn_penalty * abs(prim.turn_rad)
-                if arriving != ROTATE and arriving != prim.direction:
-                    step += c.change_penalty_m
-            step += self._clearance_cost(clearance[k], prim.length_m)
-            h = self._heuristics(end, mode, goal, estimates)
-            if math.inf in h:
-                continue  # a relaxation has no path from there
-            cost = g_node + step * factor_mode
-            heading = prim.direction if prim.direction != ROTATE else arriving
-            samples = world[rows]
-            child = nodes.add(
-                node,
-                samples,
-                self._directions[k],
-                heading,
-                _SETTLED if all_settled[k] else samples[~settled[rows]],
-                mode,
-                cost,
-            )
-            for heap, estimate in zip(heaps, h, strict=True):
-                heapq.heappush(heap, (cost + estimate, cost, child))
-        if nodes.motions[node] is not None or self._in_use == 1:
-            return  # the arm has just moved here, or the search keeps the carried pose
-        # Switch only where the relaxed estimate says it pays: stow where the stowed way on,
-        # with both switches, looks cheaper than the carried one; take the carried pose back
-        # wherever it has a way on.
-        values = self._mode_values(self._placed(pose, goal), estimates[0])
-        weight = self.config.heuristic_weight
-        for other in range(self._in_use):
-            if other == mode or (*self._bin(pose), other) in closed:
-                continue
-            if other != CARRIED and not (
-                weight * values[other] + 2 * self._least_switch < weight * values[CARRIED]
-            ):
-                continue
-            if other == CARRIED and not math.isfinite(values[CARRIED]):
-                continue
-            h = self._heuristics(pose, other, goal, estimates)
-            if math.inf in h:
-                continue
-            cost = g_node + self._least_switch
-            child = nodes.add(
-                node, pose[None], np.zeros(1, np.int64), arriving, np.empty((0, 3)), other, cost
-            )
-            nodes.switch_pending[child] = True
-            for heap, estimate in zip(heaps, h, strict=True):
-                heapq.heappush(heap, (cost + estimate, cost, child))
-
-    def _path(self, node, nodes, cost, expansions, began) -> SE2Path:
+    def _path(self, f: _Frontier, node: int, cost: float, tail, expansions, began) -> SE2Path:
+        """The found path ending at `node` (and, after it, the analytic expansion `tail`:
+        its samples and directions)."""
+        pose, parent, prim, mode = f.tree[:4]
         chain = []
         while node != -1:
             chain.append(node)
-            node = nodes.parents[node]
+            node = int(parent[node])
         chain.reverse()
-        reconfigurations, index = [], 0
+        directions = self._prims[3]
+        samples, dirs, modes, reconfigurations, index = [], [], [], [], 0
         for k in chain:
-            if nodes.motions[k] is not None:
-                parent = nodes.parents[k]
+            here = core.node_samples(f.tree, k, self._prims)
+            if k in f.motions:
+                up = int(parent[k])
                 reconfigurations.append(
                     Reconfiguration(
-                        index - 1,
-                        nodes.poses[k].copy(),
-                        nodes.modes[parent],
-                        nodes.modes[k],
-                        nodes.motions[k],
+                        index - 1, pose[k].copy(), int(mode[up]), int(mode[k]), f.motions[k]
                     )
                 )
-            index += len(nodes.samples[k])
+            samples.append(here)
+            dirs.append(np.full(len(here), directions[prim[k]] if prim[k] >= 0 else 0))
+            modes.append(np.full(len(here), mode[k]))
+            index += len(here)
+        if tail is not None:
+            samples.append(tail[0])
+            dirs.append(tail[1])
+            modes.append(np.full(len(tail[1]), CARRIED))
         return SE2Path(
             "found",
-            poses=np.vstack([nodes.samples[k] for k in chain]),
-            direction=np.concatenate([nodes.directions[k] for k in chain]).astype(np.int64),
+            poses=np.vstack(samples),
+            direction=np.concatenate(dirs).astype(np.int64),
             cost=float(cost),
             expansions=expansions,
             planning_s=time.perf_counter() - began,
-            modes=np.concatenate(
-                [np.full(len(nodes.samples[k]), nodes.modes[k]) for k in chain]
-            ).astype(np.int64),
+            modes=np.concatenate(modes).astype(np.int64),
             reconfigurations=tuple(reconfigurations),
         )
 
 
-@dataclass(frozen=True)
-class _TableGrid:
-    """The pose table's cells and headings and the search's bins, as plain numbers: the
-    search bins and places every pose it makes, and reads them here rather than through
-    the checker's table and settings.
+def _tables(checkers, members) -> tuple:
+    """The checkers' tables as the compiled search takes them (`search_core`'s `tabs`)."""
+    first, count, at = [], [], 0
+    for checker in checkers:
+        n = len(checker.checkers) if isinstance(checker, AllOfCheckers) else 1
+        first.append(at)
+        count.append(n)
+        at += n
+    geometry = {
+        (m.table.x0, m.table.y0, m.table.resolution, m.table.distance.shape) for m in members
+    }
+    if len(geometry) != 1:
+        raise InputError("the SE(2) search's checkers must share one map and its headings")
+    return (
+        List([np.ascontiguousarray(m.table.distance, dtype=float).ravel() for m in members]),
+        List([np.ascontiguousarray(m.inside, dtype=bool).ravel() for m in members]),
+        np.array([m.upper_m for m in members]),
+        np.array([m.lower_m for m in members]),
+        np.array([m.config.margin_m + m.motion_slack_m for m in members]),
+        np.array([m.radius_m for m in members]),
+        np.array(first, np.int64),
+        np.array(count, np.int64),
+    )
 
-    Attributes:
-        x0, y0: world metres of the table's first cell centre.
-        resolution: metres per table cell.
-        bin_m: metres per side of a search bin (the map's cell, however fine the table).
-        bin_rad: radians per search heading bin.
-        heading_rad: radians per table heading.
-        headings, rows, cols: the table's shape `(A, H, W)`.
-    """
 
-    x0: float
-    y0: float
-    resolution: float
-    bin_m: float
-    bin_rad: float
-    heading_rad: float
-    headings: int
-    rows: int
-    cols: int
+def _parameters(config: HybridAStarConfig, members, checkers) -> tuple[np.ndarray, np.ndarray]:
+    """The search's settings and its table's geometry as the compiled search takes them."""
+    c, t, cc = config, members[0].table, members[0].config
+    a, h, w = t.distance.shape
+    par = np.zeros(core.P_SLOTS)
+    ipar = np.zeros(core.Q_SLOTS, np.int64)
+    store = members[0].certificates
+    par[[core.P_X0, core.P_Y0, core.P_RES]] = t.x0, t.y0, t.resolution
+    par[core.P_BIN_M] = t.resolution * cc.refine
+    par[core.P_BIN_RAD] = 2 * math.pi / c.heading_bins
+    par[core.P_HEADING_RAD] = 2 * math.pi / a
+    par[core.P_CLEARANCE_M], par[core.P_CLEARANCE_WEIGHT] = c.clearance_m, c.clearance_weight
+    par[core.P_ROTATION_COST], par[core.P_REVERSE_PENALTY] = c.rotation_cost_m, c.reverse_penalty
+    par[core.P_TURN_PENALTY], par[core.P_CHANGE_PENALTY] = c.turn_penalty, c.change_penalty_m
+    par[core.P_GOAL_TOL_M], par[core.P_GOAL_TOL_RAD] = c.goal_tolerance_m, c.goal_tolerance_rad
+    par[core.P_ANALYTIC_RADIUS], par[core.P_WEIGHT] = c.analytic_radius_m, c.heuristic_weight
+    par[core.P_CHECK_M], par[core.P_CHECK_RAD] = cc.step_m, cc.step_rad
+    par[core.P_BUCKET_M] = store.par[core.P_BUCKET_M]
+    par[core.P_DEPARTURE_M] = c.departure_m
+    ipar[[core.Q_A, core.Q_H, core.Q_W]] = a, h, w
+    ipar[core.Q_BINS] = c.heading_bins
+    ipar[core.Q_BIN_ROWS] = h // cc.refine + 2
+    ipar[core.Q_BIN_COLS] = w // cc.refine + 2
+    ipar[core.Q_GROUPS] = c.heuristic_headings
+    ipar[core.Q_ANALYTIC_EVERY] = c.analytic_every
+    ipar[core.Q_REVERSE] = int(c.reverse)
+    for slot in (core.Q_SECTORS, core.Q_BUCKET_ROWS, core.Q_BUCKET_COLS):
+        ipar[slot] = store.ipar[slot]
+    return par, ipar
 
-    @classmethod
-    def of(cls, checker, heading_bins: int) -> _TableGrid:
-        t = checker.table
-        a, h, w = t.distance.shape
-        r = t.resolution
-        return cls(
-            t.x0,
-            t.y0,
-            r,
-            r * checker.config.refine,
-            2 * math.pi / heading_bins,
-            2 * math.pi / a,
-            a,
-            h,
-            w,
-        )
+
+class _SearchCallbacks(core.Callbacks):
+    """What the compiled search asks of this search (`search_core.Callbacks`)."""
+
+    def __init__(self, search: HybridAStar, frontier, start, began, budget_s):
+        self.search, self.frontier, self.start = search, frontier, start
+        self.began, self.budget_s = began, budget_s
+        self.late = False  # the clock ended the search
+
+    def exact(self, member, x, y, theta):
+        checker = self.search._members[member]
+        checker.exact_calls += 1
+        return float(checker.measure(x, y, theta))
+
+    def departure(self, parent_pose, samples, pose, mode):
+        checker = self.search.checkers[mode]
+        if not checker.confirm_departure(parent_pose, samples):
+            return 0
+        near = math.hypot(pose[0] - self.start[0], pose[1] - self.start[1])
+        if near <= self.search.config.departure_m and not checker.valid(pose[None], True)[0]:
+            return 2
+        return 1
+
+    def switch(self, node, pose, mode, parents, flags):
+        return self.search._switched(self.frontier, node, pose, mode, parents)
+
+    def out_of_time(self):
+        if self.budget_s is not None and time.perf_counter() - self.began > self.budget_s:
+            self.late = True
+        return self.late
 
 
 @dataclass
 class _Frontier:
-    """A search as it stood when it ran out of budget, to go on from: its estimates, tree,
-    visited set and queues, and the expansions and pops made."""
+    """A search's state, kept to go on from when it ran out of budget: its estimates (the
+    compiled search's `fields`), tree, queues, visited set and counters, and the arm motions
+    of the switches it made (node -> `ArmMotion`) with the arm it started with."""
 
-    estimates: list
-    nodes: _Nodes
-    departing: set = field(default_factory=set)
-    closed: set = field(default_factory=set)
-    heaps: list = field(default_factory=list)
-    expansions: int = 0
-    turn: int = 0
+    fields: tuple
+    tree: tuple
+    queues: tuple
+    closed: np.ndarray
+    counters: np.ndarray
+    out: np.ndarray
+    start_arm: np.ndarray | None
+    motions: dict = field(default_factory=dict)
+
+    @classmethod
+    def new(cls, estimates, start, mode: int, arm, search: HybridAStar) -> _Frontier:
+        relaxed, flat = estimates
+        fields = (
+            List([_read_only(values) for values, _, _ in relaxed]),
+            np.array([reach for _, _, reach in relaxed], dtype=float),
+            List([_read_only(values) for values, _, _ in flat]),
+        )
+        cap = 1024
+        tree = (
+            np.empty((cap, 3)),
+            np.empty(cap, np.int64),
+            np.empty(cap, np.int64),
+            np.empty(cap, np.int64),
+            np.empty(cap, np.int64),
+            np.empty(cap),
+            np.zeros(cap, np.int64),
+        )
+        tree[0][0] = start
+        tree[1][0], tree[2][0], tree[3][0], tree[4][0], tree[5][0] = -1, core.START, mode, 0, 0.0
+        queues = (np.zeros((2, cap)), np.zeros((2, cap)), np.zeros((2, cap), np.int64))
+        queues = (*queues, np.ones(2, np.int64))  # the start first in each queue
+        counters = np.zeros(core.C_SLOTS, np.int64)
+        counters[core.C_NODES] = 1
+        ipar = search._ipar
+        bins = ipar[core.Q_BIN_ROWS] * ipar[core.Q_BIN_COLS] * ipar[core.Q_BINS]
+        closed = np.zeros(len(search.checkers) * int(bins), np.uint8)
+        return cls(fields, tree, queues, closed, counters, np.zeros(1), arm)
+
+    @property
+    def expansions(self) -> int:
+        return int(self.counters[core.C_EXPANSIONS])
+
+    def arm_of(self, node: int, parents) -> np.ndarray | None:
+        """The arm configuration at `node`: that of the last switch on its way from the start."""
+        while node > 0 and node not in self.motions:
+            node = int(parents[node])
+        return self.motions[node].end if node in self.motions else self.start_arm
 
 
-class _Nodes:
-    """The search tree: per node its parent, the motion that reached it, and what of that
-    motion's check is still to be done when it is popped; with arm modes also its mode, its
-    arm configuration and the arm motion that reached it (None: the base moved)."""
-
-    def __init__(self, start: np.ndarray, mode: int = CARRIED, arm=None):
-        self.poses = [start]
-        self.parents = [-1]
-        self.samples = [start[None]]
-        self.directions = [np.zeros(1, np.int64)]
-        self.arriving = [ROTATE]
-        self.pending = [np.empty((0, 3))]
-        self.modes = [mode]
-        self.arm = [arm]
-        self.motions = [None]
-        self.switch_pending = [False]
-        self.costs = [0.0]
-
-    def add(self, parent, samples, directions, arriving, pending, mode, cost) -> int:
-        self.poses.append(samples[-1])
-        self.parents.append(parent)
-        self.samples.append(samples)
-        self.directions.append(directions)
-        self.arriving.append(arriving)
-        self.pending.append(pending)
-        self.modes.append(mode)
-        self.arm.append(self.arm[parent])
-        self.motions.append(None)
-        self.switch_pending.append(False)
-        self.costs.append(cost)
-        return len(self.poses) - 1
-
-
-def _compose(pose, relative: np.ndarray) -> np.ndarray:
-    """`(K, 3)` world poses of `relative (K, 3)` poses taken from `pose (3,)`."""
-    pose = np.asarray(pose, dtype=float)
-    out = np.empty_like(relative)
-    out[:, :2] = transform_points(relative[:, :2], pose)
-    out[:, 2] = wrap_angle(pose[2] + relative[:, 2])
+def _read_only(values: np.ndarray) -> np.ndarray:
+    """`values` as a read-only contiguous float64 view (the fields are kept between plans;
+    one array type for the compiled search)."""
+    out = np.ascontiguousarray(values, dtype=float).view()
+    out.flags.writeable = False
     return out

@@ -52,11 +52,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba.typed import List
 
 from npfield_wb.errors import InputError, require_positive
 from npfield_wb.footprint.footprint import swept_footprint
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
+from npfield_wb.planning import search_core as core
 from npfield_wb.potential.pose_table import PoseTable, obstacle_inside, pose_table
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
 from npfield_wb.se2 import poses_between, wrap_angle
@@ -146,7 +148,11 @@ class FootprintCollisionChecker:
         c = self.config
         self.motion_slack_m = c.step_m / 2.0 + self.radius_m * c.step_rad / 2.0
         self._exact = WholeBodyDistance(robot, boxes or ObstacleBoxes(grid))
-        self._certificates = _Certificates(grid.resolution * _BUCKET_CELLS, _BUCKET_SECTORS)
+        self.measure = self._exact.measure(self.q, self.swept)
+        """The exact distance (metres) at one pose `(x, y, theta)`, Coal's."""
+        self.certificates = Certificates(
+            self.table, grid.resolution * _BUCKET_CELLS, _BUCKET_SECTORS
+        )
         self.exact_calls = 0
 
     def table_distance(self, poses: np.ndarray) -> np.ndarray:
@@ -266,28 +272,32 @@ class FootprintCollisionChecker:
         return bool(self._decide_at(poses, margin, stop_early=True).all())
 
     def _decide_at(self, poses: np.ndarray, margin: float, stop_early: bool) -> np.ndarray:
+        """`(N,) bool`: whether each pose keeps `margin` by the exact distance, from the kept
+        distances where they decide, else from Coal (the compiled search's own `decide`)."""
+        poses = np.ascontiguousarray(poses, dtype=float)
         ok = np.zeros(len(poses), dtype=bool)
-        last = None  # the latest certificate: the next sample of a motion is usually near it
-        for i, pose in enumerate(poses.tolist()):
-            verdict = None if last is None else _verdict(pose, last, self.radius_m, margin)
-            if verdict is None:
-                verdict = self._certificates.verdict(pose, self.radius_m, margin)
-            if verdict is None:
-                d = float(self.clearance(np.array([pose]))[0])
-                self.exact_calls += 1
-                last = (*pose, d)
-                self._certificates.add(last)
-                verdict = d >= margin
-            ok[i] = verdict
-            if stop_early and not verdict:
-                break
+        store = self.certificates
+        store.reserve(len(poses))
+        with core.using(_OwnExact(self)):
+            core.decide(
+                poses,
+                len(poses),
+                0,
+                margin,
+                stop_early,
+                self.radius_m,
+                Certificates.as_members([store]),
+                store.par,
+                store.ipar,
+                ok,
+            )
         return ok
 
     def clearance(self, poses: np.ndarray) -> np.ndarray:
         """`(N,)` metres: the exact whole-body distance of the poses (Coal)."""
         if self.swept:
             return self._exact.swept(np.atleast_2d(poses), self.q)
-        return self._exact.distance(np.atleast_2d(poses), self.q).distance
+        return self._exact.distances(np.atleast_2d(poses), self.q)
 
     def table_distances(self) -> np.ndarray:
         """`(A, H, W)` metres: the whole table of `d_T`."""
@@ -303,79 +313,73 @@ class FootprintCollisionChecker:
         return (d + self.upper_m >= margin) & ~self.inside, d >= margin
 
 
-def _verdict(pose, certificate, radius: float, margin: float) -> bool | None:
-    """What one certificate `(x, y, theta, distance)` says of `pose`: clear, not, or None."""
-    x, y, theta = pose
-    px, py, pt, d = certificate
-    e = math.hypot(x - px, y - py) + radius * abs((theta - pt + math.pi) % (2 * math.pi) - math.pi)
-    if d - e >= margin:
-        return True
-    if d + e < margin:
-        return False
-    return None
+class Certificates:
+    """The exact distances measured so far, `(x, y, theta, distance)`, kept in buckets of
+    position (`bucket_m` square) and heading (`sectors` of the circle), as arrays the
+    compiled search reads and adds to (`planning.search_core`): a lookup scans the 3 x 3 x 3
+    buckets around a pose. Each distance decides the poses near it (see the module's
+    docstring), so what is kept changes how many exact calls a check makes, never its
+    verdict.
+
+    Args:
+        table: the pose table whose cells the buckets cover (with a bucket's border).
+        bucket_m: side of a bucket, metres.
+        sectors: heading sectors.
+    """
+
+    def __init__(self, table: PoseTable, bucket_m: float, sectors: int):
+        _, h, w = table.distance.shape
+        self.par = np.zeros(core.P_SLOTS)
+        self.ipar = np.zeros(core.Q_SLOTS, np.int64)
+        self.par[core.P_X0], self.par[core.P_Y0] = table.x0, table.y0
+        self.par[core.P_BUCKET_M] = bucket_m
+        self.ipar[core.Q_SECTORS] = sectors
+        self.ipar[core.Q_BUCKET_COLS] = math.ceil(w * table.resolution / bucket_m) + 3
+        self.ipar[core.Q_BUCKET_ROWS] = math.ceil(h * table.resolution / bucket_m) + 3
+        buckets = int(self.ipar[core.Q_BUCKET_COLS] * self.ipar[core.Q_BUCKET_ROWS] * sectors)
+        self.head = np.full(buckets, -1, np.int64)
+        self.next = np.empty(0, np.int64)
+        self.data = np.empty((0, 4))
+        self.kept = np.zeros(1, np.int64)  # how many are kept, shared with the compiled code
+        self.in_use = False  # a search holds the arrays: they must not be replaced
+
+    @property
+    def count(self) -> int:
+        return int(self.kept[0])
+
+    def reserve(self, more: int) -> None:
+        """Room for `more` distances beyond those kept (the arrays double as they fill), where
+        no search holds them; a check made while one does keeps what fits."""
+        need = self.count + more
+        if need <= len(self.data) or self.in_use:
+            return
+        size = max(need, 2 * len(self.data), 1024)
+        grown = np.empty((size, 4))
+        grown[: self.count] = self.data[: self.count]
+        linked = np.empty(size, np.int64)
+        linked[: self.count] = self.next[: self.count]
+        self.data, self.next = grown, linked
+
+    @staticmethod
+    def as_members(stores: list[Certificates]) -> tuple:
+        """The stores as the compiled code takes them (`search_core`'s `certs`)."""
+        return (
+            List([s.head for s in stores]),
+            List([s.next for s in stores]),
+            List([s.data for s in stores]),
+            List([s.kept for s in stores]),
+        )
 
 
-class _Certificates:
-    """Exact distances measured so far, `(x, y, theta, distance)`, kept in buckets of position
-    (`bucket_m` square) and heading (`sectors` of the circle). A lookup scans the 3 x 3 x 3
-    buckets around a pose. Each bucket is an array that grows by doubling, so adding and
-    looking up cost no copy of what is kept."""
+class _OwnExact(core.Callbacks):
+    """Coal's exact distance of one checker, for its own checks."""
 
-    def __init__(self, bucket_m: float, sectors: int):
-        self.bucket_m = bucket_m
-        self.sectors = sectors
-        self._rows: dict[tuple[int, int, int], np.ndarray] = {}
-        self._count: dict[tuple[int, int, int], int] = {}
+    def __init__(self, checker: FootprintCollisionChecker):
+        self.checker = checker
 
-    def _key(self, x: float, y: float, theta: float) -> tuple[int, int, int]:
-        sector = math.floor((theta + math.pi) / (2 * math.pi) * self.sectors) % self.sectors
-        return math.floor(x / self.bucket_m), math.floor(y / self.bucket_m), sector
-
-    def add(self, certificate: tuple[float, float, float, float]) -> None:
-        key = self._key(*certificate[:3])
-        rows = self._rows.get(key)
-        n = self._count.get(key, 0)
-        if rows is None or n == len(rows):
-            grown = np.empty((max(8, 2 * n), 4))
-            if rows is not None:
-                grown[:n] = rows
-            rows = self._rows[key] = grown
-        rows[n] = certificate
-        self._count[key] = n + 1
-
-    def verdict(self, pose, radius: float, margin: float) -> bool | None:
-        """What the kept distances say of `pose`: clear (True), not (False), or None. The
-        pose's own bucket first, which usually decides, then the 26 around it."""
-        x, y, theta = pose
-        bx, by, bs = self._key(x, y, theta)
-        own = self._count.get((bx, by, bs))
-        if own:
-            verdict = _kept_verdict(self._rows[(bx, by, bs)][:own], pose, radius, margin)
-            if verdict is not None:
-                return verdict
-        found = []
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                for ds in (-1, 0, 1):
-                    key = (bx + dx, by + dy, (bs + ds) % self.sectors)
-                    n = self._count.get(key)
-                    if n and (dx or dy or ds):
-                        found.append(self._rows[key][:n])
-        if not found:
-            return None
-        return _kept_verdict(np.concatenate(found), pose, radius, margin)
-
-
-def _kept_verdict(kept: np.ndarray, pose, radius: float, margin: float) -> bool | None:
-    """What the certificates `kept (K, 4)` say of `pose`, as `_verdict` for each."""
-    x, y, theta = pose
-    turn = np.abs((theta - kept[:, 2] + np.pi) % (2 * np.pi) - np.pi)
-    e = np.hypot(x - kept[:, 0], y - kept[:, 1]) + radius * turn
-    if (kept[:, 3] - e).max() >= margin:
-        return True
-    if (kept[:, 3] + e).min() < margin:
-        return False
-    return None
+    def exact(self, member, x, y, theta):
+        self.checker.exact_calls += 1
+        return float(self.checker.measure(x, y, theta))
 
 
 class AllOfCheckers:

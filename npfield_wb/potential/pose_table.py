@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
+from numba import njit
 from scipy.ndimage import correlate, minimum_filter1d
 
 from npfield_wb.errors import InputError
@@ -63,8 +64,17 @@ def footprint_offsets(footprint: Footprint, thetas, resolution: float) -> list[n
     for theta in np.atleast_1d(thetas):
         world = transform_points(points, (0.0, 0.0, float(theta)))
         offsets = np.floor(world[:, ::-1] / resolution + 0.5).astype(np.int64)
-        out.append(np.unique(offsets, axis=0))
+        out.append(_unique_rows(offsets))
     return out
+
+
+def _unique_rows(cells: np.ndarray) -> np.ndarray:
+    """`np.unique(cells, axis=0)` of `(M, 2)` integer offsets (sorted by row, then column),
+    through one integer key per row: a 1-D unique costs a fraction of a row-wise one."""
+    low = cells.min(axis=0)
+    span = int(cells[:, 1].max() - low[1]) + 1
+    keys = np.unique((cells[:, 0] - low[0]) * span + (cells[:, 1] - low[1]))
+    return np.column_stack([keys // span + low[0], keys % span + low[1]]).astype(cells.dtype)
 
 
 def footprint_minimum(field: np.ndarray, offsets: list[np.ndarray], reach: int) -> np.ndarray:
@@ -93,7 +103,7 @@ def footprint_minimum(field: np.ndarray, offsets: list[np.ndarray], reach: int) 
             raise InputError(f"offset set {k} is empty")
         if np.abs(cells).max() > reach:
             raise InputError(f"offset set {k} reaches beyond {reach} cells")
-        cells = np.unique(cells, axis=0)  # sorted by row, then column
+        cells = _unique_rows(cells)  # sorted by row, then column
         starts = np.ones(len(cells), dtype=bool)
         starts[1:] = (cells[1:, 0] != cells[:-1, 0]) | (cells[1:, 1] != cells[:-1, 1] + 1)
         first = np.flatnonzero(starts)
@@ -107,10 +117,23 @@ def footprint_minimum(field: np.ndarray, offsets: list[np.ndarray], reach: int) 
     for width, items in runs.items():
         # Centred window: the minimum over columns [j, j + width) sits at j + width // 2.
         running = minimum_filter1d(field, width, axis=1, mode="nearest")
-        for k, dr, c0 in items:
-            r, c = reach + dr, reach + c0 + width // 2
-            np.minimum(out[k], running[r : r + h, c : c + w], out=out[k])
+        at = np.array([(k, reach + dr, reach + c0 + width // 2) for k, dr, c0 in items])
+        _lower_into(out, running, at)
     return out
+
+
+@njit(cache=True)
+def _lower_into(out, running, at):
+    """`out[k] = min(out[k], running[r : r + H, c : c + W])` for each `(k, r, c)` of `at`."""
+    _, h, w = out.shape
+    for n in range(len(at)):
+        k, r, c = at[n, 0], at[n, 1], at[n, 2]
+        for i in range(h):
+            dst = out[k, i]
+            src = running[r + i, c : c + w]
+            for j in range(w):
+                a, b = dst[j], src[j]
+                dst[j] = b if b < a else a
 
 
 def check_table_size(

@@ -13,10 +13,12 @@ calling Coal on a handful of pairs per pose.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import coal
 import numpy as np
+from numba import njit
 
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.configurations import (
@@ -28,7 +30,7 @@ from npfield_wb.footprint.convex import convex_polygons_2d, is_axis_aligned_rect
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.rectangles import merge_rectangles, rectangles_to_world
-from npfield_wb.se2 import as_poses, rotation
+from npfield_wb.se2 import as_poses
 
 BOX_Z = (-10.0, 10.0)
 """Vertical extent of obstacle boxes, metres: far beyond the robot, so that no pose escapes a
@@ -77,27 +79,106 @@ class ObstacleBoxes:
             centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2, (z0 + z1) / 2])
             self.transforms.append(coal.Transform3s(np.eye(3), centre))
         self.bucket_m = float(bucket_m)
-        self._buckets: dict[tuple[int, int], list[int]] = {}
-        lo = np.floor(self.boxes[:, :2] / bucket_m).astype(int)
-        hi = np.floor(self.boxes[:, 2:] / bucket_m).astype(int)
+        # The buckets each box overlaps, as one sorted list per bucket of a dense grid.
+        lo = np.floor(self.boxes[:, :2] / bucket_m).astype(np.int64)
+        hi = np.floor(self.boxes[:, 2:] / bucket_m).astype(np.int64)
+        self._corner = lo.min(axis=0) if len(lo) else np.zeros(2, np.int64)
+        shape = (hi.max(axis=0) - self._corner + 1) if len(hi) else np.ones(2, np.int64)
+        self._shape = shape.astype(np.int64)
+        cells, members = [], []
         for k in range(len(self.boxes)):
-            for bx in range(lo[k, 0], hi[k, 0] + 1):
-                for by in range(lo[k, 1], hi[k, 1] + 1):
-                    self._buckets.setdefault((bx, by), []).append(k)
+            bx, by = np.meshgrid(
+                np.arange(lo[k, 0], hi[k, 0] + 1), np.arange(lo[k, 1], hi[k, 1] + 1), indexing="ij"
+            )
+            flat = (bx.ravel() - self._corner[0]) * self._shape[1] + (by.ravel() - self._corner[1])
+            cells.append(flat)
+            members.append(np.full(len(flat), k))
+        cells = np.concatenate(cells) if cells else np.empty(0, np.int64)
+        members = np.concatenate(members) if members else np.empty(0, np.int64)
+        order = np.lexsort((members, cells))
+        self._items = members[order].astype(np.int64)
+        self._starts = np.searchsorted(cells[order], np.arange(int(np.prod(self._shape)) + 1))
+        self._occupied = len(np.unique(cells))
+        self._stamp = np.zeros(len(self.boxes) + 1, np.int64)  # the last: the latest tag
 
     def __len__(self) -> int:
         return len(self.boxes)
 
     def near(self, x: float, y: float, radius: float) -> np.ndarray:
-        """Indices of the boxes that may lie within `radius` of the point `(x, y)`."""
+        """Indices of the boxes that may lie within `radius` of the point `(x, y)`, ascending."""
         b = self.bucket_m
-        if (2 * radius / b + 1) ** 2 > len(self._buckets):
+        if (2 * radius / b + 1) ** 2 > self._occupied:
             return np.arange(len(self.boxes))
-        found: set[int] = set()
-        for bx in range(int(np.floor((x - radius) / b)), int(np.floor((x + radius) / b)) + 1):
-            for by in range(int(np.floor((y - radius) / b)), int(np.floor((y + radius) / b)) + 1):
-                found.update(self._buckets.get((bx, by), ()))
-        return np.fromiter(found, dtype=np.int64, count=len(found))
+        return _near_boxes(
+            x, y, radius, b, self._corner, self._shape, self._starts, self._items, self._stamp
+        )
+
+
+@njit(cache=True)
+def _near_boxes(x, y, radius, b, corner, shape, starts, items, stamp):
+    """The boxes listed in the buckets that the square of half-side `radius` round `(x, y)`
+    overlaps, each once, ascending (`stamp` marks those found with a new tag each call)."""
+    tag = stamp[-1] + 1
+    stamp[-1] = tag
+    found = []
+    for bx in range(math.floor((x - radius) / b), math.floor((x + radius) / b) + 1):
+        cx = bx - corner[0]
+        if not 0 <= cx < shape[0]:
+            continue
+        for by in range(math.floor((y - radius) / b), math.floor((y + radius) / b) + 1):
+            cy = by - corner[1]
+            if not 0 <= cy < shape[1]:
+                continue
+            cell = cx * shape[1] + cy
+            for i in range(starts[cell], starts[cell + 1]):
+                k = items[i]
+                if stamp[k] != tag:
+                    stamp[k] = tag
+                    found.append(k)
+    out = np.array(found, dtype=np.int64) if len(found) else np.empty(0, np.int64)
+    out.sort()
+    return out
+
+
+@njit(cache=True)
+def _pair_bounds(points, starts, cos_t, sin_t, x, y, boxes, candidates, slack):
+    """Per (piece, candidate box) pair, flat (piece-major): a lower bound of their distance
+    from the gap between their 2D bounding boxes when positive, and minus the smaller
+    overlap (a bound on the penetration depth) when they overlap; less `slack`."""
+    pieces = len(starts)
+    k = len(candidates)
+    bound = np.empty(pieces * k)
+    for i in range(pieces):
+        end = starts[i + 1] if i + 1 < pieces else len(points)
+        lox = loy = np.inf
+        hix = hiy = -np.inf
+        for j in range(starts[i], end):
+            wx = points[j, 0] * cos_t - points[j, 1] * sin_t
+            wy = points[j, 0] * sin_t + points[j, 1] * cos_t
+            lox, hix = min(lox, wx), max(hix, wx)
+            loy, hiy = min(loy, wy), max(hiy, wy)
+        lox, hix, loy, hiy = lox + x, hix + x, loy + y, hiy + y
+        for c in range(k):
+            box = boxes[candidates[c]]
+            gx = max(box[0] - hix, lox - box[2])
+            gy = max(box[1] - hiy, loy - box[3])
+            if gx < 0 and gy < 0:
+                value = max(gx, gy)
+            else:
+                value = math.hypot(max(gx, 0.0), max(gy, 0.0))
+            bound[i * k + c] = value - slack
+    return bound
+
+
+@njit(cache=True)
+def _take_least(bound):
+    """The least bound not yet taken, `(index, value)` (the first of equal ones), marked taken
+    (inf): the branch-and-bound visits pairs in this order and stops after a few, so a full
+    sort of all pairs would cost more than the pairs it visits."""
+    k = np.argmin(bound)
+    value = bound[k]
+    bound[k] = np.inf
+    return k, value
 
 
 @dataclass(frozen=True)
@@ -207,24 +288,51 @@ class WholeBodyDistance:
             poses: `(N, 3)` world `x, y` metres, `theta` radians.
             q: `(6,)` radians.
         """
-        q = self.robot.validate_q(q)
-        poses = as_poses(poses)
+        posed, poses = self._posed_for(poses, q)
         n = len(poses)
-        if n >= PRUNE_FROM_POSES or configuration_key(q) in self._posed:
-            posed = self._posed(q)
-        else:
-            # A configuration seen at a pose or two (a moving arm's): pruning the covered
-            # pieces would cost more than measuring them.
-            posed = self._plain(q)
         distance = np.empty(n)
         gradient = np.zeros((n, 3))
         p_robot = np.zeros((n, 3))
         p_obstacle = np.zeros((n, 3))
-        for k, (x, y, theta) in enumerate(poses):
+        for k, (x, y, theta) in enumerate(poses.tolist()):
             distance[k], gradient[k], p_robot[k], p_obstacle[k] = self._pose_distance(
                 posed, x, y, theta
             )
         return WholeBodyDistanceResult(distance, gradient, p_robot, p_obstacle)
+
+    def distances(self, poses: np.ndarray, q) -> np.ndarray:
+        """`(N,)` metres: `distance(poses, q).distance`, without the gradients and witness
+        points (cheaper: what a collision check needs)."""
+        posed, poses = self._posed_for(poses, q)
+        return np.array(
+            [self._pose_distance(posed, *pose, witness=False)[0] for pose in poses.tolist()]
+        )
+
+    def measure(self, q, swept: bool = False) -> Callable[[float, float, float], float]:
+        """The exact distance (metres) at one base pose `(x, y, theta)` for the arm
+        configuration `q (6,)` (`swept`: the least over the configurations `(K, 6)`), as a
+        function with the pieces posed once: what a check that measures one pose at a time
+        calls."""
+        if swept:
+            self.swept(np.empty((0, 3)), q)  # poses the set's pieces and keeps them
+            posed = self._swept[np.atleast_2d(np.asarray(q, dtype=float)).tobytes()]
+        else:
+            posed = self._posed(self.robot.validate_q(q))
+
+        def at(x: float, y: float, theta: float) -> float:
+            return self._pose_distance(posed, x, y, theta, witness=False)[0]
+
+        return at
+
+    def _posed_for(self, poses, q) -> tuple[_PosedPieces, np.ndarray]:
+        """The pieces of `q` as measuring `poses` at once needs them, and the poses checked."""
+        q = self.robot.validate_q(q)
+        poses = as_poses(poses)
+        if len(poses) >= PRUNE_FROM_POSES or configuration_key(q) in self._posed:
+            return self._posed(q), poses
+        # A configuration seen at a pose or two (a moving arm's): pruning the covered
+        # pieces would cost more than measuring them.
+        return self._plain(q), poses
 
     def swept(self, poses: np.ndarray, configurations: np.ndarray) -> np.ndarray:
         """`(N,)` metres: at each base pose `(N, 3)`, the least exact signed distance over the
@@ -249,7 +357,9 @@ class WholeBodyDistance:
                 reach=max(p.reach for p in parts),
             )
         poses = as_poses(poses)
-        return np.array([self._pose_distance(posed, *pose)[0] for pose in poses])
+        return np.array(
+            [self._pose_distance(posed, *pose, witness=False)[0] for pose in poses.tolist()]
+        )
 
     def along(self, poses: np.ndarray, arm: np.ndarray) -> WholeBodyDistanceResult:
         """Exact signed distances of base poses, each with its own arm configuration.
@@ -285,18 +395,20 @@ class WholeBodyDistance:
         out = np.empty(len(configurations))
         for k, q in enumerate(np.atleast_2d(configurations)):
             posed = self._kept_pieces(self._subset, *self._placed_shadows(q))
-            out[k] = self._pose_distance(posed, x, y, theta)[0]
+            out[k] = self._pose_distance(posed, x, y, theta, witness=False)[0]
         return out
 
-    def _pose_distance(self, posed: _PosedPieces, x: float, y: float, theta: float):
-        rot2 = rotation(theta)
-        world = posed.points @ rot2.T
-        lo = np.minimum.reduceat(world, posed.starts, axis=0) + (x, y)
-        hi = np.maximum.reduceat(world, posed.starts, axis=0) + (x, y)
+    def _pose_distance(
+        self, posed: _PosedPieces, x: float, y: float, theta: float, witness: bool = True
+    ):
+        """`(distance, gradient, robot point, obstacle point)` at one base pose; without
+        `witness`, only the distance is measured (the rest is None)."""
+        cos_t, sin_t = math.cos(theta), math.sin(theta)
+        rot3 = np.array([[cos_t, -sin_t, 0.0], [sin_t, cos_t, 0.0], [0.0, 0.0, 1.0]])
         radius = self.search_m
         while True:
             candidates = self.obstacles.near(x, y, posed.reach + radius)
-            best = self._branch_and_bound(posed, x, y, rot2, lo, hi, candidates)
+            best = self._branch_and_bound(posed, x, y, cos_t, sin_t, rot3, candidates, witness)
             if best is not None and (best[0] <= radius or len(candidates) == len(self.obstacles)):
                 return best
             if best is None and len(candidates) == len(self.obstacles):
@@ -304,30 +416,29 @@ class WholeBodyDistance:
                 return inf, np.zeros(3), np.full(3, np.nan), np.full(3, np.nan)
             radius *= 4.0
 
-    def _branch_and_bound(self, posed, x, y, rot2, lo, hi, candidates):
+    def _branch_and_bound(self, posed, x, y, cos_t, sin_t, rot3, candidates, witness):
         if len(candidates) == 0:
             return None
-        boxes = self.obstacles.boxes[candidates]
-        # Gap between the 2D bounding boxes: a lower bound of the distance when positive, and
-        # minus the smaller overlap (a bound on the penetration depth) when they overlap.
-        gap_x = np.maximum(boxes[None, :, 0] - hi[:, None, 0], lo[:, None, 0] - boxes[None, :, 2])
-        gap_y = np.maximum(boxes[None, :, 1] - hi[:, None, 1], lo[:, None, 1] - boxes[None, :, 3])
-        bound = np.where(
-            (gap_x < 0) & (gap_y < 0),
-            np.maximum(gap_x, gap_y),
-            np.hypot(np.maximum(gap_x, 0), np.maximum(gap_y, 0)),
+        bound = _pair_bounds(
+            posed.points,
+            posed.starts,
+            cos_t,
+            sin_t,
+            x,
+            y,
+            self.obstacles.boxes,
+            candidates,
+            _BOUND_SLACK,
         )
-        bound -= _BOUND_SLACK
-        order = np.argsort(bound, axis=None)
-        rot3 = np.eye(3)
-        rot3[:2, :2] = rot2
         offset = np.array([x, y, 0.0])
         best = None
         result = self._result
-        for flat in order:
-            piece, box = divmod(int(flat), len(candidates))
-            if best is not None and bound.flat[flat] > best[0]:
+        count = len(candidates)
+        for _ in range(len(bound)):
+            flat, least = _take_least(bound)
+            if best is not None and least > best[0]:
                 break
+            piece, box = divmod(int(flat), count)
             tf = coal.Transform3s(
                 rot3 @ posed.rotations[piece], rot3 @ posed.translations[piece] + offset
             )
@@ -342,6 +453,9 @@ class WholeBodyDistance:
                 result,
             )
             if best is None or d < best[0]:
+                if not witness:
+                    best = (d, None, None, None)
+                    continue
                 p1 = np.array(result.getNearestPoint1())
                 p2 = np.array(result.getNearestPoint2())
                 normal = np.array(result.normal)
@@ -352,3 +466,22 @@ class WholeBodyDistance:
                 )
                 best = (d, grad, p1, p2)
         return best
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the branch-and-bound's compiled parts on a tiny
+    input, so that a timed caller does not pay for it."""
+    box = np.array([[0.0, 0.0, 1.0, 1.0]])
+    index = np.array([0], np.int64)
+    _near_boxes(
+        0.0,
+        0.0,
+        1.0,
+        1.0,
+        np.zeros(2, np.int64),
+        np.ones(2, np.int64),
+        np.array([0, 1]),
+        index,
+        np.zeros(2, np.int64),
+    )
+    _take_least(_pair_bounds(np.zeros((1, 2)), index, 1.0, 0.0, 0.0, 0.0, box, index, 0.0))
