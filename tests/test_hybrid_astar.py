@@ -223,7 +223,7 @@ def test_search_settings_that_would_break_the_search_are_refused(change, needle)
     from dataclasses import replace
 
     from npfield_wb import InputError
-    from npfield_wb.planning.hybrid_astar import HybridAStarConfig
+    from npfield_wb.planning.search_config import HybridAStarConfig
 
     with pytest.raises(InputError, match=needle):
         replace(HybridAStarConfig(), **change)

@@ -11,8 +11,9 @@ from npfield_wb.footprint.arm_poses import preset
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.planning.arm_modes import ArmModes
 from npfield_wb.planning.global_path import GlobalPathConfig
-from npfield_wb.planning.hybrid_astar import HybridAStar, HybridAStarConfig
+from npfield_wb.planning.hybrid_astar import HybridAStar
 from npfield_wb.planning.se2_collision import FootprintCollisionChecker
+from npfield_wb.planning.search_config import HybridAStarConfig
 from npfield_wb.sim.scenarios import generated_scenario
 
 
@@ -28,9 +29,12 @@ def bench_global(
 ) -> dict:
     """Plan each generated problem (14 m at 10 cm) for each arm preset, from scratch.
 
-    Returns per run the pose-table build (`table_s`), the search (`search_s`), its outcome,
-    expansions and exact (Coal) calls, and the exact clearance of the found path's poses;
-    medians and 95th percentiles over all runs, the table time given apart. `stow`: the arm
+    Returns per run the pose-table build (`table_s`), the search (`search_s`, its estimates
+    included), its outcome, expansions, expansions a second and exact (Coal) calls, and the
+    exact clearance of the found path's poses; medians and 95th percentiles over all runs,
+    the table time given apart, and the median expansions a second over the runs that
+    expanded at least 100 nodes (`expansions_per_s`: shorter ones time their estimates
+    more than their search). `stow`: the arm
     preset is carried with stowing allowed (`planning.arm_modes`, the folded arm); the
     stowed pose's table counts in `table_s`, and each run says how many arm motions its path
     makes.
@@ -56,6 +60,7 @@ def bench_global(
                     "table_s": table_s,
                     "search_s": path.planning_s,
                     "expansions": path.expansions,
+                    "expansions_per_s": path.expansions / max(path.planning_s, 1e-9),
                     "exact_calls": checker.exact_calls,
                     "cusps": path.cusps if path.found else None,
                     "reconfigurations": len(path.reconfigurations),
@@ -68,6 +73,7 @@ def bench_global(
                 progress(1)
     search = np.array([r["search_s"] for r in runs])
     table = np.array([r["table_s"] for r in runs])
+    rates = [r["expansions_per_s"] for r in runs if r["expansions"] >= 100]
     return {
         "runs": runs,
         "problems": len(runs),
@@ -75,6 +81,8 @@ def bench_global(
         "search_s_median": float(np.median(search)),
         "search_s_p95": float(np.percentile(search, 95)),
         "table_s_median": float(np.median(table)),
+        "table_s_p95": float(np.percentile(table, 95)),
+        "expansions_per_s": float(np.median(rates)) if rates else None,
         "budget_s": budget_s,
         "stow": stow,
     }

@@ -123,8 +123,7 @@ class PlanningBenchConfig:
         se2_expansions: expansions of the SE(2) search (the planner row and the global
             planner of the `_se2` MPC rows, each plan of a run): the solvability search's
             budget, so a row misses no path the "solvable" column counts for want of
-            expansions (two of the default problems need more than 24,000, 18-24 s here;
-            12,000 take 1-10 s).
+            expansions.
         se2_budget_s: wall-clock seconds, an optional second limit of the SE(2) search.
         solvable_expansions: a problem no kinematically feasible row solves gets one SE(2)
             search of this many expansions; it is solvable when that finds a path.
@@ -147,9 +146,9 @@ class PlanningBenchConfig:
     planners: tuple[str, ...] = PLANNERS
     sampling_checks: int | None = 16_000
     sampling_time_s: float | None = None
-    se2_expansions: int = 36_000
+    se2_expansions: int = 100_000
     se2_budget_s: float | None = None
-    solvable_expansions: int = 36_000
+    solvable_expansions: int = 100_000
     solvable_time_s: float | None = None
     time_limit_s: float = 40.0
     speed: float = 0.6

@@ -399,6 +399,7 @@ def _run_bench_global(args) -> None:
         result,
         args.json,
         f"{result['found']} of {result['problems']} found; search median "
-        f"{result['search_s_median']:.2f} s, p95 {result['search_s_p95']:.2f} s; "
+        f"{result['search_s_median']:.2f} s, p95 {result['search_s_p95']:.2f} s, "
+        f"{result['expansions_per_s'] or 0:,.0f} expansions/s; "
         f"pose table median {result['table_s_median']:.2f} s per arm",
     )

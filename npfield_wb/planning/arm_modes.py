@@ -50,7 +50,7 @@ class StowConfig:
             (the default: half of the default 10 s).
         carried_first_expansions: the same in expansions (at most half of the search's),
             for a search bounded by expansions alone (no wall-clock budget; the default:
-            half of `bench planning`'s 36,000).
+            half of `bench planning`'s 100,000).
         throughout_s: seconds (at most a third of the search's budget) kept from the search
             with switches: should that run out, a search with the arm stowed from the start
             to the goal (stowed at the start, unstowed at the goal) gets them.
@@ -66,7 +66,7 @@ class StowConfig:
     time_cost_m_per_s: float = 0.6
     stowed_factor: float = 1.5
     carried_first_s: float = 5.0
-    carried_first_expansions: int = 18_000
+    carried_first_expansions: int = 50_000
     throughout_s: float = 3.0
     throughout_expansions: int = 3000
     max_planned_motions: int = 4

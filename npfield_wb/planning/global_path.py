@@ -12,8 +12,10 @@ from npfield_wb.errors import InputError, NoPathError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.planning.arm_modes import ArmModes, StowConfig
-from npfield_wb.planning.hybrid_astar import HybridAStar, HybridAStarConfig, SE2Path
+from npfield_wb.planning.hybrid_astar import HybridAStar
 from npfield_wb.planning.path_centring import PathCentringConfig, centre_path, shift_sideways
+from npfield_wb.planning.se2_path import SE2Path
+from npfield_wb.planning.search_config import HybridAStarConfig
 from npfield_wb.planning.search_tables import SearchTables
 from npfield_wb.planning.theta_star import theta_star
 

@@ -57,174 +57,32 @@ pose and the reconfigurations.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
-from numba.typed import List
 
-from npfield_wb.errors import InputError, require_non_negative, require_positive
+from npfield_wb.errors import InputError
+from npfield_wb.planning import compiled_geometry as geo
 from npfield_wb.planning import search_core as core
 from npfield_wb.planning.arm_modes import CARRIED, STOWED, ArmModes, Reconfiguration
+from npfield_wb.planning.certificates import Certificates
+from npfield_wb.planning.compiled_callbacks import using
 from npfield_wb.planning.heuristic import RelaxedCostToGo
 from npfield_wb.planning.motion_primitives import (
-    ROTATE,
     diff_drive_primitives,
 )
-from npfield_wb.planning.se2_collision import (
-    AllOfCheckers,
-    Certificates,
-    FootprintCollisionChecker,
+from npfield_wb.planning.se2_collision import AllOfCheckers, FootprintCollisionChecker
+from npfield_wb.planning.se2_path import SE2Path
+from npfield_wb.planning.search_config import HybridAStarConfig
+from npfield_wb.planning.search_state import (
+    Frontier,
+    SearchCallbacks,
+    compiled_parameters,
+    compiled_tables,
 )
 from npfield_wb.planning.search_tables import SearchTables
 from npfield_wb.se2 import wrap_angle
-
-OUTCOMES = ("found", "no_path", "start_in_collision", "goal_in_collision", "budget")
-_SETTLED = np.empty((0, 3))  # what is left to check of a motion the table settles (read only)
-_SETTLED.flags.writeable = False
-
-
-@dataclass(frozen=True)
-class HybridAStarConfig:
-    """Settings of the SE(2) search.
-
-    Attributes:
-        step_m: driven length of one straight or arc motion.
-        turn_rad: heading change of one arc (its radius is `step_m / turn_rad`).
-        rotate_rad: heading change of one rotation in place.
-        fine_rotate_rad: heading change of a second, shorter rotation in place (0: none). The
-            arcs and the longer rotation reach only headings a multiple of 15 degrees from the
-            start's, and a passage the footprint fits within a few degrees of its axis may
-            need one in between.
-        reverse: plan reverse motions (False: forward and rotations in place only, for a
-            follower that drives forward).
-        reverse_penalty: factor on the length driven in reverse.
-        turn_penalty: cost (metres) per radian turned while driving.
-        rotation_cost_m: cost (metres) per radian turned in place.
-        change_penalty_m: cost (metres) of each change of direction of travel.
-        clearance_m: below this tabulated distance a motion pays the clearance term.
-        clearance_weight: cost per metre driven per metre below `clearance_m`.
-        analytic_every: try the analytic expansion every this many expansions (and always
-            within `analytic_radius_m` of the goal).
-        analytic_radius_m: see `analytic_every`.
-        goal_tolerance_m: a pose this close to the goal position, within `goal_tolerance_rad`
-            of its heading, ends the search.
-        goal_tolerance_rad: see `goal_tolerance_m`.
-        max_expansions: the search gives up after this many expansions (outcome `budget`).
-        heuristic_weight: factor on the heuristic (above 1: faster, no longer optimal).
-        heading_bins: heading bins of the search's visited set (the table's headings are the
-            collision check's).
-        heuristic_headings: heading groups of the relaxed problem (they must divide the
-            table's headings): more are more informed and slower to compute.
-        uncertain_factor: the relaxed problem's cost factor where some heading of a group is
-            not clear by the table's nominal distance.
-        lateral_factor: the relaxed problem's cost factor of a step across the heading.
-        heuristic_reach: the relaxed cost-to-go is first computed only out to this factor
-            times the start's straight-line distance to the goal (plus 2 m); beyond, the
-            heuristic takes that reach, and where the start lies beyond it the whole field
-            is computed.
-        departure_m: a start closer than a motion's margin (a robot that stopped within a
-            few centimetres of the margin, beside a wall) has its motions checked as finely
-            as its distance needs (`FootprintCollisionChecker.confirm_departure`), and so
-            does every pose reached from it while it stays that close, out to this far from
-            the start; beyond, motions are checked as usual. 0: off.
-    """
-
-    step_m: float = 0.2
-    turn_rad: float = math.radians(15.0)
-    rotate_rad: float = math.radians(15.0)
-    fine_rotate_rad: float = math.radians(5.0)
-    reverse: bool = True
-    reverse_penalty: float = 2.0
-    turn_penalty: float = 0.1
-    rotation_cost_m: float = 0.15
-    change_penalty_m: float = 0.5
-    clearance_m: float = 0.3
-    clearance_weight: float = 1.0
-    analytic_every: int = 10
-    analytic_radius_m: float = 1.0
-    goal_tolerance_m: float = 0.1
-    goal_tolerance_rad: float = 0.15
-    max_expansions: int = 200_000
-    heuristic_weight: float = 1.0
-    heading_bins: int = 72
-    heuristic_headings: int = 12
-    uncertain_factor: float = 20.0
-    heuristic_reach: float = 3.0
-    lateral_factor: float = 20.0
-    departure_m: float = 1.0
-
-    def __post_init__(self):
-        positive = ("step_m", "turn_rad", "rotate_rad", "goal_tolerance_m", "goal_tolerance_rad")
-        require_positive(
-            self, (*positive, "heuristic_weight", "heuristic_headings"), "SE(2) planner"
-        )
-        for name in ("uncertain_factor", "heuristic_reach", "lateral_factor"):
-            if not getattr(self, name) >= 1:
-                raise InputError(f"SE(2) planner setting {name} must be at least 1")
-        if not (math.isfinite(self.reverse_penalty) and self.reverse_penalty >= 1):
-            raise InputError("SE(2) planner setting reverse_penalty must be at least 1")
-        # A negative cost would let the search loop (and its relaxed problem's Dijkstra
-        # fail); NaN would make every cost NaN.
-        costs = ("turn_penalty", "rotation_cost_m", "change_penalty_m", "clearance_m")
-        costs += ("clearance_weight", "analytic_radius_m", "fine_rotate_rad", "departure_m")
-        require_non_negative(self, costs, "SE(2) planner")
-        counts = ("analytic_every", "max_expansions", "heading_bins")
-        for name in counts:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
-                raise InputError(
-                    f"SE(2) planner setting {name} must be a positive integer, got {value}"
-                )
-
-
-@dataclass
-class SE2Path:
-    """A planned SE(2) path.
-
-    Attributes:
-        outcome: one of `OUTCOMES`.
-        poses: `(K, 3)` world `x, y` metres, `theta` radians, from start to goal.
-        direction: `(K,)` the direction of travel that reached each pose (`1` forward, `-1`
-            reverse, `0` rotation in place; the start's is 0).
-        cost: the path's cost (metres).
-        expansions: nodes expanded.
-        planning_s: wall-clock seconds of the search (the checker's tables excluded).
-        modes: `(K,)` the arm mode at each pose (`arm_modes.CARRIED` throughout without
-            arm modes).
-        reconfigurations: the arm motions along the path, in order.
-        limit: with the outcome `budget`, which limit ended the search: `expansions`
-            (`max_expansions`) or `time` (the wall-clock budget); None otherwise.
-    """
-
-    outcome: str
-    poses: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
-    direction: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
-    cost: float = math.inf
-    expansions: int = 0
-    planning_s: float = 0.0
-    modes: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
-    reconfigurations: tuple[Reconfiguration, ...] = ()
-    limit: str | None = None
-
-    @property
-    def found(self) -> bool:
-        return self.outcome == "found"
-
-    def legs(self) -> list[slice]:
-        """The path's poses driven with one arm configuration each, split at the
-        reconfigurations (one slice without): a leg ends at a motion's pose, and the next
-        starts at the same base pose."""
-        bounds = [0, *[rc.index + 1 for rc in self.reconfigurations], len(self.poses)]
-        return [slice(a, b) for a, b in itertools.pairwise(bounds)]
-
-    @property
-    def cusps(self) -> int:
-        """Changes between forward and reverse travel along the path."""
-        moving = self.direction[self.direction != ROTATE]
-        return int(np.count_nonzero(moving[1:] != moving[:-1]))
 
 
 class HybridAStar:
@@ -277,8 +135,8 @@ class HybridAStar:
                 mode_checker.checkers if isinstance(mode_checker, AllOfCheckers) else [mode_checker]
             )
         ]
-        self._tabs = _tables(self.checkers, self._members)
-        self._par, self._ipar = _parameters(self.config, self._members, self.checkers)
+        self._tabs = compiled_tables(self.checkers, self._members)
+        self._par, self._ipar = compiled_parameters(self.config, self._members, self.checkers)
         # Built at the first plan, then reused, per mode: the relaxed problem (with the
         # cells where some heading may be clear, the 2D estimate's).
         self._relaxed: list[RelaxedCostToGo] = []
@@ -502,8 +360,8 @@ class HybridAStar:
         began,
         budget_s,
         max_expansions,
-        frontier: _Frontier | None = None,
-    ) -> tuple[SE2Path, _Frontier | None]:
+        frontier: Frontier | None = None,
+    ) -> tuple[SE2Path, Frontier | None]:
         """The search over the first `self._in_use` arm modes (see `plan`), until
         `max_expansions` expansions in all and `budget_s` seconds from `began` (None: no time
         limit). `frontier`: a search this one goes on with (the same modes and goal), as it
@@ -518,7 +376,7 @@ class HybridAStar:
             estimates = self._estimates(start_at, goal_at, start, goal)
             if estimates is None:
                 return result("no_path"), None
-            frontier = _Frontier.new(estimates, start, start_mode, arm, self)
+            frontier = Frontier.new(estimates, start, start_mode, arm, self)
             # Nodes whose motions are checked finely (`departure_m`), as the start may be.
             if c.departure_m > 0 and not self.checkers[start_mode].valid(start[None], True)[0]:
                 frontier.tree[6][0] |= core.DEPARTING
@@ -526,8 +384,8 @@ class HybridAStar:
         f.counters[core.C_MAX] = max_expansions
         f.counters[core.C_IN_USE] = self._in_use
         if self.modes is not None:
-            self._par[core.P_LEAST_SWITCH] = self._least_switch
-            self._par[core.P_STOWED_FACTOR] = self.modes.config.stowed_factor
+            self._par[geo.P_LEAST_SWITCH] = self._least_switch
+            self._par[geo.P_STOWED_FACTOR] = self.modes.config.stowed_factor
         stores = [m.certificates for m in self._members]
         for store in stores:
             # Room for about an exact distance every other expansion: what fills it up
@@ -535,9 +393,9 @@ class HybridAStar:
             store.reserve(4096 + (max_expansions - int(f.counters[core.C_EXPANSIONS])) // 2)
             store.in_use = True
         certs = Certificates.as_members(stores)
-        callbacks = _SearchCallbacks(self, f, start, began, budget_s)
+        callbacks = SearchCallbacks(self, f, start, began, budget_s)
         try:
-            with core.using(callbacks):
+            with using(callbacks):
                 how, f.tree, f.queues, shot, shot_dirs = core.search(
                     np.asarray(goal, dtype=float),
                     self._prims,
@@ -565,7 +423,7 @@ class HybridAStar:
         tail = (shot, shot_dirs) if how == core.FOUND_ANALYTIC else None
         return self._path(f, end, float(f.out[0]), tail, expansions, began), None
 
-    def _switched(self, f: _Frontier, node: int, pose, mode: int, parents) -> tuple[bool, float]:
+    def _switched(self, f: Frontier, node: int, pose, mode: int, parents) -> tuple[bool, float]:
         """Plan the arm motion of a switch node the search popped: `(False, 0)` where the pose
         is not clear in the new mode or no motion is; else `(True, the cost beyond the one it
         was queued with)`."""
@@ -577,7 +435,7 @@ class HybridAStar:
         f.motions[node] = motion
         return True, self.modes.cost(motion) - self._least_switch
 
-    def _path(self, f: _Frontier, node: int, cost: float, tail, expansions, began) -> SE2Path:
+    def _path(self, f: Frontier, node: int, cost: float, tail, expansions, began) -> SE2Path:
         """The found path ending at `node` (and, after it, the analytic expansion `tail`:
         its samples and directions)."""
         pose, parent, prim, mode = f.tree[:4]
@@ -615,153 +473,3 @@ class HybridAStar:
             modes=np.concatenate(modes).astype(np.int64),
             reconfigurations=tuple(reconfigurations),
         )
-
-
-def _tables(checkers, members) -> tuple:
-    """The checkers' tables as the compiled search takes them (`search_core`'s `tabs`)."""
-    first, count, at = [], [], 0
-    for checker in checkers:
-        n = len(checker.checkers) if isinstance(checker, AllOfCheckers) else 1
-        first.append(at)
-        count.append(n)
-        at += n
-    geometry = {
-        (m.table.x0, m.table.y0, m.table.resolution, m.table.distance.shape) for m in members
-    }
-    if len(geometry) != 1:
-        raise InputError("the SE(2) search's checkers must share one map and its headings")
-    return (
-        List([np.ascontiguousarray(m.table.distance, dtype=float).ravel() for m in members]),
-        List([np.ascontiguousarray(m.inside, dtype=bool).ravel() for m in members]),
-        np.array([m.upper_m for m in members]),
-        np.array([m.lower_m for m in members]),
-        np.array([m.config.margin_m + m.motion_slack_m for m in members]),
-        np.array([m.radius_m for m in members]),
-        np.array(first, np.int64),
-        np.array(count, np.int64),
-    )
-
-
-def _parameters(config: HybridAStarConfig, members, checkers) -> tuple[np.ndarray, np.ndarray]:
-    """The search's settings and its table's geometry as the compiled search takes them."""
-    c, t, cc = config, members[0].table, members[0].config
-    a, h, w = t.distance.shape
-    par = np.zeros(core.P_SLOTS)
-    ipar = np.zeros(core.Q_SLOTS, np.int64)
-    store = members[0].certificates
-    par[[core.P_X0, core.P_Y0, core.P_RES]] = t.x0, t.y0, t.resolution
-    par[core.P_BIN_M] = t.resolution * cc.refine
-    par[core.P_BIN_RAD] = 2 * math.pi / c.heading_bins
-    par[core.P_HEADING_RAD] = 2 * math.pi / a
-    par[core.P_CLEARANCE_M], par[core.P_CLEARANCE_WEIGHT] = c.clearance_m, c.clearance_weight
-    par[core.P_ROTATION_COST], par[core.P_REVERSE_PENALTY] = c.rotation_cost_m, c.reverse_penalty
-    par[core.P_TURN_PENALTY], par[core.P_CHANGE_PENALTY] = c.turn_penalty, c.change_penalty_m
-    par[core.P_GOAL_TOL_M], par[core.P_GOAL_TOL_RAD] = c.goal_tolerance_m, c.goal_tolerance_rad
-    par[core.P_ANALYTIC_RADIUS], par[core.P_WEIGHT] = c.analytic_radius_m, c.heuristic_weight
-    par[core.P_CHECK_M], par[core.P_CHECK_RAD] = cc.step_m, cc.step_rad
-    par[core.P_BUCKET_M] = store.par[core.P_BUCKET_M]
-    par[core.P_DEPARTURE_M] = c.departure_m
-    ipar[[core.Q_A, core.Q_H, core.Q_W]] = a, h, w
-    ipar[core.Q_BINS] = c.heading_bins
-    ipar[core.Q_BIN_ROWS] = h // cc.refine + 2
-    ipar[core.Q_BIN_COLS] = w // cc.refine + 2
-    ipar[core.Q_GROUPS] = c.heuristic_headings
-    ipar[core.Q_ANALYTIC_EVERY] = c.analytic_every
-    ipar[core.Q_REVERSE] = int(c.reverse)
-    for slot in (core.Q_SECTORS, core.Q_BUCKET_ROWS, core.Q_BUCKET_COLS):
-        ipar[slot] = store.ipar[slot]
-    return par, ipar
-
-
-class _SearchCallbacks(core.Callbacks):
-    """What the compiled search asks of this search (`search_core.Callbacks`)."""
-
-    def __init__(self, search: HybridAStar, frontier, start, began, budget_s):
-        self.search, self.frontier, self.start = search, frontier, start
-        self.began, self.budget_s = began, budget_s
-        self.late = False  # the clock ended the search
-
-    def exact(self, member, x, y, theta):
-        checker = self.search._members[member]
-        checker.exact_calls += 1
-        return float(checker.measure(x, y, theta))
-
-    def departure(self, parent_pose, samples, pose, mode):
-        checker = self.search.checkers[mode]
-        if not checker.confirm_departure(parent_pose, samples):
-            return 0
-        near = math.hypot(pose[0] - self.start[0], pose[1] - self.start[1])
-        if near <= self.search.config.departure_m and not checker.valid(pose[None], True)[0]:
-            return 2
-        return 1
-
-    def switch(self, node, pose, mode, parents, flags):
-        return self.search._switched(self.frontier, node, pose, mode, parents)
-
-    def out_of_time(self):
-        if self.budget_s is not None and time.perf_counter() - self.began > self.budget_s:
-            self.late = True
-        return self.late
-
-
-@dataclass
-class _Frontier:
-    """A search's state, kept to go on from when it ran out of budget: its estimates (the
-    compiled search's `fields`), tree, queues, visited set and counters, and the arm motions
-    of the switches it made (node -> `ArmMotion`) with the arm it started with."""
-
-    fields: tuple
-    tree: tuple
-    queues: tuple
-    closed: np.ndarray
-    counters: np.ndarray
-    out: np.ndarray
-    start_arm: np.ndarray | None
-    motions: dict = field(default_factory=dict)
-
-    @classmethod
-    def new(cls, estimates, start, mode: int, arm, search: HybridAStar) -> _Frontier:
-        relaxed, flat = estimates
-        fields = (
-            List([_read_only(values) for values, _, _ in relaxed]),
-            np.array([reach for _, _, reach in relaxed], dtype=float),
-            List([_read_only(values) for values, _, _ in flat]),
-        )
-        cap = 1024
-        tree = (
-            np.empty((cap, 3)),
-            np.empty(cap, np.int64),
-            np.empty(cap, np.int64),
-            np.empty(cap, np.int64),
-            np.empty(cap, np.int64),
-            np.empty(cap),
-            np.zeros(cap, np.int64),
-        )
-        tree[0][0] = start
-        tree[1][0], tree[2][0], tree[3][0], tree[4][0], tree[5][0] = -1, core.START, mode, 0, 0.0
-        queues = (np.zeros((2, cap)), np.zeros((2, cap)), np.zeros((2, cap), np.int64))
-        queues = (*queues, np.ones(2, np.int64))  # the start first in each queue
-        counters = np.zeros(core.C_SLOTS, np.int64)
-        counters[core.C_NODES] = 1
-        ipar = search._ipar
-        bins = ipar[core.Q_BIN_ROWS] * ipar[core.Q_BIN_COLS] * ipar[core.Q_BINS]
-        closed = np.zeros(len(search.checkers) * int(bins), np.uint8)
-        return cls(fields, tree, queues, closed, counters, np.zeros(1), arm)
-
-    @property
-    def expansions(self) -> int:
-        return int(self.counters[core.C_EXPANSIONS])
-
-    def arm_of(self, node: int, parents) -> np.ndarray | None:
-        """The arm configuration at `node`: that of the last switch on its way from the start."""
-        while node > 0 and node not in self.motions:
-            node = int(parents[node])
-        return self.motions[node].end if node in self.motions else self.start_arm
-
-
-def _read_only(values: np.ndarray) -> np.ndarray:
-    """`values` as a read-only contiguous float64 view (the fields are kept between plans;
-    one array type for the compiled search)."""
-    out = np.ascontiguousarray(values, dtype=float).view()
-    out.flags.writeable = False
-    return out

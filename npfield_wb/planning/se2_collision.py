@@ -52,13 +52,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba.typed import List
 
 from npfield_wb.errors import InputError, require_positive
 from npfield_wb.footprint.footprint import swept_footprint
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.planning import search_core as core
+from npfield_wb.planning.certificates import Certificates, decide
+from npfield_wb.planning.compiled_callbacks import Callbacks, using
 from npfield_wb.potential.pose_table import PoseTable, obstacle_inside, pose_table
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes, WholeBodyDistance
 from npfield_wb.se2 import poses_between, wrap_angle
@@ -278,8 +278,8 @@ class FootprintCollisionChecker:
         ok = np.zeros(len(poses), dtype=bool)
         store = self.certificates
         store.reserve(len(poses))
-        with core.using(_OwnExact(self)):
-            core.decide(
+        with using(_OwnExact(self)):
+            decide(
                 poses,
                 len(poses),
                 0,
@@ -313,65 +313,7 @@ class FootprintCollisionChecker:
         return (d + self.upper_m >= margin) & ~self.inside, d >= margin
 
 
-class Certificates:
-    """The exact distances measured so far, `(x, y, theta, distance)`, kept in buckets of
-    position (`bucket_m` square) and heading (`sectors` of the circle), as arrays the
-    compiled search reads and adds to (`planning.search_core`): a lookup scans the 3 x 3 x 3
-    buckets around a pose. Each distance decides the poses near it (see the module's
-    docstring), so what is kept changes how many exact calls a check makes, never its
-    verdict.
-
-    Args:
-        table: the pose table whose cells the buckets cover (with a bucket's border).
-        bucket_m: side of a bucket, metres.
-        sectors: heading sectors.
-    """
-
-    def __init__(self, table: PoseTable, bucket_m: float, sectors: int):
-        _, h, w = table.distance.shape
-        self.par = np.zeros(core.P_SLOTS)
-        self.ipar = np.zeros(core.Q_SLOTS, np.int64)
-        self.par[core.P_X0], self.par[core.P_Y0] = table.x0, table.y0
-        self.par[core.P_BUCKET_M] = bucket_m
-        self.ipar[core.Q_SECTORS] = sectors
-        self.ipar[core.Q_BUCKET_COLS] = math.ceil(w * table.resolution / bucket_m) + 3
-        self.ipar[core.Q_BUCKET_ROWS] = math.ceil(h * table.resolution / bucket_m) + 3
-        buckets = int(self.ipar[core.Q_BUCKET_COLS] * self.ipar[core.Q_BUCKET_ROWS] * sectors)
-        self.head = np.full(buckets, -1, np.int64)
-        self.next = np.empty(0, np.int64)
-        self.data = np.empty((0, 4))
-        self.kept = np.zeros(1, np.int64)  # how many are kept, shared with the compiled code
-        self.in_use = False  # a search holds the arrays: they must not be replaced
-
-    @property
-    def count(self) -> int:
-        return int(self.kept[0])
-
-    def reserve(self, more: int) -> None:
-        """Room for `more` distances beyond those kept (the arrays double as they fill), where
-        no search holds them; a check made while one does keeps what fits."""
-        need = self.count + more
-        if need <= len(self.data) or self.in_use:
-            return
-        size = max(need, 2 * len(self.data), 1024)
-        grown = np.empty((size, 4))
-        grown[: self.count] = self.data[: self.count]
-        linked = np.empty(size, np.int64)
-        linked[: self.count] = self.next[: self.count]
-        self.data, self.next = grown, linked
-
-    @staticmethod
-    def as_members(stores: list[Certificates]) -> tuple:
-        """The stores as the compiled code takes them (`search_core`'s `certs`)."""
-        return (
-            List([s.head for s in stores]),
-            List([s.next for s in stores]),
-            List([s.data for s in stores]),
-            List([s.kept for s in stores]),
-        )
-
-
-class _OwnExact(core.Callbacks):
+class _OwnExact(Callbacks):
     """Coal's exact distance of one checker, for its own checks."""
 
     def __init__(self, checker: FootprintCollisionChecker):
