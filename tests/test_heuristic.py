@@ -94,3 +94,97 @@ def test_uncertain_and_sideways_steps_cost_more():
     across = sideways.field(sideways.node(2, 0, 4))
     turns = 2 * 0.15 * 2 * math.pi / 8
     assert across.flat[sideways.node(2, 0, 0)] == pytest.approx(4.0 + turns)
+
+
+def scipy_relaxed_field(problem, possible, likely, distance, settings, goal, limit=np.inf):
+    """The relaxed problem's cost-to-go by SciPy's Dijkstra over the explicit graph: every
+    edge the compiled Dijkstra walks, written out (the reference it must equal bit for bit)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    groups, h, w = problem.shape
+    a = possible.shape[0]
+    best = distance.reshape(groups, a // groups, h, w).max(axis=1)
+    cm, cw = settings["clearance_m"], settings["clearance_weight"]
+    factor = 1.0 + cw * np.clip(cm - best, 0.0, cm)
+    every = likely.reshape(groups, a // groups, h, w).all(axis=1)
+    factor *= np.where(every, 1.0, settings["uncertain_factor"])
+    widened = possible | np.roll(possible, 1, axis=0) | np.roll(possible, -1, axis=0)
+    factor[~widened.reshape(groups, a // groups, h, w).any(axis=1)] = np.inf
+    index = np.arange(groups * h * w).reshape(groups, h, w)
+    res = settings["resolution"]
+    rows, cols, costs = [], [], []
+    for g in range(groups):
+        for r in range(h):
+            for c in range(w):
+                for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+                    rr, cc = r + dr, c + dc
+                    if not (0 <= rr < h and 0 <= cc < w):
+                        continue
+                    lat = 1.0 if problem._aligned(dr, dc)[g] else settings["lateral_factor"]
+                    cost = res * math.hypot(dr, dc) * max(factor[g, r, c], factor[g, rr, cc]) * lat
+                    if np.isfinite(cost):
+                        rows.append(index[g, r, c]), cols.append(index[g, rr, cc])
+                        costs.append(cost)
+                turn = settings["rotation_cost_m"] * 2 * math.pi / groups
+                g2 = (g + 1) % groups
+                cost = turn * max(factor[g, r, c], factor[g2, r, c])
+                if np.isfinite(cost):
+                    rows.append(index[g, r, c]), cols.append(index[g2, r, c])
+                    costs.append(cost)
+    n = groups * h * w
+    graph = coo_matrix((costs, (rows, cols)), shape=(n, n)).tocsr()
+    return dijkstra(graph, directed=False, indices=goal, limit=limit).reshape(problem.shape)
+
+
+def test_the_compiled_dijkstra_is_scipys_bit_for_bit_and_a_kept_field_serves_a_shorter_reach():
+    rng = np.random.default_rng(7)
+    possible = rng.uniform(size=(24, 9, 11)) > 0.25
+    likely = possible & (rng.uniform(size=possible.shape) > 0.3)
+    distance = rng.uniform(-0.2, 0.8, size=possible.shape)
+    settings = dict(
+        resolution=0.1,
+        groups=6,
+        rotation_cost_m=0.15,
+        uncertain_factor=20.0,
+        clearance_m=0.5,
+        clearance_weight=5.0,
+        lateral_factor=20.0,
+    )
+    problem = RelaxedCostToGo(possible, likely, distance, **settings)
+    reached = []
+    for goal in (0, 123, problem.node(13, 4, 5)):
+        for limit in (np.inf, 1.5):
+            mine = RelaxedCostToGo(possible, likely, distance, **settings).field(goal, limit)
+            scipys = scipy_relaxed_field(problem, possible, likely, distance, settings, goal, limit)
+            assert np.array_equal(mine, scipys)
+            reached.append(int(np.isfinite(mine).sum()))
+    assert max(reached) > 100  # the graph is connected enough to compare many sums
+    # A field kept for the goal out to a longer reach gives the shorter one exactly.
+    full = problem.field(123)
+    assert not full.flags.writeable
+    assert np.array_equal(
+        problem.field(123, 1.0),
+        scipy_relaxed_field(problem, possible, likely, distance, settings, 123, 1.0),
+    )
+    assert problem.field(123) is full  # kept: a replan to the same goal runs no Dijkstra
+
+
+def test_the_2d_estimate_is_scipys_bit_for_bit():
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    free = np.random.default_rng(3).uniform(size=(13, 17)) > 0.3
+    free[6, 8] = True
+    h, w = free.shape
+    rows, cols, costs = [], [], []
+    for r in range(h):
+        for c in range(w):
+            for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < h and 0 <= cc < w and free[r, c] and free[rr, cc]:
+                    rows.append(r * w + c), cols.append(rr * w + cc)
+                    costs.append(math.hypot(dr, dc) * 0.05)
+    graph = coo_matrix((costs, (rows, cols)), shape=(h * w,) * 2).tocsr()
+    expected = dijkstra(graph, directed=False, indices=6 * w + 8).reshape(h, w)
+    assert np.array_equal(cost_to_go_2d(free, 6 * w + 8, 0.05), expected)

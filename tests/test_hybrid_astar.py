@@ -11,6 +11,7 @@ from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.planning.hybrid_astar import HybridAStar
 from npfield_wb.planning.motion_primitives import REVERSE, diff_drive_primitives
 from npfield_wb.planning.se2_collision import FootprintCollisionChecker
+from npfield_wb.planning.search_config import HybridAStarConfig
 from npfield_wb.se2 import wrap_angle
 
 
@@ -150,6 +151,38 @@ def test_no_accepted_pose_is_closer_than_the_margin(robot):
     assert exact[accepted].min() >= margin
     # The check is not merely the table: some accepted poses lie within 5 cm of the margin.
     assert np.any(exact[accepted] < margin + 0.05)
+
+
+def test_every_verdict_is_the_exact_distances_whatever_distances_are_kept(robot):
+    # The same adversarial poses checked twice: by a checker that has kept no exact distance
+    # and by one that has kept thousands near them (each deciding the poses around it).
+    # Both give every pose the exact distance's verdict, refusals included.
+    rng = np.random.default_rng(11)
+    occ = walled(40, 40)
+    occ[18:22, 10:12] = True
+    grid = OccupancyGrid(occ, 0.1)
+    poses = np.column_stack([rng.uniform(0.6, 3.4, (2000, 2)), rng.uniform(-np.pi, np.pi, 2000)])
+    fresh = FootprintCollisionChecker(robot, grid, preset("side"))
+    first = fresh.valid(poses)
+    calls = fresh.exact_calls
+    again = fresh.valid(poses[::-1])[::-1]  # now decided by what the first pass kept
+    margin = fresh.config.margin_m
+    truth = fresh.clearance(poses) >= margin
+    assert np.array_equal(first, truth) and np.array_equal(again, truth)
+    assert truth.sum() > 100 and (~truth).sum() > 100
+    assert calls > 100 and fresh.exact_calls == calls  # the second pass needed no Coal
+
+
+def test_a_search_out_of_budget_says_which_limit_ended_it(robot):
+    checker = FootprintCollisionChecker(robot, door_map(0.9), preset("folded"))
+    start, goal = np.array([1.0, 2.0, 0.0]), np.array([5.0, 2.0, 0.0])
+    assert HybridAStar(checker).plan(start, goal).found
+    short = HybridAStar(checker, HybridAStarConfig(max_expansions=3)).plan(start, goal)
+    assert (short.outcome, short.limit, short.expansions) == ("budget", "expansions", 4)
+    late = HybridAStar(checker).plan(start, goal, budget_s=1e-9)
+    assert (late.outcome, late.limit) == ("budget", "time")
+    # The clock is read at the first pop: nothing was expanded.
+    assert late.expansions == 1
 
 
 def test_a_motion_into_a_wall_is_refused_at_its_closest_pose_first(robot):

@@ -56,9 +56,13 @@ def _one_verdict(x, y, theta, px, py, pt, d, radius, margin):
 
 
 @njit(cache=True)
-def certificate_verdict(x, y, theta, radius, margin, head, nxt, data, par, ipar):
+def certificate_verdict(x, y, theta, radius, margin, head, nxt, data, span, par, ipar):
     """What the kept exact distances say of a pose: 1 clear, 0 not, -1 undecided. Its own
-    bucket first, then the 26 around it."""
+    bucket first, then the 26 around it, each skipped where none of its distances can
+    decide the pose: every one lies at least the pose's gap to the bucket away, so it
+    decides only where it exceeds the margin by that gap or falls short of it by that gap,
+    and `span` holds each bucket's least and greatest distance. (A skip can only leave a
+    pose to Coal, never change a verdict.)"""
     own = _bucket(x, y, theta, par, ipar)
     if own < 0:
         return -1
@@ -74,15 +78,29 @@ def certificate_verdict(x, y, theta, radius, margin, head, nxt, data, par, ipar)
         k = nxt[k]
     cell, sector = own // sectors, own % sectors
     by, bx = cell // cols, cell % cols
+    b = par[P_BUCKET_M]
+    # The own bucket's edges: its neighbours lie beyond them.
+    left = (bx - 1 + math.floor(par[P_X0] / b)) * b
+    bottom = (by - 1 + math.floor(par[P_Y0] / b)) * b
+    width = 2 * math.pi / sectors
+    turned = theta + math.pi - sector * width
     for dx in (-1, 0, 1):
+        gx = x - left if dx < 0 else (left + b - x if dx > 0 else 0.0)
         for dy in (-1, 0, 1):
+            gy = y - bottom if dy < 0 else (bottom + b - y if dy > 0 else 0.0)
+            gap_xy = math.hypot(max(gx, 0.0), max(gy, 0.0))
             for ds in (-1, 0, 1):
                 if dx == 0 and dy == 0 and ds == 0:
                     continue
                 cx, cy = bx + dx, by + dy
                 if not (0 <= cx < cols and 0 <= cy < ipar[Q_BUCKET_ROWS]):
                     continue
-                k = head[(cy * cols + cx) * sectors + (sector + ds) % sectors]
+                at = (cy * cols + cx) * sectors + (sector + ds) % sectors
+                gt = turned if ds < 0 else (width - turned if ds > 0 else 0.0)
+                gap = gap_xy + radius * max(gt, 0.0)
+                if span[at, 1] < margin + gap and span[at, 0] >= margin - gap:
+                    continue
+                k = head[at]
                 while k >= 0:
                     v = _one_verdict(
                         x, y, theta, data[k, 0], data[k, 1], data[k, 2], data[k, 3], radius, margin
@@ -94,7 +112,7 @@ def certificate_verdict(x, y, theta, radius, margin, head, nxt, data, par, ipar)
 
 
 @njit(cache=True)
-def add_certificate(x, y, theta, d, head, nxt, data, count, par, ipar):
+def add_certificate(x, y, theta, d, head, nxt, data, span, count, par, ipar):
     """Keep an exact distance (room for it must be there: `count < len(data)`). Returns the
     new count."""
     data[count, 0], data[count, 1], data[count, 2], data[count, 3] = x, y, theta, d
@@ -102,6 +120,8 @@ def add_certificate(x, y, theta, d, head, nxt, data, count, par, ipar):
     if at >= 0:
         nxt[count] = head[at]
         head[at] = count
+        span[at, 0] = min(span[at, 0], d)
+        span[at, 1] = max(span[at, 1], d)
     else:
         nxt[count] = -1
     return count + 1
@@ -113,8 +133,8 @@ def decide(poses, n, m, margin, stop_early, radius, certs, par, ipar, ok):
     into `ok`, decided by the kept exact distances where they can, else by Coal (each
     measured distance kept). With `stop_early`, stops at the first pose that does not;
     returns whether all did."""
-    heads, nexts, datas, counts = certs
-    head, nxt, data = heads[m], nexts[m], datas[m]
+    heads, nexts, datas, counts, spans = certs
+    head, nxt, data, span = heads[m], nexts[m], datas[m], spans[m]
     have_last = False
     lx = ly = lt = ld = 0.0
     every = True
@@ -124,13 +144,13 @@ def decide(poses, n, m, margin, stop_early, radius, certs, par, ipar, ok):
         if have_last:
             v = _one_verdict(x, y, theta, lx, ly, lt, ld, radius, margin)
         if v < 0:
-            v = certificate_verdict(x, y, theta, radius, margin, head, nxt, data, par, ipar)
+            v = certificate_verdict(x, y, theta, radius, margin, head, nxt, data, span, par, ipar)
         if v < 0:
             d = _ask_exact(m, x, y, theta)
             lx, ly, lt, ld, have_last = x, y, theta, d, True
             kept = counts[m]
             if kept[0] < len(data):
-                kept[0] = add_certificate(x, y, theta, d, head, nxt, data, kept[0], par, ipar)
+                kept[0] = add_certificate(x, y, theta, d, head, nxt, data, span, kept[0], par, ipar)
             v = 1 if d >= margin else 0
         ok[i] = v == 1
         if v == 0:
@@ -165,6 +185,7 @@ class Certificates:
         self.ipar[Q_BUCKET_ROWS] = math.ceil(h * table.resolution / bucket_m) + 3
         buckets = int(self.ipar[Q_BUCKET_COLS] * self.ipar[Q_BUCKET_ROWS] * sectors)
         self.head = np.full(buckets, -1, np.int64)
+        self.span = np.tile([np.inf, -np.inf], (buckets, 1))  # per bucket: least, greatest
         self.next = np.empty(0, np.int64)
         self.data = np.empty((0, 4))
         self.kept = np.zeros(1, np.int64)  # how many are kept, shared with the compiled code
@@ -195,4 +216,5 @@ class Certificates:
             List([s.next for s in stores]),
             List([s.data for s in stores]),
             List([s.kept for s in stores]),
+            List([s.span for s in stores]),
         )

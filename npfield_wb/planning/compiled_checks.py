@@ -18,7 +18,8 @@ from npfield_wb.planning.compiled_geometry import (
 # pose clear where it is clear for each) its flat `(A * H * W)` tabulated distance and
 # obstacle-inside table, its bounds (`upper_m`, `lower_m`), a motion's margin and its radius;
 # per mode the first member and the count. `certs`, per member its kept exact distances:
-# (heads, nexts, datas, counts), each count a one-element array of the store's own.
+# (heads, nexts, datas, counts, spans), each count a one-element array of the store's own
+# and each span the least and greatest distance kept per bucket.
 
 
 @njit(cache=True)

@@ -397,6 +397,7 @@ def warm_up() -> None:
         List([np.zeros(8, np.int64)]),
         List([np.zeros((8, 4))]),
         List([np.zeros(1, np.int64)]),
+        List([np.zeros((3 * 3 * 16, 2))]),
     )
     field = np.zeros(cells)
     field.flags.writeable = False
