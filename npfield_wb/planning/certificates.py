@@ -11,10 +11,10 @@ lists in arrays that the compiled search reads and adds to.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numba import njit
-from numba.typed import List
 
 from npfield_wb.planning.compiled_callbacks import _ask_exact
 from npfield_wb.planning.compiled_geometry import (
@@ -148,9 +148,10 @@ def decide(poses, n, m, margin, stop_early, radius, certs, par, ipar, ok):
         if v < 0:
             d = _ask_exact(m, x, y, theta)
             lx, ly, lt, ld, have_last = x, y, theta, d, True
-            kept = counts[m]
-            if kept[0] < len(data):
-                kept[0] = add_certificate(x, y, theta, d, head, nxt, data, span, kept[0], par, ipar)
+            if counts[m] < len(data):
+                counts[m] = add_certificate(
+                    x, y, theta, d, head, nxt, data, span, counts[m], par, ipar
+                )
             v = 1 if d >= margin else 0
         ok[i] = v == 1
         if v == 0:
@@ -209,12 +210,28 @@ class Certificates:
         self.data, self.next = grown, linked
 
     @staticmethod
-    def as_members(stores: list[Certificates]) -> tuple:
-        """The stores as the compiled code takes them (`search_core`'s `certs`)."""
-        return (
-            List([s.head for s in stores]),
-            List([s.next for s in stores]),
-            List([s.data for s in stores]),
-            List([s.kept for s in stores]),
-            List([s.span for s in stores]),
-        )
+    def as_members(stores: list[Certificates]) -> tuple[tuple, Callable[[], None]]:
+        """The stores as the compiled code takes them (`search_core`'s `certs`: each array
+        with a first axis of one row per store), and what to call when it is done. One store
+        is handed over as views of its own arrays; several are stacked, and the call writes
+        what the compiled code added back into them."""
+        if len(stores) == 1:
+            one = stores[0]
+            arrays = (one.head[None], one.next[None], one.data[None], one.kept, one.span[None])
+            return arrays, lambda: None
+        size = max(len(store.data) for store in stores)
+        heads = np.stack([store.head for store in stores])
+        nexts = np.zeros((len(stores), size), np.int64)
+        datas = np.zeros((len(stores), size, 4))
+        for row, store in enumerate(stores):
+            nexts[row, : store.count] = store.next[: store.count]
+            datas[row, : store.count] = store.data[: store.count]
+        kept = np.array([store.count for store in stores], np.int64)
+        spans = np.stack([store.span for store in stores])
+
+        def write_back() -> None:
+            for row, store in enumerate(stores):
+                store.head, store.next, store.data = heads[row], nexts[row], datas[row]
+                store.kept, store.span = kept[row : row + 1], spans[row]
+
+        return (heads, nexts, datas, kept, spans), write_back

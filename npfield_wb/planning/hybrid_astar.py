@@ -392,7 +392,7 @@ class HybridAStar:
             # meanwhile is measured again when needed, not kept.
             store.reserve(4096 + (max_expansions - int(f.counters[core.C_EXPANSIONS])) // 2)
             store.in_use = True
-        certs = Certificates.as_members(stores)
+        certs, write_back = Certificates.as_members(stores)
         callbacks = SearchCallbacks(self, f, start, began, budget_s)
         try:
             with using(callbacks):
@@ -411,6 +411,7 @@ class HybridAStar:
                     f.out,
                 )
         finally:
+            write_back()
             for store in stores:
                 store.in_use = False
         expansions = int(f.counters[core.C_EXPANSIONS])

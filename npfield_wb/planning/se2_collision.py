@@ -286,7 +286,7 @@ class FootprintCollisionChecker:
                 margin,
                 stop_early,
                 self.radius_m,
-                Certificates.as_members([store]),
+                Certificates.as_members([store])[0],
                 store.par,
                 store.ipar,
                 ok,

@@ -365,8 +365,6 @@ def warm_up() -> None:
     `HybridAStar` hands over."""
     if _WARM:
         return
-    from numba.typed import List
-
     cells = 72 * 3 * 3
     par = np.zeros(P_SLOTS)
     par[[P_RES, P_BIN_M, P_BIN_RAD, P_HEADING_RAD, P_BUCKET_M]] = 1.0
@@ -383,8 +381,8 @@ def warm_up() -> None:
         np.zeros(1),
     )
     tabs = (
-        List([np.ones(cells)]),
-        List([np.zeros(cells, np.bool_)]),
+        np.ones((1, cells)),
+        np.zeros((1, cells), np.bool_),
         one * 0.1,
         one * 0.1,
         one * 0.1,
@@ -393,15 +391,17 @@ def warm_up() -> None:
         np.ones(1, np.int64),
     )
     certs = (
-        List([np.full(3 * 3 * 16, -1, np.int64)]),
-        List([np.zeros(8, np.int64)]),
-        List([np.zeros((8, 4))]),
-        List([np.zeros(1, np.int64)]),
-        List([np.zeros((3 * 3 * 16, 2))]),
+        np.full((1, 3 * 3 * 16), -1, np.int64),
+        np.zeros((1, 8), np.int64),
+        np.zeros((1, 8, 4)),
+        np.zeros(1, np.int64),
+        np.zeros((1, 3 * 3 * 16, 2)),
     )
-    field = np.zeros(cells)
+    field = np.zeros((1, cells))
     field.flags.writeable = False
-    fields = (List([field]), np.full(1, np.inf), List([field[:9]]))
+    flat = np.zeros((1, 9))
+    flat.flags.writeable = False
+    fields = (field, np.full(1, np.inf), flat)
     tree = (np.zeros((4, 3)),) + tuple(np.zeros(4, np.int64) for _ in range(4))
     tree = (*tree, np.zeros(4), np.zeros(4, np.int64))
     tree[1][0] = -1

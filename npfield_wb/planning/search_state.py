@@ -9,7 +9,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba.typed import List
 
 from npfield_wb.errors import InputError
 from npfield_wb.planning import compiled_geometry as geo
@@ -33,8 +32,8 @@ def compiled_tables(checkers, members) -> tuple:
     if len(geometry) != 1:
         raise InputError("the SE(2) search's checkers must share one map and its headings")
     return (
-        List([np.ascontiguousarray(m.table.distance, dtype=float).ravel() for m in members]),
-        List([np.ascontiguousarray(m.inside, dtype=bool).ravel() for m in members]),
+        rows([np.ascontiguousarray(m.table.distance, dtype=float).ravel() for m in members]),
+        rows([np.ascontiguousarray(m.inside, dtype=bool).ravel() for m in members]),
         np.array([m.upper_m for m in members]),
         np.array([m.lower_m for m in members]),
         np.array([m.config.margin_m + m.motion_slack_m for m in members]),
@@ -127,9 +126,9 @@ class Frontier:
     def new(cls, estimates, start, mode: int, arm, search) -> Frontier:
         relaxed, flat = estimates
         fields = (
-            List([read_only(values) for values, _, _ in relaxed]),
+            read_only(rows([values.ravel() for values, _, _ in relaxed])),
             np.array([reach for _, _, reach in relaxed], dtype=float),
-            List([read_only(values) for values, _, _ in flat]),
+            read_only(rows([values.ravel() for values, _, _ in flat])),
         )
         cap = 1024
         tree = (
@@ -169,3 +168,11 @@ def read_only(values: np.ndarray) -> np.ndarray:
     out = np.ascontiguousarray(values, dtype=float).view()
     out.flags.writeable = False
     return out
+
+
+def rows(arrays: list[np.ndarray]) -> np.ndarray:
+    """Equal-length 1-D arrays as the rows of one 2-D array: a view of the one array where
+    there is one (a table is not copied), else stacked."""
+    if len(arrays) == 1:
+        return arrays[0][None]
+    return np.stack(arrays)
