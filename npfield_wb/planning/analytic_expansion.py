@@ -30,6 +30,19 @@ from npfield_wb.planning.compiled_geometry import (
 
 
 @njit(cache=True)
+def arc_end(length, turn, out):
+    """`out[0]`: the last pose of `arc_samples(length, turn, ...)`, with its arithmetic."""
+    theta = turn * 1.0
+    if abs(turn) < 1e-12:
+        out[0, 0], out[0, 1] = length * 1.0, 0.0
+    else:
+        radius = length / turn
+        out[0, 0] = radius * math.sin(theta)
+        out[0, 1] = radius * (1.0 - math.cos(theta))
+    out[0, 2] = theta
+
+
+@njit(cache=True)
 def analytic(pose, goal, tabs, certs, par, ipar):
     """Rotate, drive straight (forward or in reverse), rotate to the goal, carried: the best
     clear one's `(samples (K, 3), directions (K,), cost)`; K = 0 where none is clear."""
@@ -52,32 +65,48 @@ def analytic(pose, goal, tabs, certs, par, ipar):
         lengths = (0.0, direction * dist, 0.0)
         turns = (turn1, 0.0, turn2)
         kinds = (ROTATE, direction, ROTATE)
-        total = 0
+        counts = np.zeros(3, np.int64)
         for j in range(3):
             if abs(lengths[j]) < 1e-9 and abs(turns[j]) < 1e-9:
                 continue
-            total += max(
+            counts[j] = max(
                 1, math.ceil(abs(lengths[j]) / step_m), math.ceil(abs(turns[j]) / step_rad)
             )
+        total = counts.sum()
         if total == 0:
             continue
         samples = np.empty((total, 3))
         dirs = np.empty(total, np.int64)
-        if len(tmp) < total:
-            tmp = np.empty((total, 3))
-        start = pose.copy()
-        at = 0
-        for j in range(3):
-            if abs(lengths[j]) < 1e-9 and abs(turns[j]) < 1e-9:
-                continue
-            cnt = arc_samples(lengths[j], turns[j], step_m, step_rad, tmp, 0)
-            compose(start, tmp, 0, cnt, samples[at:])
-            dirs[at : at + cnt] = kinds[j]
-            at += cnt
-            start = samples[at - 1].copy()
         d = np.empty(total)
         settled = np.empty(total, np.bool_)
-        if screen_motion(samples, total, CARRIED, tabs, par, ipar, d, settled):
+        if len(tmp) < total + 1:
+            tmp = np.empty((total + 1, 3))
+        # The straight part first, where most shots are refused: it starts where the first
+        # turn ends, placed as its last sample is.
+        start = pose.copy()
+        if counts[0]:
+            arc_end(lengths[0], turns[0], tmp)
+            compose(pose, tmp, 0, 1, tmp[1:2])
+            start = tmp[1].copy()
+        refused = False
+        at = (0, counts[0], counts[0] + counts[1])
+        for j in (1, 0, 2):
+            if counts[j] == 0:
+                continue
+            if j == 0:
+                start = pose.copy()
+            elif j == 2 and at[2] > 0:
+                start = samples[at[2] - 1].copy()  # where the parts before it end
+            cnt = arc_samples(lengths[j], turns[j], step_m, step_rad, tmp, 0)
+            part = samples[at[j] : at[j] + cnt]
+            compose(start, tmp, 0, cnt, part)
+            dirs[at[j] : at[j] + cnt] = kinds[j]
+            if screen_motion(
+                part, cnt, CARRIED, tabs, par, ipar, d[at[j] : at[j] + cnt], settled[at[j] :]
+            ):
+                refused = True
+                break
+        if refused:
             continue  # not clear, whatever it costs
         cm = par[P_CLEARANCE_M]
         short = np.empty(total)
