@@ -30,7 +30,7 @@ from npfield_wb.footprint.convex import convex_polygons_2d, is_axis_aligned_rect
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.rectangles import merge_rectangles, rectangles_to_world
-from npfield_wb.se2 import as_poses
+from npfield_wb.se2 import as_poses, rotation
 
 BOX_Z = (-10.0, 10.0)
 """Vertical extent of obstacle boxes, metres: far beyond the robot, so that no pose escapes a
@@ -99,13 +99,30 @@ class ObstacleBoxes:
         self._items = members[order].astype(np.int64)
         self._starts = np.searchsorted(cells[order], np.arange(int(np.prod(self._shape)) + 1))
         self._occupied = len(np.unique(cells))
+        self._buckets: dict[tuple[int, int], list[int]] = {}
+        for k in range(len(self.boxes)):
+            for bx in range(lo[k, 0], hi[k, 0] + 1):
+                for by in range(lo[k, 1], hi[k, 1] + 1):
+                    self._buckets.setdefault((bx, by), []).append(k)
         self._stamp = np.zeros(len(self.boxes) + 1, np.int64)  # the last: the latest tag
 
     def __len__(self) -> int:
         return len(self.boxes)
 
     def near(self, x: float, y: float, radius: float) -> np.ndarray:
-        """Indices of the boxes that may lie within `radius` of the point `(x, y)`, ascending."""
+        """Indices of the boxes that may lie within `radius` of the point `(x, y)`."""
+        b = self.bucket_m
+        if (2 * radius / b + 1) ** 2 > len(self._buckets):
+            return np.arange(len(self.boxes))
+        found: set[int] = set()
+        for bx in range(int(np.floor((x - radius) / b)), int(np.floor((x + radius) / b)) + 1):
+            for by in range(int(np.floor((y - radius) / b)), int(np.floor((y + radius) / b)) + 1):
+                found.update(self._buckets.get((bx, by), ()))
+        return np.fromiter(found, dtype=np.int64, count=len(found))
+
+    def near_sorted(self, x: float, y: float, radius: float) -> np.ndarray:
+        """`near`'s boxes, ascending, found in compiled code (what a distance alone needs:
+        their order decides only which of equally close pairs gives the witness points)."""
         b = self.bucket_m
         if (2 * radius / b + 1) ** 2 > self._occupied:
             return np.arange(len(self.boxes))
@@ -304,9 +321,7 @@ class WholeBodyDistance:
         """`(N,)` metres: `distance(poses, q).distance`, without the gradients and witness
         points (cheaper: what a collision check needs)."""
         posed, poses = self._posed_for(poses, q)
-        return np.array(
-            [self._pose_distance(posed, *pose, witness=False)[0] for pose in poses.tolist()]
-        )
+        return np.array([self._pose_clearance(posed, *pose) for pose in poses.tolist()])
 
     def measure(self, q, swept: bool = False) -> Callable[[float, float, float], float]:
         """The exact distance (metres) at one base pose `(x, y, theta)` for the arm
@@ -320,7 +335,7 @@ class WholeBodyDistance:
             posed = self._posed(self.robot.validate_q(q))
 
         def at(x: float, y: float, theta: float) -> float:
-            return self._pose_distance(posed, x, y, theta, witness=False)[0]
+            return self._pose_clearance(posed, x, y, theta)
 
         return at
 
@@ -357,9 +372,7 @@ class WholeBodyDistance:
                 reach=max(p.reach for p in parts),
             )
         poses = as_poses(poses)
-        return np.array(
-            [self._pose_distance(posed, *pose, witness=False)[0] for pose in poses.tolist()]
-        )
+        return np.array([self._pose_clearance(posed, *pose) for pose in poses.tolist()])
 
     def along(self, poses: np.ndarray, arm: np.ndarray) -> WholeBodyDistanceResult:
         """Exact signed distances of base poses, each with its own arm configuration.
@@ -395,20 +408,19 @@ class WholeBodyDistance:
         out = np.empty(len(configurations))
         for k, q in enumerate(np.atleast_2d(configurations)):
             posed = self._kept_pieces(self._subset, *self._placed_shadows(q))
-            out[k] = self._pose_distance(posed, x, y, theta, witness=False)[0]
+            out[k] = self._pose_clearance(posed, x, y, theta)
         return out
 
-    def _pose_distance(
-        self, posed: _PosedPieces, x: float, y: float, theta: float, witness: bool = True
-    ):
-        """`(distance, gradient, robot point, obstacle point)` at one base pose; without
-        `witness`, only the distance is measured (the rest is None)."""
-        cos_t, sin_t = math.cos(theta), math.sin(theta)
-        rot3 = np.array([[cos_t, -sin_t, 0.0], [sin_t, cos_t, 0.0], [0.0, 0.0, 1.0]])
+    def _pose_distance(self, posed: _PosedPieces, x: float, y: float, theta: float):
+        """`(distance, gradient, robot point, obstacle point)` at one base pose."""
+        rot2 = rotation(theta)
+        world = posed.points @ rot2.T
+        lo = np.minimum.reduceat(world, posed.starts, axis=0) + (x, y)
+        hi = np.maximum.reduceat(world, posed.starts, axis=0) + (x, y)
         radius = self.search_m
         while True:
             candidates = self.obstacles.near(x, y, posed.reach + radius)
-            best = self._branch_and_bound(posed, x, y, cos_t, sin_t, rot3, candidates, witness)
+            best = self._branch_and_bound(posed, x, y, rot2, lo, hi, candidates)
             if best is not None and (best[0] <= radius or len(candidates) == len(self.obstacles)):
                 return best
             if best is None and len(candidates) == len(self.obstacles):
@@ -416,46 +428,32 @@ class WholeBodyDistance:
                 return inf, np.zeros(3), np.full(3, np.nan), np.full(3, np.nan)
             radius *= 4.0
 
-    def _branch_and_bound(self, posed, x, y, cos_t, sin_t, rot3, candidates, witness):
+    def _branch_and_bound(self, posed, x, y, rot2, lo, hi, candidates):
         if len(candidates) == 0:
             return None
-        bound = _pair_bounds(
-            posed.points,
-            posed.starts,
-            cos_t,
-            sin_t,
-            x,
-            y,
-            self.obstacles.boxes,
-            candidates,
-            _BOUND_SLACK,
+        boxes = self.obstacles.boxes[candidates]
+        # Gap between the 2D bounding boxes: a lower bound of the distance when positive, and
+        # minus the smaller overlap (a bound on the penetration depth) when they overlap.
+        gap_x = np.maximum(boxes[None, :, 0] - hi[:, None, 0], lo[:, None, 0] - boxes[None, :, 2])
+        gap_y = np.maximum(boxes[None, :, 1] - hi[:, None, 1], lo[:, None, 1] - boxes[None, :, 3])
+        bound = np.where(
+            (gap_x < 0) & (gap_y < 0),
+            np.maximum(gap_x, gap_y),
+            np.hypot(np.maximum(gap_x, 0), np.maximum(gap_y, 0)),
         )
+        bound -= _BOUND_SLACK
+        order = np.argsort(bound, axis=None)
+        rot3 = np.eye(3)
+        rot3[:2, :2] = rot2
         offset = np.array([x, y, 0.0])
         best = None
         result = self._result
-        count = len(candidates)
-        for _ in range(len(bound)):
-            flat, least = _take_least(bound)
-            if best is not None and least > best[0]:
+        for flat in order:
+            piece, box = divmod(int(flat), len(candidates))
+            if best is not None and bound.flat[flat] > best[0]:
                 break
-            piece, box = divmod(int(flat), count)
-            tf = coal.Transform3s(
-                rot3 @ posed.rotations[piece], rot3 @ posed.translations[piece] + offset
-            )
-            result.clear()
-            ob = candidates[box]
-            d = coal.distance(
-                self._geometries[posed.keep[piece]],
-                tf,
-                self.obstacles.geometries[ob],
-                self.obstacles.transforms[ob],
-                self._request,
-                result,
-            )
+            d = self._pair_distance(posed, piece, candidates[box], rot3, offset)
             if best is None or d < best[0]:
-                if not witness:
-                    best = (d, None, None, None)
-                    continue
                 p1 = np.array(result.getNearestPoint1())
                 p2 = np.array(result.getNearestPoint2())
                 normal = np.array(result.normal)
@@ -466,6 +464,58 @@ class WholeBodyDistance:
                 )
                 best = (d, grad, p1, p2)
         return best
+
+    def _pose_clearance(self, posed: _PosedPieces, x: float, y: float, theta: float) -> float:
+        """The distance alone at one base pose (`_pose_distance`'s first value): the same
+        branch-and-bound, its boxes and bounds found in compiled code and its pairs taken
+        least bound first without sorting them all."""
+        cos_t, sin_t = math.cos(theta), math.sin(theta)
+        rot3 = np.array([[cos_t, -sin_t, 0.0], [sin_t, cos_t, 0.0], [0.0, 0.0, 1.0]])
+        offset = np.array([x, y, 0.0])
+        radius = self.search_m
+        while True:
+            candidates = self.obstacles.near_sorted(x, y, posed.reach + radius)
+            best = None
+            if len(candidates):
+                bound = _pair_bounds(
+                    posed.points,
+                    posed.starts,
+                    cos_t,
+                    sin_t,
+                    x,
+                    y,
+                    self.obstacles.boxes,
+                    candidates,
+                    _BOUND_SLACK,
+                )
+                for _ in range(len(bound)):
+                    flat, least = _take_least(bound)
+                    if best is not None and least > best:
+                        break
+                    piece, box = divmod(int(flat), len(candidates))
+                    d = self._pair_distance(posed, piece, candidates[box], rot3, offset)
+                    best = d if best is None else min(best, d)
+            if best is not None and (best <= radius or len(candidates) == len(self.obstacles)):
+                return best
+            if best is None and len(candidates) == len(self.obstacles):
+                return np.inf
+            radius *= 4.0
+
+    def _pair_distance(self, posed, piece: int, box: int, rot3, offset) -> float:
+        """Coal's signed distance between a posed piece (base rotation `rot3`, translation
+        `offset`) and an obstacle box; its witnesses stay in `self._result`."""
+        tf = coal.Transform3s(
+            rot3 @ posed.rotations[piece], rot3 @ posed.translations[piece] + offset
+        )
+        self._result.clear()
+        return coal.distance(
+            self._geometries[posed.keep[piece]],
+            tf,
+            self.obstacles.geometries[box],
+            self.obstacles.transforms[box],
+            self._request,
+            self._result,
+        )
 
 
 def warm_up() -> None:
