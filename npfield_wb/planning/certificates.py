@@ -68,14 +68,9 @@ def certificate_verdict(x, y, theta, radius, margin, head, nxt, data, span, par,
         return -1
     sectors = ipar[Q_SECTORS]
     cols = ipar[Q_BUCKET_COLS]
-    k = head[own]
-    while k >= 0:
-        v = _one_verdict(
-            x, y, theta, data[k, 0], data[k, 1], data[k, 2], data[k, 3], radius, margin
-        )
-        if v >= 0:
-            return v
-        k = nxt[k]
+    v = _bucket_verdict(head[own], x, y, theta, radius, margin, nxt, data)
+    if v >= 0:
+        return v
     cell, sector = own // sectors, own % sectors
     by, bx = cell // cols, cell % cols
     b = par[P_BUCKET_M]
@@ -100,14 +95,23 @@ def certificate_verdict(x, y, theta, radius, margin, head, nxt, data, span, par,
                 gap = gap_xy + radius * max(gt, 0.0)
                 if span[at, 1] < margin + gap and span[at, 0] >= margin - gap:
                     continue
-                k = head[at]
-                while k >= 0:
-                    v = _one_verdict(
-                        x, y, theta, data[k, 0], data[k, 1], data[k, 2], data[k, 3], radius, margin
-                    )
-                    if v >= 0:
-                        return v
-                    k = nxt[k]
+                v = _bucket_verdict(head[at], x, y, theta, radius, margin, nxt, data)
+                if v >= 0:
+                    return v
+    return -1
+
+
+@njit(cache=True)
+def _bucket_verdict(first, x, y, theta, radius, margin, nxt, data):
+    """The first verdict (1 clear, 0 not) of the distances linked from `first`, else -1."""
+    k = first
+    while k >= 0:
+        v = _one_verdict(
+            x, y, theta, data[k, 0], data[k, 1], data[k, 2], data[k, 3], radius, margin
+        )
+        if v >= 0:
+            return v
+        k = nxt[k]
     return -1
 
 

@@ -6,10 +6,53 @@ of the settings array the compiled code reads (`par`, float64, and `ipar`, int64
 
 from __future__ import annotations
 
+import hashlib
 import math
+from pathlib import Path
 
 import numpy as np
 from numba import njit
+
+COMPILED_MODULES = (
+    "compiled_geometry",
+    "compiled_callbacks",
+    "certificates",
+    "open_list",
+    "compiled_checks",
+    "analytic_expansion",
+    "search_estimates",
+    "search_core",
+)
+"""The planning modules whose compiled functions call each other across modules."""
+
+
+def _drop_stale_compiled_code() -> None:
+    """Remove numba's cached code of `COMPILED_MODULES` when any of their sources changed.
+
+    numba keys a function's cache by its own file alone, so a function compiled with a
+    callee from another module would keep the callee's old code after that module changed.
+    The sources' digest is kept beside the cache; a cache numba keeps elsewhere (an install
+    whose folder is not writable) belongs to files that change only by reinstalling, which
+    numba notices."""
+    here = Path(__file__).parent
+    digest = hashlib.sha1()
+    for name in COMPILED_MODULES:
+        digest.update((here / f"{name}.py").read_bytes())
+    cache = here / "__pycache__"
+    stamp = cache / "compiled_sources.sha1"
+    try:
+        if stamp.exists() and stamp.read_text() == digest.hexdigest():
+            return
+        for name in COMPILED_MODULES:
+            for old in [*cache.glob(f"{name}.*.nbi"), *cache.glob(f"{name}.*.nbc")]:
+                old.unlink(missing_ok=True)
+        cache.mkdir(exist_ok=True)
+        stamp.write_text(digest.hexdigest())
+    except OSError:
+        pass  # a folder that cannot be written holds no cache of numba's either
+
+
+_drop_stale_compiled_code()
 
 FORWARD, REVERSE, ROTATE = 1, -1, 0
 CARRIED = 0

@@ -136,7 +136,7 @@ class HybridAStar:
             )
         ]
         self._tabs = compiled_tables(self.checkers, self._members)
-        self._par, self._ipar = compiled_parameters(self.config, self._members, self.checkers)
+        self._par, self._ipar = compiled_parameters(self.config, self._members)
         # Built at the first plan, then reused, per mode: the relaxed problem (with the
         # cells where some heading may be clear, the 2D estimate's).
         self._relaxed: list[RelaxedCostToGo] = []

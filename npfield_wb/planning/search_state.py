@@ -43,9 +43,7 @@ def compiled_tables(checkers, members) -> tuple:
     )
 
 
-def compiled_parameters(
-    config: HybridAStarConfig, members, checkers
-) -> tuple[np.ndarray, np.ndarray]:
+def compiled_parameters(config: HybridAStarConfig, members) -> tuple[np.ndarray, np.ndarray]:
     """The search's settings and its table's geometry as the compiled search takes them."""
     c, t, cc = config, members[0].table, members[0].config
     a, h, w = t.distance.shape
