@@ -72,7 +72,7 @@ from npfield_wb.planning.compiled_geometry import (
 from npfield_wb.planning.heuristic import cost_to_go_2d
 from npfield_wb.planning.open_list import heap_pop, heap_push
 from npfield_wb.planning.search_estimates import heuristics, mode_value
-from npfield_wb.potential.whole_body_distance import warm_up as distance_warm_up
+from npfield_wb.potential.distance_bounds import warm_up as distance_warm_up
 
 FOUND, FOUND_ANALYTIC, NO_PATH, BUDGET = 0, 1, 2, 3
 """How `search` ended."""

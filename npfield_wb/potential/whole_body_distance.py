@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import coal
 import numpy as np
-from numba import njit
 
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.configurations import (
@@ -30,6 +29,7 @@ from npfield_wb.footprint.convex import convex_polygons_2d, is_axis_aligned_rect
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.maps.rectangles import merge_rectangles, rectangles_to_world
+from npfield_wb.potential.distance_bounds import _near_boxes, _pair_bounds, _take_least
 from npfield_wb.se2 import as_poses, rotation
 
 BOX_Z = (-10.0, 10.0)
@@ -131,73 +131,6 @@ class ObstacleBoxes:
         )
 
 
-@njit(cache=True)
-def _near_boxes(x, y, radius, b, corner, shape, starts, items, stamp):
-    """The boxes listed in the buckets that the square of half-side `radius` round `(x, y)`
-    overlaps, each once, ascending (`stamp` marks those found with a new tag each call)."""
-    tag = stamp[-1] + 1
-    stamp[-1] = tag
-    found = []
-    for bx in range(math.floor((x - radius) / b), math.floor((x + radius) / b) + 1):
-        cx = bx - corner[0]
-        if not 0 <= cx < shape[0]:
-            continue
-        for by in range(math.floor((y - radius) / b), math.floor((y + radius) / b) + 1):
-            cy = by - corner[1]
-            if not 0 <= cy < shape[1]:
-                continue
-            cell = cx * shape[1] + cy
-            for i in range(starts[cell], starts[cell + 1]):
-                k = items[i]
-                if stamp[k] != tag:
-                    stamp[k] = tag
-                    found.append(k)
-    out = np.array(found, dtype=np.int64) if len(found) else np.empty(0, np.int64)
-    out.sort()
-    return out
-
-
-@njit(cache=True)
-def _pair_bounds(points, starts, cos_t, sin_t, x, y, boxes, candidates, slack):
-    """Per (piece, candidate box) pair, flat (piece-major): a lower bound of their distance
-    from the gap between their 2D bounding boxes when positive, and minus the smaller
-    overlap (a bound on the penetration depth) when they overlap; less `slack`."""
-    pieces = len(starts)
-    k = len(candidates)
-    bound = np.empty(pieces * k)
-    for i in range(pieces):
-        end = starts[i + 1] if i + 1 < pieces else len(points)
-        lox = loy = np.inf
-        hix = hiy = -np.inf
-        for j in range(starts[i], end):
-            wx = points[j, 0] * cos_t - points[j, 1] * sin_t
-            wy = points[j, 0] * sin_t + points[j, 1] * cos_t
-            lox, hix = min(lox, wx), max(hix, wx)
-            loy, hiy = min(loy, wy), max(hiy, wy)
-        lox, hix, loy, hiy = lox + x, hix + x, loy + y, hiy + y
-        for c in range(k):
-            box = boxes[candidates[c]]
-            gx = max(box[0] - hix, lox - box[2])
-            gy = max(box[1] - hiy, loy - box[3])
-            if gx < 0 and gy < 0:
-                value = max(gx, gy)
-            else:
-                value = math.hypot(max(gx, 0.0), max(gy, 0.0))
-            bound[i * k + c] = value - slack
-    return bound
-
-
-@njit(cache=True)
-def _take_least(bound):
-    """The least bound not yet taken, `(index, value)` (the first of equal ones), marked taken
-    (inf): the branch-and-bound visits pairs in this order and stops after a few, so a full
-    sort of all pairs would cost more than the pairs it visits."""
-    k = np.argmin(bound)
-    value = bound[k]
-    bound[k] = np.inf
-    return k, value
-
-
 @dataclass(frozen=True)
 class _PosedPieces:
     """The robot's pieces for one arm configuration, in the base frame."""
@@ -208,6 +141,9 @@ class _PosedPieces:
     points: np.ndarray  # (P, 2) the kept pieces' vertices projected on the floor
     starts: np.ndarray  # (K,) first row of each piece in `points`
     reach: float  # metres, the farthest vertex from the base's origin
+    rings: np.ndarray  # (R, 2) each kept piece's 2D convex hull, counter-clockwise, in turn
+    ring_starts: np.ndarray  # (K,) first row of each piece's ring in `rings`
+    ring_counts: np.ndarray  # (K,) its vertices (0: a piece seen edge-on)
 
 
 class WholeBodyDistance:
@@ -262,10 +198,14 @@ class WholeBodyDistance:
         return rotations, translations, shadows
 
     @staticmethod
-    def _kept_pieces(keep, rotations, translations, shadows) -> _PosedPieces:
-        """The pieces `keep` of one configuration, ready for the branch-and-bound."""
+    def _kept_pieces(keep, rotations, translations, shadows, rings=True) -> _PosedPieces:
+        """The pieces `keep` of one configuration, ready for the branch-and-bound; without
+        `rings` (a configuration measured once) their shadows' hulls are not made, and the
+        pairs' bounds stay the bounding boxes'."""
         points = [shadows[i] for i in keep]
         flat = np.concatenate(points)
+        rings = convex_polygons_2d(points) if rings else [np.empty((0, 2)) for _ in points]
+        counts = np.array([len(r) for r in rings], np.int64)
         return _PosedPieces(
             keep=keep,
             rotations=rotations[keep],
@@ -273,6 +213,9 @@ class WholeBodyDistance:
             points=flat,
             starts=np.cumsum([0] + [len(p) for p in points[:-1]]),
             reach=float(np.hypot(flat[:, 0], flat[:, 1]).max()),
+            rings=np.concatenate([np.empty((0, 2)), *rings]),
+            ring_starts=np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64),
+            ring_counts=counts,
         )
 
     def _pose_pieces(self, q: np.ndarray) -> _PosedPieces:
@@ -363,6 +306,7 @@ class WholeBodyDistance:
             parts = [self._plain(self.robot.validate_q(q)) for q in qs]
             points = [p.points for p in parts]
             offsets = np.cumsum([0] + [len(p) for p in points[:-1]])
+            ring_offsets = np.cumsum([0] + [len(p.rings) for p in parts[:-1]])
             posed = self._swept[key] = _PosedPieces(
                 keep=np.concatenate([p.keep for p in parts]),
                 rotations=np.concatenate([p.rotations for p in parts]),
@@ -370,6 +314,11 @@ class WholeBodyDistance:
                 points=np.concatenate(points),
                 starts=np.concatenate([p.starts + o for p, o in zip(parts, offsets, strict=True)]),
                 reach=max(p.reach for p in parts),
+                rings=np.concatenate([p.rings for p in parts]),
+                ring_starts=np.concatenate(
+                    [p.ring_starts + o for p, o in zip(parts, ring_offsets, strict=True)]
+                ),
+                ring_counts=np.concatenate([p.ring_counts for p in parts]),
             )
         poses = as_poses(poses)
         return np.array([self._pose_clearance(posed, *pose) for pose in poses.tolist()])
@@ -407,7 +356,7 @@ class WholeBodyDistance:
         x, y, theta = (float(v) for v in np.asarray(pose, dtype=float))
         out = np.empty(len(configurations))
         for k, q in enumerate(np.atleast_2d(configurations)):
-            posed = self._kept_pieces(self._subset, *self._placed_shadows(q))
+            posed = self._kept_pieces(self._subset, *self._placed_shadows(q), rings=False)
             out[k] = self._pose_clearance(posed, x, y, theta)
         return out
 
@@ -467,8 +416,9 @@ class WholeBodyDistance:
 
     def _pose_clearance(self, posed: _PosedPieces, x: float, y: float, theta: float) -> float:
         """The distance alone at one base pose (`_pose_distance`'s first value): the same
-        branch-and-bound, its boxes and bounds found in compiled code and its pairs taken
-        least bound first without sorting them all."""
+        branch-and-bound, its boxes and bounds found in compiled code, its pairs taken least
+        bound first without sorting them all, and each bound tightened to the 2D distance of
+        the piece's ring where that separates it from the box (`distance_bounds`)."""
         cos_t, sin_t = math.cos(theta), math.sin(theta)
         rot3 = np.array([[cos_t, -sin_t, 0.0], [sin_t, cos_t, 0.0], [0.0, 0.0, 1.0]])
         offset = np.array([x, y, 0.0])
@@ -488,9 +438,23 @@ class WholeBodyDistance:
                     candidates,
                     _BOUND_SLACK,
                 )
+                refined = np.zeros(len(bound), np.bool_)
                 for _ in range(len(bound)):
-                    flat, least = _take_least(bound)
-                    if best is not None and least > best:
+                    flat, least = _take_least(
+                        bound,
+                        refined,
+                        posed.rings,
+                        posed.ring_starts,
+                        posed.ring_counts,
+                        cos_t,
+                        sin_t,
+                        x,
+                        y,
+                        self.obstacles.boxes,
+                        candidates,
+                        _BOUND_SLACK,
+                    )
+                    if flat < 0 or (best is not None and least > best):
                         break
                     piece, box = divmod(int(flat), len(candidates))
                     d = self._pair_distance(posed, piece, candidates[box], rot3, offset)
@@ -516,22 +480,3 @@ class WholeBodyDistance:
             self._request,
             self._result,
         )
-
-
-def warm_up() -> None:
-    """Compile (or load from numba's cache) the branch-and-bound's compiled parts on a tiny
-    input, so that a timed caller does not pay for it."""
-    box = np.array([[0.0, 0.0, 1.0, 1.0]])
-    index = np.array([0], np.int64)
-    _near_boxes(
-        0.0,
-        0.0,
-        1.0,
-        1.0,
-        np.zeros(2, np.int64),
-        np.ones(2, np.int64),
-        np.array([0, 1]),
-        index,
-        np.zeros(2, np.int64),
-    )
-    _take_least(_pair_bounds(np.zeros((1, 2)), index, 1.0, 0.0, 0.0, 0.0, box, index, 0.0))
