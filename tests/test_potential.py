@@ -183,6 +183,31 @@ def test_branch_and_bound_equals_all_pairs(robot, city):
         assert d == pytest.approx(best, abs=1e-7)
 
 
+def test_the_distance_alone_is_the_full_measurements_bit_for_bit(robot, city):
+    # Its boxes, bounds and pair order are another code path (compiled, each bound raised to
+    # the piece ring's 2D distance where that separates it): its distances must be the
+    # branch-and-bound's with witnesses, to the bit, from deep inside a block (where a wrong
+    # bound stops the search early) to far from every one; and the same for swept sets.
+    rng = np.random.default_rng(21)
+    poses = random_poses(rng, 300, city)
+    labeller = WholeBodyDistance(robot, city)
+    for arm in ("folded", "side", "outstretched"):
+        full = labeller.distance(poses, preset(arm)).distance
+        assert np.array_equal(labeller.distances(poses, preset(arm)), full)
+        measure = labeller.measure(preset(arm))
+        assert [measure(*pose) for pose in poses[:40].tolist()] == full[:40].tolist()
+    assert full.min() < -0.3 and full.max() > 0.5  # deep inside blocks, and well clear
+    # A swept set measures every piece (no pruning of covered ones, which only matters
+    # inside a block, or between equally close pieces at Coal's rounding): where clear,
+    # it is the least of its configurations' distances.
+    both = np.stack([preset("folded"), preset("side")])
+    least = np.minimum(*[labeller.distance(poses[:80], q).distance for q in both])
+    clear = least > 0
+    assert clear.sum() > 20
+    swept = labeller.swept(poses[:80], both)
+    assert np.allclose(swept[clear], least[clear], rtol=0, atol=1e-9)
+
+
 def test_gradient_matches_finite_differences(robot, city):
     q = preset("side")
     labeller = WholeBodyDistance(robot, city)
