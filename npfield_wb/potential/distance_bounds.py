@@ -82,14 +82,14 @@ def _ring_distance(ring, lo, n, cos_t, sin_t, x, y, box):
     xmax, ymax)`; -1 where a separating axis cannot be found (they may overlap)."""
     if n < 3:
         return -1.0
+    px = np.empty(n)
+    py = np.empty(n)
+    for i in range(n):
+        px[i] = ring[lo + i, 0] * cos_t - ring[lo + i, 1] * sin_t + x
+        py[i] = ring[lo + i, 0] * sin_t + ring[lo + i, 1] * cos_t + y
     separated = False
     for i in range(n):
-        j = lo + i
-        k = lo + (i + 1) % n
-        ax = ring[j, 0] * cos_t - ring[j, 1] * sin_t + x
-        ay = ring[j, 0] * sin_t + ring[j, 1] * cos_t + y
-        bx = ring[k, 0] * cos_t - ring[k, 1] * sin_t + x
-        by = ring[k, 0] * sin_t + ring[k, 1] * cos_t + y
+        ax, ay, bx, by = px[i], py[i], px[(i + 1) % n], py[(i + 1) % n]
         # Outward normal of a counter-clockwise edge: (dy, -dx).
         nx, ny = by - ay, -(bx - ax)
         edge = nx * ax + ny * ay
@@ -106,12 +106,7 @@ def _ring_distance(ring, lo, n, cos_t, sin_t, x, y, box):
         return -1.0
     best = np.inf
     for i in range(n):
-        j = lo + i
-        k = lo + (i + 1) % n
-        ax = ring[j, 0] * cos_t - ring[j, 1] * sin_t + x
-        ay = ring[j, 0] * sin_t + ring[j, 1] * cos_t + y
-        bx = ring[k, 0] * cos_t - ring[k, 1] * sin_t + x
-        by = ring[k, 0] * sin_t + ring[k, 1] * cos_t + y
+        ax, ay, bx, by = px[i], py[i], px[(i + 1) % n], py[(i + 1) % n]
         # The ring's vertex to the box.
         gx = max(box[0] - ax, 0.0, ax - box[2])
         gy = max(box[1] - ay, 0.0, ay - box[3])
