@@ -7,8 +7,10 @@ short primitives, and reaches the goal exactly through analytic expansions. Its 
 heading) only decide which poses count as already visited, as in Nav2's Smac Hybrid-A*.
 
 The search (one concept per module, as nav2_smac_planner keeps them): the collision checker is
-`planning.se2_collision`, the motions are `planning.motion_primitives`, and this module holds
-the costs, the heuristic and the search.
+`planning.se2_collision`, the motions are `planning.motion_primitives`, the estimates'
+fields `planning.heuristic`; the search itself runs compiled (`planning.search_core` and the
+modules it names), and this module holds the plan around it: the fields, the arm modes'
+order of searches, and the path made of what the core found.
 
 - Motions: forward and reverse straight segments and arcs, rotations in place (a Husky is
   skid-steered), each checked at every intermediate pose (at most 2 cm / 0.02 rad apart).
