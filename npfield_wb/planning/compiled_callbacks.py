@@ -11,7 +11,7 @@ from numba import njit, objmode
 class Callbacks:
     """What the compiled search asks of Python (see the module's docstring): `exact(member,
     x, y, theta) -> metres`, `departure(parent_pose, samples, pose, mode) -> 0 refused, 1 clear,
-    2 clear and still departing`, `switch(node, pose, mode, parents, flags) -> (ok, extra)`,
+    2 clear and still departing`, `switch(node, pose, mode, parents) -> (ok, extra)`,
     `out_of_time() -> bool`. One is current while a search runs (`using`)."""
 
     def exact(self, member, x, y, theta):
@@ -20,7 +20,7 @@ class Callbacks:
     def departure(self, parent_pose, samples, pose, mode):
         raise NotImplementedError
 
-    def switch(self, node, pose, mode, parents, flags):
+    def switch(self, node, pose, mode, parents):
         raise NotImplementedError
 
     def out_of_time(self):
@@ -51,8 +51,8 @@ def _departure(parent_pose, samples, pose, mode):
     return int(_CURRENT[-1].departure(parent_pose.copy(), samples.copy(), pose.copy(), int(mode)))
 
 
-def _switch(node, pose, mode, parents, flags):
-    ok, extra = _CURRENT[-1].switch(int(node), pose.copy(), int(mode), parents, flags)
+def _switch(node, pose, mode, parents):
+    ok, extra = _CURRENT[-1].switch(int(node), pose.copy(), int(mode), parents)
     return int(bool(ok)), float(extra)
 
 
@@ -77,9 +77,9 @@ def _ask_departure(parent_pose, samples, pose, mode):
 
 
 @njit(cache=True)
-def _ask_switch(node, pose, mode, parents, flags):
+def _ask_switch(node, pose, mode, parents):
     with objmode(ok="int64", extra="float64"):
-        ok, extra = _switch(node, pose, mode, parents, flags)
+        ok, extra = _switch(node, pose, mode, parents)
     return ok, extra
 
 

@@ -81,10 +81,9 @@ CARRIED = 0
     P_CHECK_M,
     P_CHECK_RAD,
     P_BUCKET_M,
-    P_DEPARTURE_M,
-) = range(22)
+) = range(21)
 
-P_SLOTS = 22
+P_SLOTS = 21
 # Settings slots (int64 array `ipar`).
 # Integer parameter slots (int64 array `ipar`).
 (

@@ -130,14 +130,7 @@ class HybridAStar:
             np.array([p.length_m for p in self.primitives]),
             np.array([p.turn_rad for p in self.primitives]),
         )
-        self._members = [
-            member
-            for mode_checker in self.checkers
-            for member in (
-                mode_checker.checkers if isinstance(mode_checker, AllOfCheckers) else [mode_checker]
-            )
-        ]
-        self._tabs = compiled_tables(self.checkers, self._members)
+        self._tabs, self._members = compiled_tables(self.checkers)
         self._par, self._ipar = compiled_parameters(self.config, self._members)
         # Built at the first plan, then reused, per mode: the relaxed problem (with the
         # cells where some heading may be clear, the 2D estimate's).
@@ -158,9 +151,9 @@ class HybridAStar:
         return (group * h + row) * w + col, row * w + col
 
     # ------------------------------------------------------------------ search
-    def _estimates(self, start_at, goal_at, start, goal) -> list[list[tuple]] | None:
-        """Per queue, per mode, `(field, which node index, reach)`; None where no mode's
-        relaxation connects the start to the goal (no path)."""
+    def _estimates(self, start_at, goal_at, start, goal) -> list[tuple] | None:
+        """Per mode in use, `(relaxed field, its reach, 2D field)` (flat arrays, metres);
+        None where no mode's relaxation connects the start to the goal (no path)."""
         c = self.config
         setting = (
             c.heuristic_headings,
@@ -186,7 +179,6 @@ class HybridAStar:
             self._relaxed.append(
                 build() if self.tables is None else self.tables.derived(checker, setting, build)
             )
-        relaxed, flat = [], []
         for mode, problem in enumerate(self._relaxed[: self._in_use]):
             if mode not in self._fields:
                 reach = c.heuristic_reach * math.hypot(*(goal[:2] - start[:2])) + 2.0
@@ -194,13 +186,11 @@ class HybridAStar:
                 if not np.isfinite(values[start_at[0]]):
                     reach = math.inf
                     values = problem.field(goal_at[0]).ravel()
-                field2d = problem.flat_field(goal_at[1])
-                self._fields[mode] = ((values, 0, reach), (field2d.ravel(), 1, math.inf))
-            relaxed.append(self._fields[mode][0])
-            flat.append(self._fields[mode][1])
-        if not any(np.isfinite(values[start_at[0]]) for values, _, _ in relaxed):
+                self._fields[mode] = (values, reach, problem.flat_field(goal_at[1]).ravel())
+        per_mode = [self._fields[mode] for mode in range(self._in_use)]
+        if not any(np.isfinite(values[start_at[0]]) for values, _, _ in per_mode):
             return None
-        return [relaxed, flat]
+        return per_mode
 
     def plan(self, start, goal, budget_s: float | None = None, start_arm=None) -> SE2Path:
         """A path from `start (3,)` to `goal (3,)` (world `x, y` metres, `theta` radians).

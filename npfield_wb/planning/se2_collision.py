@@ -293,6 +293,12 @@ class FootprintCollisionChecker:
             )
         return ok
 
+    def exact(self, x: float, y: float, theta: float) -> float:
+        """Coal's exact distance (metres) at one pose, counted in `exact_calls`: what the
+        checks ask for where the tables and the kept distances do not decide."""
+        self.exact_calls += 1
+        return float(self.measure(x, y, theta))
+
     def clearance(self, poses: np.ndarray) -> np.ndarray:
         """`(N,)` metres: the exact whole-body distance of the poses (Coal)."""
         if self.swept:
@@ -320,8 +326,7 @@ class _OwnExact(Callbacks):
         self.checker = checker
 
     def exact(self, member, x, y, theta):
-        self.checker.exact_calls += 1
-        return float(self.checker.measure(x, y, theta))
+        return self.checker.exact(x, y, theta)
 
 
 class AllOfCheckers:

@@ -188,12 +188,9 @@ def search(goal, prims, tabs, certs, fields, par, ipar, tree, queues, closed, co
     n_prims = len(starts)
     total = rel.shape[0]
     world = np.empty((total, 3))
-    wd = np.empty(total)
     wset = np.empty(total, np.bool_)
     short = np.empty(total)
-    sub = np.empty((total, 3))
     d1 = np.empty(total)
-    s1 = np.empty(total, np.bool_)
     refused = np.empty(n_prims, np.bool_)
     factor_stowed = par[P_STOWED_FACTOR]
     cm = par[P_CLEARANCE_M]
@@ -232,8 +229,7 @@ def search(goal, prims, tabs, certs, fields, par, ipar, tree, queues, closed, co
         if flags_a[node] & SWITCH_PENDING:
             flags_a[node] &= ~SWITCH_PENDING
             parents = parent_a[: counters[C_NODES]]
-            flags = flags_a[: counters[C_NODES]]
-            ok, extra = _ask_switch(node, pose, mode, parents, flags)
+            ok, extra = _ask_switch(node, pose, mode, parents)
             if not ok:
                 continue
             flags_a[node] |= MOVED
@@ -282,16 +278,10 @@ def search(goal, prims, tabs, certs, fields, par, ipar, tree, queues, closed, co
             if closed[bin_of(end[0], end[1], end[2], mode, par, ipar)]:
                 refused[k] = True  # reached already: no need to screen it
                 continue
+            refused[k] = screen_motion(
+                world[lo : lo + n], n, mode, tabs, par, ipar, d1, wset[lo : lo + n]
+            )
             for i in range(n):
-                sub[i, 0], sub[i, 1], sub[i, 2] = (
-                    world[lo + i, 0],
-                    world[lo + i, 1],
-                    world[lo + i, 2],
-                )
-            refused[k] = screen_motion(sub, n, mode, tabs, par, ipar, d1, s1)
-            for i in range(n):
-                wd[lo + i] = d1[i]
-                wset[lo + i] = s1[i]
                 short[lo + i] = min(max(cm - d1[i], 0.0), cm)
         for k in range(n_prims):
             if refused[k]:

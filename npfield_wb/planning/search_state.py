@@ -18,20 +18,20 @@ from npfield_wb.planning.se2_collision import AllOfCheckers
 from npfield_wb.planning.search_config import HybridAStarConfig
 
 
-def compiled_tables(checkers, members) -> tuple:
-    """The checkers' tables as the compiled search takes them (`search_core`'s `tabs`)."""
-    first, count, at = [], [], 0
-    for checker in checkers:
-        n = len(checker.checkers) if isinstance(checker, AllOfCheckers) else 1
-        first.append(at)
-        count.append(n)
-        at += n
+def compiled_tables(checkers) -> tuple[tuple, list]:
+    """The tables of the checkers (one per arm mode) as the compiled search takes them
+    (`search_core`'s `tabs`), and their members in that order: a mode's own checker, or each
+    of an `AllOfCheckers`'."""
+    groups = [c.checkers if isinstance(c, AllOfCheckers) else [c] for c in checkers]
+    members = [member for group in groups for member in group]
+    count = [len(group) for group in groups]
+    first = np.cumsum([0, *count[:-1]])
     geometry = {
         (m.table.x0, m.table.y0, m.table.resolution, m.table.distance.shape) for m in members
     }
     if len(geometry) != 1:
         raise InputError("the SE(2) search's checkers must share one map and its headings")
-    return (
+    tabs = (
         rows([np.ascontiguousarray(m.table.distance, dtype=float).ravel() for m in members]),
         rows([np.ascontiguousarray(m.inside, dtype=bool).ravel() for m in members]),
         np.array([m.upper_m for m in members]),
@@ -41,6 +41,7 @@ def compiled_tables(checkers, members) -> tuple:
         np.array(first, np.int64),
         np.array(count, np.int64),
     )
+    return tabs, members
 
 
 def compiled_parameters(config: HybridAStarConfig, members) -> tuple[np.ndarray, np.ndarray]:
@@ -61,7 +62,6 @@ def compiled_parameters(config: HybridAStarConfig, members) -> tuple[np.ndarray,
     par[geo.P_ANALYTIC_RADIUS], par[geo.P_WEIGHT] = c.analytic_radius_m, c.heuristic_weight
     par[geo.P_CHECK_M], par[geo.P_CHECK_RAD] = cc.step_m, cc.step_rad
     par[geo.P_BUCKET_M] = store.par[geo.P_BUCKET_M]
-    par[geo.P_DEPARTURE_M] = c.departure_m
     ipar[[geo.Q_A, geo.Q_H, geo.Q_W]] = a, h, w
     ipar[geo.Q_BINS] = c.heading_bins
     ipar[geo.Q_BIN_ROWS] = h // cc.refine + 2
@@ -83,9 +83,7 @@ class SearchCallbacks(Callbacks):
         self.late = False  # the clock ended the search
 
     def exact(self, member, x, y, theta):
-        checker = self.search._members[member]
-        checker.exact_calls += 1
-        return float(checker.measure(x, y, theta))
+        return self.search._members[member].exact(x, y, theta)
 
     def departure(self, parent_pose, samples, pose, mode):
         checker = self.search.checkers[mode]
@@ -96,7 +94,7 @@ class SearchCallbacks(Callbacks):
             return 2
         return 1
 
-    def switch(self, node, pose, mode, parents, flags):
+    def switch(self, node, pose, mode, parents):
         return self.search._switched(self.frontier, node, pose, mode, parents)
 
     def out_of_time(self):
@@ -122,11 +120,12 @@ class Frontier:
 
     @classmethod
     def new(cls, estimates, start, mode: int, arm, search) -> Frontier:
-        relaxed, flat = estimates
+        """A search from `start` in `mode` with the arm `arm`, over `estimates` (per mode
+        `(relaxed field, its reach, 2D field)`)."""
         fields = (
-            read_only(rows([values.ravel() for values, _, _ in relaxed])),
-            np.array([reach for _, _, reach in relaxed], dtype=float),
-            read_only(rows([values.ravel() for values, _, _ in flat])),
+            read_only(rows([relaxed for relaxed, _, _ in estimates])),
+            np.array([reach for _, reach, _ in estimates], dtype=float),
+            read_only(rows([flat for _, _, flat in estimates])),
         )
         cap = 1024
         tree = (
