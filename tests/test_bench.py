@@ -64,6 +64,12 @@ def test_planning_benchmark_writes_the_table(tmp_path):
     for r in saved:
         if r["success"]:
             assert r["safety_m"] > 0 and not r["collision"]
+            # The manoeuvres of each run with poses, counted from them.
+            assert isinstance(r["cusps"], int) and isinstance(r["turns_in_place"], int)
+    solved = [r for r in saved if r["planner"] == "grid_mpc" and r["success"]]
+    if solved:
+        mean = summary["planners"]["grid_mpc"]["cusps_mean"]
+        assert mean == pytest.approx(sum(r["cusps"] for r in solved) / len(solved))
     assert (tmp_path / "paths_0.png").exists() and (tmp_path / "safety.png").exists()
 
 

@@ -21,8 +21,8 @@ def summarise(records: list[dict], solvable: set[tuple[str, str]] | None = None)
     Per planner: `problems`, `success_rate` (over all its problems) and
     `success_rate_solvable` (over the solvable `(problem, arm case)` pairs), `collisions` (over
     all runs, reached or not), `holonomic`, `outcomes` (counts), `global_time_s_median` and
-    `_p95`, and the means and medians of time, length, smoothness, AOL and safety over its
-    solved problems.
+    `_p95`, and the means and medians of time, length, smoothness, AOL, safety, cusps and
+    turns in place (per run) over its solved problems.
     """
     solvable = solvable if solvable is not None else set()
     planners = {}
@@ -53,6 +53,8 @@ def summarise(records: list[dict], solvable: set[tuple[str, str]] | None = None)
             ("smoothness", "smoothness"),
             ("aol", "aol"),
             ("safety_m", "safety_m"),
+            ("cusps", "cusps"),
+            ("turns_in_place", "turns_in_place"),
         ):
             values = [r.get(key) for r in solved]
             entry[f"{metric}_mean"] = _stat(values, np.mean)
@@ -149,8 +151,9 @@ def markdown_table(summary: dict) -> str:
     """Planner x metric, each as mean / median over solved problems."""
     head = (
         "| planner | holonomic | success | success (solvable) | collisions | global time (s) "
-        "median / p95 | time (s) | length (m) | smoothness | AOL | safety (m) |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|\n"
+        "median / p95 | time (s) | length (m) | smoothness | AOL | safety (m) | cusps | "
+        "turns in place |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
     rows = []
     for name, e in summary["planners"].items():
@@ -167,7 +170,8 @@ def markdown_table(summary: dict) -> str:
             f"| {name} | {'yes' if e.get('holonomic') else 'no'} | {e['success_rate']:.2f} | "
             f"{solvable} | {e['collisions']} | {global_time} | {pair('time_s', '.3f')} | "
             f"{pair('length_m', '.2f')} | {pair('smoothness', '.3f')} | {pair('aol', '.3f')} | "
-            f"{pair('safety_m', '.3f')} |"
+            f"{pair('safety_m', '.3f')} | {pair('cusps', '.1f')} | "
+            f"{pair('turns_in_place', '.1f')} |"
         )
     return head + "\n".join(rows) + "\n"
 

@@ -19,6 +19,7 @@ from npfield_wb.planning.arm_motion import ArmMotionConfig
 from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.planning.hybrid_astar import HybridAStar
 from npfield_wb.planning.path_metrics import path_metrics, resample
+from npfield_wb.planning.path_smoother import SmootherConfig, smooth_path
 from npfield_wb.planning.search_tables import SearchTables
 from npfield_wb.planning.swept_arm import SWEPT_STEP_M, swept_configurations
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
@@ -103,13 +104,16 @@ def run_se2_search(
     budget_s: float | None,
     stow: bool = False,
     max_expansions: int | None = None,
+    smoother: SmootherConfig | None = None,
 ) -> dict:
     """The SE(2) planner alone on one problem, for every arm configuration of the schedule
     (`stow`: its one configuration carried, the arm stowed where that does not fit; the
     path is then measured leg by leg with the arm each leg has, and each arm motion along
     its joint path every 0.02 rad). Its time is the search's, the pose tables built before.
     It stops after `max_expansions` (default: the search's own) or `budget_s` seconds
-    (None: no time limit)."""
+    (None: no time limit). `smoother`: its path then goes through that smoother
+    (`planning.path_smoother`), its time counted; None: the search's own path, as `plan`
+    follows it by default."""
     tables = SearchTables()
     boxes = tables.boxes(problem.grid)
     if schedule.moving:
@@ -128,7 +132,10 @@ def run_se2_search(
     search = GlobalPathConfig().hybrid_astar
     if max_expansions is not None:
         search = replace(search, max_expansions=int(max_expansions))
-    path = HybridAStar(checker, search, modes).plan(problem.start, problem.goal, budget_s)
+    planner = HybridAStar(checker, search, modes)
+    path = planner.plan(problem.start, problem.goal, budget_s)
+    if path.found and smoother is not None:
+        path = smooth_path(path, planner.checkers, smoother, search)
     elapsed = time.perf_counter() - began
     if not path.found:
         return {
@@ -211,6 +218,6 @@ def evaluate_result(result: dict, problem: Scenario, robot, schedule: ArmSchedul
         "collision": safety <= 0,
         "safety_m": safety,
         **base,
-        **path_metrics(poses[:, :2]),
+        **path_metrics(poses[:, :3]),
         "path": np.round(resample(poses[:, :2], 0.1), 3).tolist(),
     }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
@@ -14,6 +15,7 @@ from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.planning.arm_modes import ArmModes, StowConfig
 from npfield_wb.planning.hybrid_astar import HybridAStar
 from npfield_wb.planning.path_centring import PathCentringConfig, centre_path, shift_sideways
+from npfield_wb.planning.path_smoother import SmootherConfig, smooth_path
 from npfield_wb.planning.se2_path import SE2Path
 from npfield_wb.planning.search_config import HybridAStarConfig
 from npfield_wb.planning.search_tables import SearchTables
@@ -65,6 +67,12 @@ class GlobalPathConfig:
             map's cells are tried (a larger one saves too little to be worth a second
             search), so on a map little larger than the problem, the whole map is planned
             on at once. None: always the whole map.
+        smoother: a smoother for the SE(2) path (`planning.path_smoother.SmootherConfig`:
+            shortcuts that drop the cusps and turns in place the path does not need, then
+            Nav2's smoothing, each checked again by the search's check; its time counts in
+            the planning time). None (default): the path as the search found it. The
+            smoothed path is smoother, but the MPC's driven path is not, and the NPField
+            MPC stalled on more runs following it (docs/benchmarks.md, the SE(2) planner).
     """
 
     inflation_m: float | None = None
@@ -80,6 +88,7 @@ class GlobalPathConfig:
     theta_star_fallback: bool = True
     stow: StowConfig | None = None
     window_m: float | None = 4.0
+    smoother: SmootherConfig | None = None
 
     def __post_init__(self):
         inflation = 0.0 if self.inflation_m is None else self.inflation_m
@@ -327,6 +336,11 @@ def _search_on(
     modes = None
     if config.stow is not None:
         modes = ArmModes(robot, grid, unique[0], config.stow, carried_checker=checker, boxes=boxes)
-    return HybridAStar(checker, search, modes, tables).plan(
-        start, goal, budget_s=budget_s, start_arm=start_arm
-    )
+    planner = HybridAStar(checker, search, modes, tables)
+    path = planner.plan(start, goal, budget_s=budget_s, start_arm=start_arm)
+    if path.found and config.smoother is not None:
+        began = time.perf_counter()
+        smoothed = smooth_path(path, planner.checkers, config.smoother, search)
+        smoothed.planning_s += time.perf_counter() - began
+        return smoothed
+    return path

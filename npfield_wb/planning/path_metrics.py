@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 
@@ -64,11 +66,52 @@ def resample(points: np.ndarray, spacing: float) -> np.ndarray:
     return np.column_stack([np.interp(at, s, p[:, 0]), np.interp(at, s, p[:, 1])])
 
 
+def cusps(poses: np.ndarray, least_m: float = 0.02) -> int:
+    """Changes between forward and reverse travel along `(N, 3)` poses (metres, radians),
+    counting only runs of one sense that drive at least `least_m` (so that a controller's
+    millimetre creep is not a cusp)."""
+    poses = np.asarray(poses, dtype=float)
+    if len(poses) < 2:
+        return 0
+    step = np.diff(poses[:, :2], axis=0)
+    along = step[:, 0] * np.cos(poses[:-1, 2]) + step[:, 1] * np.sin(poses[:-1, 2])
+    senses, lengths = [], []
+    for value in along[np.abs(along) > 1e-6]:
+        sense = 1 if value > 0 else -1
+        if senses and senses[-1] == sense:
+            lengths[-1] += abs(value)
+        else:
+            senses.append(sense)
+            lengths.append(abs(value))
+    kept = [s for s, length in zip(senses, lengths, strict=True) if length >= least_m]
+    return int(sum(a != b for a, b in itertools.pairwise(kept)))
+
+
+def turns_in_place(poses: np.ndarray, within_m: float = 0.03, least_rad: float = 0.3) -> int:
+    """Rotations on the spot along `(N, 3)` poses: stretches that stay within `within_m` of
+    where they began while the heading turns by at least `least_rad` in all."""
+    poses = np.asarray(poses, dtype=float)
+    count, first, turned = 0, 0, 0.0
+    for k in range(1, len(poses)):
+        if np.hypot(*(poses[k, :2] - poses[first, :2])) > within_m:
+            count += turned >= least_rad
+            first, turned = k, 0.0
+        else:
+            turned += abs(float(np.angle(np.exp(1j * (poses[k, 2] - poses[k - 1, 2])))))
+    return int(count + (turned >= least_rad))
+
+
 def path_metrics(points: np.ndarray, spacing: float = 0.1) -> dict[str, float]:
-    """`path_length_m` of the points, `smoothness` and `aol` of them resampled at `spacing`."""
-    even = resample(points, spacing)
-    return {
-        "path_length_m": path_length(points),
+    """`path_length_m` of the points `(N, 2)` (or poses `(N, 3)`), `smoothness` and `aol` of
+    them resampled at `spacing`; for poses also their `cusps` and `turns_in_place`."""
+    points = np.asarray(points, dtype=float)
+    even = resample(points[:, :2], spacing)
+    out = {
+        "path_length_m": path_length(points[:, :2]),
         "smoothness": smoothness(even),
         "aol": angle_over_length(even),
     }
+    if points.shape[1] == 3:
+        out["cusps"] = cusps(points)
+        out["turns_in_place"] = turns_in_place(points)
+    return out

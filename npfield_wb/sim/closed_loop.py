@@ -89,7 +89,6 @@ class Run:
         return self.motion_clearance_m if len(self.motion_clearance_m) else self.clearance_m
 
     def metrics(self) -> dict:
-        xy = self.states[:, :2]
         return {
             "success": bool(self.success),
             "collision": bool(len(self.contact_m) and self.contact_m.min() < 0),
@@ -97,7 +96,7 @@ class Run:
             "min_motion_clearance_m": (
                 float(self.contact_m.min()) if len(self.contact_m) else None
             ),
-            **path_metrics(xy),
+            **path_metrics(self.states[:, [0, 1, 3]]),
             "time_s": float(self.times[-1]) if len(self.times) else 0.0,
             "steps": len(self.times),
             "step_ms_median": float(np.median(self.step_ms)) if len(self.step_ms) else None,
