@@ -12,9 +12,9 @@ from npfield_wb.footprint.arm_poses import ARM_PRESETS, preset, sample_arm_confi
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.generate import MapGeneratorConfig, generate_map
 from npfield_wb.maps.sdf import sample_free_near_obstacles
-from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.grid_provider import GridPotentialProvider
 from npfield_wb.mpc.npfield_provider import NPFieldProvider
+from npfield_wb.mpc.solver import MPCConfig
 from npfield_wb.planning.arm_modes import StowConfig
 from npfield_wb.planning.global_path import GLOBAL_PLANNERS, GlobalPathConfig
 from npfield_wb.potential.npfield import NPField

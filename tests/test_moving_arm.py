@@ -14,14 +14,15 @@ from npfield_wb.control.controller import Controller, LoopConfig
 from npfield_wb.errors import InputError
 from npfield_wb.footprint import preset
 from npfield_wb.footprint.images import FootprintImages
+from npfield_wb.footprint.joint_reach import joint_reaches
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.mpc import grid_provider
-from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.dynamics import motion_between, step_fractions
 from npfield_wb.mpc.grid_provider import GridPotentialProvider, GridProviderConfig, table_spline
 from npfield_wb.mpc.npfield_provider import NPFieldProvider
 from npfield_wb.mpc.providers import ZeroPotential
-from npfield_wb.planning.arm_motion import ArmMotionPlanner, joint_reaches
+from npfield_wb.mpc.solver import MPCConfig
+from npfield_wb.planning.arm_motion import ArmMotionPlanner
 from npfield_wb.planning.global_path import plan_global_path
 from npfield_wb.planning.swept_arm import swept_configurations
 from npfield_wb.potential.npfield import NPField

@@ -8,10 +8,10 @@ from npfield_wb import InputError
 from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
-from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
 from npfield_wb.mpc.providers import ZeroPotential
 from npfield_wb.mpc.reference import lead_arc_length, reference_states
+from npfield_wb.mpc.solver import MPC, MPCConfig
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.run_files import read_trajectory, write_run
 
@@ -212,7 +212,7 @@ def test_the_reference_leads_a_stalled_robot_and_backs_off_a_barrier():
 
 
 def test_the_line_search_rejects_a_step_that_does_not_decrease_the_merit():
-    from npfield_wb.mpc.controller import backtrack
+    from npfield_wb.mpc.solver import backtrack
 
     def merit(w):
         return float(np.sum((w - 1.0) ** 2)), None

@@ -10,11 +10,11 @@ from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.maps.generate import generate_map
-from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
 from npfield_wb.mpc.grid_provider import GridPotentialProvider, GridProviderConfig, table_spline
 from npfield_wb.mpc.npfield_provider import NPFieldProvider
 from npfield_wb.mpc.reference import reference_states
+from npfield_wb.mpc.solver import MPC, MPCConfig
 from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.grid_distance import GridDistance

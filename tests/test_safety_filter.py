@@ -7,12 +7,12 @@ from npfield_wb import InputError
 from npfield_wb.footprint import preset
 from npfield_wb.maps import OccupancyGrid
 from npfield_wb.maps.generate import generate_map
-from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import DiffDrive, motion_between, simulate
 from npfield_wb.mpc.grid_provider import GridPotentialProvider
 from npfield_wb.mpc.providers import ZeroPotential
 from npfield_wb.mpc.reference import reference_states
 from npfield_wb.mpc.safety_filter import SafetyFilter, SafetyFilterConfig
+from npfield_wb.mpc.solver import MPC, MPCConfig
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 
 

@@ -10,11 +10,11 @@ from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.control.controller import Controller
 from npfield_wb.footprint import WholeBodyRobot, preset
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.mpc.controller import MPC, MPCConfig
 from npfield_wb.mpc.dynamics import simulate
 from npfield_wb.mpc.grid_provider import GridPotentialProvider
 from npfield_wb.mpc.providers import ZeroPotential
 from npfield_wb.mpc.safety_filter import SafetyFilter
+from npfield_wb.mpc.solver import MPC, MPCConfig
 from npfield_wb.mpc.timed_path import TimedPath, TimedPathConfig, TimedPathReference
 from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.se2 import wrap_angle

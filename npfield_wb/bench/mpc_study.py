@@ -23,8 +23,8 @@ from npfield_wb.bench.run_keys import (
 from npfield_wb.errors import InputError, NoPathError
 from npfield_wb.footprint.arm_poses import ARM_PRESETS
 from npfield_wb.footprint.robot import WholeBodyRobot
-from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.provider_factory import make_provider
+from npfield_wb.mpc.solver import MPCConfig
 from npfield_wb.planning.global_path import GlobalPathConfig
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.scenarios import generated_scenario

@@ -12,8 +12,8 @@ from npfield_wb.bench.sampling_planners import ExactChecker, densify
 from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.errors import NoPathError
 from npfield_wb.footprint.robot import WholeBodyRobot
-from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.safety_filter import SafetyFilterConfig
+from npfield_wb.mpc.solver import MPCConfig
 from npfield_wb.planning.arm_modes import ArmModes, StowConfig
 from npfield_wb.planning.arm_motion import ArmMotionConfig
 from npfield_wb.planning.global_path import GlobalPathConfig

@@ -24,9 +24,9 @@ from npfield_wb.control.arm_schedule import ArmSchedule
 from npfield_wb.errors import InputError, NoPathError
 from npfield_wb.footprint import preset
 from npfield_wb.footprint.robot import WholeBodyRobot
-from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.provider_factory import make_provider
 from npfield_wb.mpc.safety_filter import SafetyFilterConfig
+from npfield_wb.mpc.solver import MPCConfig
 from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
 from npfield_wb.sim.faults import FAULT_CLASSES, FaultConfig, Faults
 from npfield_wb.sim.scenarios import Scenario

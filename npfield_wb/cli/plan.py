@@ -26,8 +26,8 @@ HELP = "plan and simulate a run with the MPC"
 
 
 def add(sub) -> None:
-    from npfield_wb.mpc.controller import MPCConfig
     from npfield_wb.mpc.provider_factory import PROVIDERS
+    from npfield_wb.mpc.solver import MPCConfig
     from npfield_wb.sim.closed_loop import LoopConfig
 
     p = sub.add_parser(NAME, help=HELP)
@@ -232,8 +232,8 @@ def _stow(args):
 
 def run(args) -> None:
     from npfield_wb.footprint import WholeBodyRobot
-    from npfield_wb.mpc.controller import MPCConfig
     from npfield_wb.mpc.provider_factory import make_provider
+    from npfield_wb.mpc.solver import MPCConfig
     from npfield_wb.planning.global_path import GlobalPathConfig
     from npfield_wb.sim.closed_loop import LoopConfig, run_closed_loop
     from npfield_wb.viz.run_outputs import write_run_outputs

@@ -214,11 +214,6 @@ class WholeBodyRobot:
         """Footprint of the mobile base alone (chassis, wheels, bumpers, top plate)."""
         return self._base_outline
 
-    @property
-    def chassis_bbox(self) -> np.ndarray:
-        """`(4,)` metres, `[xmin, ymin, xmax, ymax]` of the base alone."""
-        return self._base_outline.bbox
-
     def footprint(self, q, max_height: float | None = None) -> Footprint:
         """Ground projection of the whole robot for arm configuration `q`.
 

@@ -8,6 +8,8 @@ seed gives byte-identical files. This module draws shards; `learning.generation`
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -144,6 +146,13 @@ class DatasetConfig:
             list(self.presets),
         )
         return d
+
+    def content_hash(self) -> str:
+        """Hash of everything that shapes a shard's content (the shard count does not)."""
+        content = self.to_dict()
+        del content["shards"]
+        text = json.dumps(content, sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     @classmethod
     def from_dict(cls, data: dict) -> DatasetConfig:

@@ -7,7 +7,6 @@ generation resumes from it after an interruption.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -16,16 +15,10 @@ import numpy as np
 
 from npfield_wb import __version__
 from npfield_wb.errors import InputError
+from npfield_wb.files import write_atomic, write_json_atomic
 from npfield_wb.json_files import read_json
 from npfield_wb.learning.dataset import DatasetConfig, ShardMaker, file_digest, shard_name
-from npfield_wb.learning.shard_io import (
-    read_npz,
-    sha256_of,
-    shard_samples,
-    write_atomic,
-    write_json_atomic,
-    write_npz,
-)
+from npfield_wb.learning.shard_io import read_npz, sha256_of, shard_samples, write_npz
 from npfield_wb.maps.load import load_map
 
 MANIFEST = "manifest.json"
@@ -52,18 +45,10 @@ def _manifest_for(config: DatasetConfig) -> dict:
         "format_version": FORMAT_VERSION,
         "library_version": __version__,
         "config": config.to_dict(),
-        "config_hash": config_hash(config),
+        "config_hash": config.content_hash(),
         "map_file_sha256": {f: file_digest(f) for f in config.map_files},
         "shards": {},
     }
-
-
-def config_hash(config: DatasetConfig) -> str:
-    """Hash of everything that shapes a shard's content (the shard count does not)."""
-    content = config.to_dict()
-    del content["shards"]
-    text = json.dumps(content, sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def read_manifest(folder: Path) -> dict:
@@ -125,7 +110,7 @@ def generate_dataset(
         if not resume:
             raise InputError(f"{folder} already holds a dataset; pass --resume to continue it")
         manifest = read_manifest(folder)
-        if manifest.get("config_hash") != config_hash(config):
+        if manifest.get("config_hash") != config.content_hash():
             raise InputError(f"{folder} holds a dataset made with another config; use a new folder")
         had = DatasetConfig.from_dict(manifest["config"]).shards
         if config.shards < had:

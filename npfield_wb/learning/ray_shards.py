@@ -14,10 +14,8 @@ _MAKERS: dict[str, ShardMaker] = {}  # per worker process, by config
 
 
 def _shard_bytes(config_dict: dict, index: int) -> tuple[int, bytes]:
-    from npfield_wb.learning.generation import config_hash
-
     config = DatasetConfig.from_dict(config_dict)
-    key = config_hash(config)
+    key = config.content_hash()
     if key not in _MAKERS:
         _MAKERS[key] = ShardMaker(config)
     return index, npz_bytes(_MAKERS[key].make(index))

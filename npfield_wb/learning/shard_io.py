@@ -1,15 +1,15 @@
-"""Byte-reproducible `.npz` shards and atomic file writes."""
+"""Byte-reproducible `.npz` shards and their checksums."""
 
 from __future__ import annotations
 
 import hashlib
 import io
-import json
-import os
 import zipfile
 from pathlib import Path
 
 import numpy as np
+
+from npfield_wb.files import write_atomic
 
 _EPOCH = (1980, 1, 1, 0, 0, 0)  # fixed zip timestamps: the same arrays give the same bytes
 
@@ -36,21 +36,6 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
             )
             archive.writestr(info, member.getvalue(), compresslevel=6)
     return buffer.getvalue()
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write bytes to `path` so that readers see the old file or the whole new one."""
-    path = Path(path)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with open(tmp, "wb") as handle:
-        handle.write(data)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-
-
-def write_json_atomic(path: Path, obj) -> None:
-    write_atomic(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
 def sha256_of(path: Path) -> str:

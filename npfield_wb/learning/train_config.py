@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 
-from npfield_wb.errors import InputError
+from npfield_wb.errors import InputError, require_non_negative, require_positive
 from npfield_wb.potential.model_config import ModelConfig
 
 DEVICES = ("cpu", "cuda", "auto")
@@ -51,12 +50,10 @@ class TrainConfig:
             value = getattr(self, name)
             if not (isinstance(value, int) and value > 0):
                 raise InputError(f"training setting {name} must be a positive integer")
-        for name in ("learning_rate",):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
-                raise InputError(f"training setting {name} must be a positive number")
-        for name in ("weight_decay", "reconstruction_weight", "gradient_weight"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise InputError(f"training setting {name} must be a number >= 0")
+        require_positive(self, ("learning_rate",), "training")
+        require_non_negative(
+            self, ("weight_decay", "reconstruction_weight", "gradient_weight"), "training"
+        )
         if not 0.0 <= self.validation_fraction < 1.0:
             raise InputError("training setting validation_fraction must lie in [0, 1)")
         if self.seed < 0:

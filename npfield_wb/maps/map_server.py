@@ -9,6 +9,7 @@ import yaml
 from PIL import Image, UnidentifiedImageError
 
 from npfield_wb.errors import InputError
+from npfield_wb.files import read_text
 from npfield_wb.maps.grid import OccupancyGrid
 
 _REQUIRED = ("image", "resolution", "origin")
@@ -62,14 +63,9 @@ def load_map_server(path: str | Path, unknown_is_obstacle: bool = True) -> Occup
             rotated origin (the message names the file and the key).
     """
     path = Path(path)
+    text = read_text(path, "map file", text="a YAML text file")
     try:
-        meta = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such map file") from None
-    except IsADirectoryError:
-        raise InputError(f"{path} is a directory, not a map file") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a YAML text file") from None
+        meta = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise InputError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(meta, dict):

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from npfield_wb.errors import InputError
+from npfield_wb.files import read_text
 from npfield_wb.maps.grid import OccupancyGrid
 
 FREE_CHARACTERS = frozenset(".G")
@@ -15,14 +16,7 @@ FREE_CHARACTERS = frozenset(".G")
 
 
 def _read_lines(path: Path) -> list[str]:
-    try:
-        return Path(path).read_text().splitlines()
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such map file") from None
-    except IsADirectoryError:
-        raise InputError(f"{path} is a directory, not a map file") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a text file") from None
+    return read_text(path, "map file").splitlines()
 
 
 def load_movingai_map(path: str | Path, resolution: float = 0.10) -> OccupancyGrid:

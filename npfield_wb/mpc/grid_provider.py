@@ -22,10 +22,10 @@ import shapely
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.configurations import configuration_key, group_by_configuration
 from npfield_wb.footprint.footprint import Footprint
+from npfield_wb.footprint.joint_reach import joint_reaches
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
-from npfield_wb.planning.arm_motion import joint_reaches
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.pose_table import (
     PoseTable,
@@ -33,6 +33,7 @@ from npfield_wb.potential.pose_table import (
     pose_table,
     refreshed_pose_table,
 )
+from npfield_wb.se2 import wrap_angle
 
 TABLE_PAD = 3  # cells beyond the map's edge, so the spline is valid up to it
 KEPT_TABLE_VALUES = 10_000_000  # tables up to this size are kept for partial map updates
@@ -294,7 +295,7 @@ class GridPotentialProvider(PotentialProvider):
             return found
         # Configurations that differ by whole turns of a joint are the same arm pose.
         turns = q[None] - self.configurations
-        same = np.all(np.abs((turns + np.pi) % (2 * np.pi) - np.pi) <= 1e-9, axis=1)
+        same = np.all(np.abs(wrap_angle(turns)) <= 1e-9, axis=1)
         if same.any():
             found = (int(np.argmax(same)), True)
         else:

@@ -35,7 +35,7 @@ footprint point from the base's vertical axis (`Footprint.radius_m`).
 5. *An arm that moves while the base drives* (an arm trajectory): during step `k` the arm
    goes in a straight joint-space line from the stage's configuration `q_k` to the next,
    `q_k+1`, so every arm point lies within `A_k = sum_j r_j |q_k+1,j - q_k,j|` of where
-   `q_k` puts it (`r` the joints' reaches, `planning.arm_motion.joint_reaches`), at every
+   `q_k` puts it (`r` the joints' reaches, `footprint.joint_reach.joint_reaches`), at every
    base pose. Each sample of step `k` is measured with `q_k` and must keep `A_k` more
    (`arm_motion_m`); 2. to 4. then hold for the moving arm.
 6. What the robot drives is what was checked: the sampled motion ends each step in exactly
@@ -44,12 +44,11 @@ footprint point from the base's vertical axis (`Footprint.radius_m`).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from npfield_wb.errors import InputError
+from npfield_wb.errors import InputError, require_non_negative
 from npfield_wb.footprint.configurations import PerConfiguration, group_by_configuration
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
@@ -85,10 +84,7 @@ class SafetyFilterConfig:
 
     def __post_init__(self):
         names = ("clearance_m", "tolerance_m", "step_m", "step_rad", "pose_error_m")
-        for name in (*names, "pose_error_rad"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise InputError(f"safety filter setting {name} must be >= 0, got {value}")
+        require_non_negative(self, (*names, "pose_error_rad"), "safety filter")
         for name in ("step_m", "step_rad"):
             if getattr(self, name) <= 0:
                 raise InputError(f"safety filter setting {name} must be > 0")

@@ -14,13 +14,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from npfield_wb.errors import InputError, require_positive
+from npfield_wb.errors import InputError, require_non_negative, require_positive
 from npfield_wb.footprint.arm_poses import ARM_PRESETS
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.planning.arm_motion import ArmMotion, ArmMotionConfig, ArmMotionPlanner
 from npfield_wb.planning.se2_collision import FootprintCollisionChecker
 from npfield_wb.potential.whole_body_distance import ObstacleBoxes
+from npfield_wb.se2 import wrap_angle
 
 CARRIED, STOWED = 0, 1
 """The search's arm modes."""
@@ -77,14 +78,16 @@ class StowConfig:
             raise InputError("the stowed arm configuration must be six finite angles")
         if not self.stowed_factor >= 1:
             raise InputError("stowing setting stowed_factor must be at least 1")
-        if not (math.isfinite(self.carried_first_s) and self.carried_first_s >= 0):
-            raise InputError("stowing setting carried_first_s must be a number >= 0")
-        if self.carried_first_expansions < 0:
-            raise InputError("stowing setting carried_first_expansions must be >= 0")
-        if not (math.isfinite(self.throughout_s) and self.throughout_s >= 0):
-            raise InputError("stowing setting throughout_s must be a number >= 0")
-        if self.throughout_expansions < 0:
-            raise InputError("stowing setting throughout_expansions must be >= 0")
+        require_non_negative(
+            self,
+            (
+                "carried_first_s",
+                "carried_first_expansions",
+                "throughout_s",
+                "throughout_expansions",
+            ),
+            "stowing",
+        )
         if self.max_planned_motions < 0:
             raise InputError("stowing setting max_planned_motions must be >= 0")
 
@@ -111,7 +114,7 @@ class Reconfiguration:
 def same_arm_pose(a, b, tol: float = 1e-6) -> bool:
     """Whether two configurations `(6,)` differ by whole turns of their joints only."""
     d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
-    return bool(np.all(np.abs((d + math.pi) % (2 * math.pi) - math.pi) <= tol))
+    return bool(np.all(np.abs(wrap_angle(d)) <= tol))
 
 
 class ArmModes:

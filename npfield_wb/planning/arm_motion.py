@@ -6,7 +6,8 @@ segment `q(s) = q_a + s (q_b - q_a)`, `s` in [0, 1], a point `p` of the link aft
 moves at `|dp/ds| <= sum_j |dq_j| |p - o_j|` over the joints `j <= k` (`o_j` a point on joint
 `j`'s axis). `|p - o_j|` is bounded for every configuration by the chain of fixed distances
 between successive joint origins from `j` to `k` plus `|p - o_k|`, which is rigid: that gives
-per joint a reach `r_j` (metres per radian). So, with `L = sum_j r_j |dq_j|`:
+per joint a reach `r_j` (metres per radian, `footprint.joint_reach`). So, with
+`L = sum_j r_j |dq_j|`:
 
 - the distance to the map (1-Lipschitz in the robot's points) changes by at most `L ds`;
 - the lowest point's height changes by at most `L ds`;
@@ -37,7 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from npfield_wb.errors import InputError, require_positive
+from npfield_wb.errors import InputError, require_non_negative, require_positive
+from npfield_wb.footprint.joint_reach import joint_reaches
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.planning.ompl_budget import termination
@@ -83,13 +85,9 @@ class ArmMotionConfig:
 
     def __post_init__(self):
         require_positive(self, ("joint_speed_rad_s", "min_step"), "arm motion")
-        names = ("margin_m", "self_margin_m", "map_slack_m", "planner_budget_s")
-        for name in (*names, "planner_window_rad"):
-            value = getattr(self, name)
-            if value is None and name == "planner_budget_s":
-                continue
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise InputError(f"arm motion setting {name} must be a number >= 0, got {value}")
+        names = ("margin_m", "self_margin_m", "map_slack_m", "planner_window_rad")
+        budget = () if self.planner_budget_s is None else ("planner_budget_s",)
+        require_non_negative(self, (*names, *budget), "arm motion")
         if self.planner_checks is not None and not self.planner_checks > 0:
             raise InputError("arm motion setting planner_checks must be positive or None")
         if self.planner_budget_s is None and self.planner_checks is None:
@@ -350,51 +348,3 @@ def _unique_rows(rows) -> list[np.ndarray]:
         if not any(np.array_equal(r, o) for o in out):
             out.append(r)
     return out
-
-
-def joint_reaches(robot: WholeBodyRobot) -> tuple[np.ndarray, np.ndarray]:
-    """`(6,)` metres per radian, a bound for every configuration on how fast a robot point
-    moves when each joint turns; and `(P, 6)` the same for each self-collision pair's relative
-    motion (module docstring)."""
-    model, data = robot.model, robot.model.createData()
-    q0 = pin.neutral(model)
-    pin.forwardKinematics(model, data, q0)
-    origins = np.array([data.oMi[j].translation for j in range(model.njoints)])
-    parents = np.array(model.parents)
-    # chain[j, k]: a bound on |o_k - o_j| for k after j on the chain (fixed link lengths).
-    n = model.njoints
-    chain = np.full((n, n), np.inf)
-    for k in range(n):
-        chain[k, k] = 0.0
-        j, total = k, 0.0
-        while j > 0:
-            total += float(np.linalg.norm(origins[j] - origins[parents[j]]))
-            j = parents[j]
-            chain[j, k] = total
-    vertices = robot.posed_vertices(q0)
-    joints = [obj.parentJoint for obj in robot.collision_model.geometryObjects]
-    # reach[i, j]: piece i's points are within this of joint j's origin (inf: j does not move it).
-    reach = np.zeros((len(joints), n))
-    for i, (k, v) in enumerate(zip(joints, vertices, strict=True)):
-        own = float(np.linalg.norm(v - origins[k], axis=1).max())
-        for j in range(1, n):
-            if np.isfinite(chain[j, k]):
-                reach[i, j] = chain[j, k] + own
-    joint_reach = reach[:, 1:].max(axis=0)
-    pairs = robot.collision_model.collisionPairs
-    pair_reach = np.zeros((len(pairs), n - 1))
-    for p, pair in enumerate(pairs):
-        a, b = pair.first, pair.second
-        ka, kb = joints[a], joints[b]
-        if ka == kb:
-            continue
-        distal, near = (b, ka) if np.isfinite(chain[ka, kb]) else (a, kb)
-        if not np.isfinite(chain[near, joints[distal]]):
-            # Bodies on different branches: both may move, each by its own joints.
-            pair_reach[p] = reach[a, 1:] + reach[b, 1:]
-            continue
-        # Only the joints after the nearer body's turn the distal body relative to it.
-        for j in range(near + 1, joints[distal] + 1):
-            if np.isfinite(chain[j, joints[distal]]):
-                pair_reach[p, j - 1] = reach[distal, j]
-    return joint_reach, pair_reach

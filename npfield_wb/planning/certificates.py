@@ -26,6 +26,7 @@ from npfield_wb.planning.compiled_geometry import (
     Q_BUCKET_ROWS,
     Q_SECTORS,
     Q_SLOTS,
+    wrap,
 )
 from npfield_wb.potential.pose_table import PoseTable
 
@@ -47,7 +48,7 @@ def _bucket(x, y, theta, par, ipar):
 def _one_verdict(x, y, theta, px, py, pt, d, radius, margin):
     """What one exact distance `d` at `(px, py, pt)` says of a pose: 1 clear, 0 not, -1
     undecided (the distance is 1-Lipschitz in position and `radius`-Lipschitz in heading)."""
-    e = math.hypot(x - px, y - py) + radius * abs((theta - pt + math.pi) % (2 * math.pi) - math.pi)
+    e = math.hypot(x - px, y - py) + radius * abs(wrap(theta - pt))
     if d - e >= margin:
         return 1
     if d + e < margin:

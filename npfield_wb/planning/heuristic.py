@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit
 
 from npfield_wb.errors import InputError
+from npfield_wb.se2 import wrap_angle
 
 # Steps to a neighbouring cell, each with its reverse: (dr, dc).
 _STEPS = np.array([[0, 1], [1, 0], [1, 1], [1, -1], [0, -1], [-1, 0], [-1, -1], [-1, 1]])
@@ -105,7 +106,7 @@ class RelaxedCostToGo:
         """`(groups,) bool`: the step `(dr, dc)` lies near each group's heading axis."""
         a, g = self.headings, self.groups
         centre = -math.pi + (2 * math.pi / a) * (np.arange(g) * a / g + (a / g - 1) / 2)
-        off = np.abs((math.atan2(dr, dc) - centre + math.pi) % (2 * math.pi) - math.pi)
+        off = abs(wrap_angle(math.atan2(dr, dc) - centre))
         return np.minimum(off, math.pi - off) <= math.pi / 4 + math.pi / g + 1e-9
 
     def node(self, heading_bin: int, row: int, col: int) -> int:

@@ -6,6 +6,8 @@ import itertools
 
 import numpy as np
 
+from npfield_wb.se2 import wrap_angle
+
 
 def path_length(points: np.ndarray) -> float:
     """Sum of segment lengths of `(N, 2)` points, metres."""
@@ -39,7 +41,7 @@ def angle_over_length(points: np.ndarray) -> float:
     if len(p) < 3 or length == 0:
         return 0.0
     heading = np.arctan2(np.diff(p[:, 1]), np.diff(p[:, 0]))
-    change = np.angle(np.exp(1j * np.diff(heading)))
+    change = wrap_angle(np.diff(heading))
     return float(np.abs(change).sum() / length)
 
 
@@ -97,7 +99,7 @@ def turns_in_place(poses: np.ndarray, within_m: float = 0.03, least_rad: float =
             count += turned >= least_rad
             first, turned = k, 0.0
         else:
-            turned += abs(float(np.angle(np.exp(1j * (poses[k, 2] - poses[k - 1, 2])))))
+            turned += abs(wrap_angle(float(poses[k, 2] - poses[k - 1, 2])))
     return int(count + (turned >= least_rad))
 
 

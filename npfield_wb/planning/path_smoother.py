@@ -40,7 +40,7 @@ from npfield_wb.planning.motion_primitives import FORWARD, REVERSE, ROTATE
 from npfield_wb.planning.se2_collision import AllOfCheckers, FootprintCollisionChecker
 from npfield_wb.planning.se2_path import SE2Path
 from npfield_wb.planning.search_config import HybridAStarConfig
-from npfield_wb.se2 import poses_between
+from npfield_wb.se2 import poses_between, wrap_angle
 
 Checker = FootprintCollisionChecker | AllOfCheckers
 
@@ -173,7 +173,7 @@ class _Judge:
         c = self.search
         step = np.diff(samples, axis=0)
         length = np.hypot(step[:, 0], step[:, 1])
-        turn = np.abs(np.angle(np.exp(1j * step[:, 2])))
+        turn = np.abs(wrap_angle(step[:, 2]))
         into = dirs[1:]
         rotating = into == ROTATE
         factor = np.where(into == REVERSE, c.reverse_penalty, 1.0)
@@ -344,7 +344,7 @@ def _screened(a, ends, sense: int, judge: _Judge, d_leg, at: int, stops) -> np.n
     old = judge.stretch_costs(at, stops)
     step = np.diff(coarse, axis=1)
     length = np.hypot(step[..., 0], step[..., 1])
-    turn = np.abs(np.angle(np.exp(1j * step[..., 2])))
+    turn = np.abs(wrap_angle(step[..., 2]))
     factor = search.reverse_penalty if sense == REVERSE else 1.0
     short = np.clip(search.clearance_m - d_new[:, 1:], 0.0, search.clearance_m)
     new = length * factor + search.turn_penalty * turn + search.clearance_weight * short * length
@@ -374,12 +374,12 @@ def _sampled(spline, t0, t1, a, b, sense, ds, step_rad, max_curvature) -> tuple[
     t = np.interp(np.linspace(0.0, along[-1], count + 1), along, fine)
     tangent = spline(t, 1)
     heading = np.arctan2(tangent[:, 1], tangent[:, 0]) + (math.pi if sense == REVERSE else 0.0)
-    heading = a[2] + np.r_[0.0, np.cumsum(np.angle(np.exp(1j * np.diff(heading))))]
+    heading = a[2] + np.r_[0.0, np.cumsum(wrap_angle(np.diff(heading)))]
     heading[0] = a[2]
     out = np.column_stack([spline(t), heading])
     out[0], out[-1] = a, b
     # b's heading continues the curve's turn, not the angle as b gives it.
-    out[-1, 2] = heading[-1] + np.angle(np.exp(1j * (b[2] - heading[-1])))
+    out[-1, 2] = heading[-1] + wrap_angle(b[2] - heading[-1])
     # The check's bound on the motion between samples needs them this close, to the last one.
     return np.vstack([out[:1], poses_between(out, ds, step_rad)[0]]), bend
 

@@ -53,7 +53,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from npfield_wb.errors import InputError, require_positive
+from npfield_wb.errors import InputError, require_non_negative, require_positive
 from npfield_wb.footprint.footprint import swept_footprint
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
@@ -92,8 +92,7 @@ class CollisionCheckConfig:
 
     def __post_init__(self):
         require_positive(self, ("step_m", "step_rad"), "collision check")
-        if not (math.isfinite(self.margin_m) and self.margin_m >= 0):
-            raise InputError("collision check setting margin_m must be >= 0")
+        require_non_negative(self, ("margin_m",), "collision check")
         if not (isinstance(self.refine, int) and self.refine >= 1):
             raise InputError("collision check setting refine must be a positive integer")
         if self.headings < 8:

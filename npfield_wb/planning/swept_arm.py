@@ -7,7 +7,7 @@ trajectory: the union of the footprints of every configuration the arm passes th
 swept footprint). That is conservative, and it is exact for the arm's geometry: between two
 neighbouring samples of a straight joint-space segment, each arm point lies within
 `sum_j r_j |dq_j| / 2` of where the nearer sample puts it (`r` the joints' reaches,
-`arm_motion.joint_reaches`), and the samples are spaced so that this is at most `step_m / 2`,
+`footprint.joint_reach`), and the samples are spaced so that this is at most `step_m / 2`,
 which the check's margin adds.
 """
 
@@ -18,8 +18,8 @@ import math
 
 import numpy as np
 
+from npfield_wb.footprint.joint_reach import joint_reaches
 from npfield_wb.footprint.robot import WholeBodyRobot
-from npfield_wb.planning.arm_motion import joint_reaches
 
 SWEPT_STEP_M = 0.05
 """Metres of arm motion between neighbouring samples of a sweep (the check adds half)."""

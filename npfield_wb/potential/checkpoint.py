@@ -9,7 +9,7 @@ import torch
 
 from npfield_wb import __version__
 from npfield_wb.errors import InputError
-from npfield_wb.learning.shard_io import write_atomic
+from npfield_wb.files import write_atomic
 from npfield_wb.potential.config import PotentialConfig
 from npfield_wb.potential.model import NPFieldModel
 from npfield_wb.potential.model_config import ModelConfig

@@ -205,7 +205,3 @@ class NPFieldModel(nn.Module):
         m, bias = self.encode(maps, footprints)
         value = self.npfunction.head(poses, bias[:, None, :].expand(-1, poses.shape[1], -1))
         return value, self.decoder(m)
-
-
-def parameter_count(module: nn.Module) -> int:
-    return sum(p.numel() for p in module.parameters())

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from npfield_wb.footprint.configurations import group_by_configuration
+from npfield_wb.footprint.joint_reach import joint_reaches
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
 from npfield_wb.mpc.dynamics import motion_between, step_fractions
-from npfield_wb.planning.arm_motion import joint_reaches
 from npfield_wb.potential.grid_distance import GridDistance, footprint_samples
 from npfield_wb.potential.whole_body_distance import (
     ObstacleBoxes,
@@ -52,7 +52,7 @@ def motion_clearance(
     whose arms differ is measured with both. With `arm_moves` (an arm trajectory), the arm
     moves during step `k` from `arm[k]` to `arm[k + 1]` in a straight joint-space line at a
     steady rate, and the samples also cover that motion (each arm point moves at most
-    `sum_j r_j |dq_j|` in a step, `r` the joints' reaches: `planning.arm_motion.joint_reaches`),
+    `sum_j r_j |dq_j|` in a step, `r` the joints' reaches: `footprint.joint_reach.joint_reaches`),
     each measured with the arm it has then. Samples whose grid lower bound
     (`GridDistance.lower_bound`, with a moving arm that of the step's first arm less how far
     the arm has moved since) is below `exact_within_m` get the exact distance; the others

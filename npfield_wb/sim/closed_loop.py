@@ -14,9 +14,9 @@ from npfield_wb.control.controller import Controller, LoopConfig
 from npfield_wb.errors import InputError
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.grid import OccupancyGrid
-from npfield_wb.mpc.controller import MPCConfig
 from npfield_wb.mpc.dynamics import simulate
 from npfield_wb.mpc.providers import PotentialProvider
+from npfield_wb.mpc.solver import MPCConfig
 from npfield_wb.planning.path_metrics import path_length, path_metrics
 from npfield_wb.potential.whole_body_distance import WholeBodyDistance
 from npfield_wb.sim.clearance import motion_clearance, whole_body_clearance

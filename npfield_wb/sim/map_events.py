@@ -64,13 +64,6 @@ def applied(grid: OccupancyGrid, events) -> OccupancyGrid:
     return dataclasses.replace(grid, occupied=occupied, unknown=unknown)
 
 
-def changed_cells(before: OccupancyGrid, after: OccupancyGrid) -> np.ndarray:
-    """`(H, W) bool`: the cells whose blocked state differs between two maps of one shape."""
-    if before.shape != after.shape:
-        raise InputError(f"a map update must keep the map's shape {before.shape}")
-    return before.blocked != after.blocked
-
-
 def read_map_events(path: str | Path) -> list[MapEvent]:
     """Map events from a CSV file with the header `t,appear,x0,y0,x1,y1`: one row per box,
     `appear` 1 (the cells become occupied) or 0 (free). Sorted by time."""

@@ -29,6 +29,7 @@ from npfield_wb.errors import InputError, require_non_negative, require_positive
 from npfield_wb.mpc.dynamics import Bicycle, DiffDrive, motion_between, rk4_function, simulate
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
 from npfield_wb.resources import cache_dir
+from npfield_wb.se2 import wrap_angle
 
 MODELS = ("diff_drive", "bicycle")
 _EPS = 1e-3  # keeps sqrt(w J + eps) differentiable where J = 0
@@ -201,9 +202,8 @@ def backtrack(
     take_last: bool = False,
 ):
     """Backtracking line search: the first `alpha` of 1, 1/2, 1/4, ... (down to `min_alpha`)
-    whose trial `w + alpha dw` has a merit below `phi`. (Stopping at 1/8 made an MPC whose
-    arm had changed unannounced fall back at two steps in three: docs/benchmarks.md,
-    "Reliability".)
+    whose trial `w + alpha dw` has a merit below `phi` (docs/benchmarks.md, "Reliability",
+    for why the steps go down to 1/128).
 
     `merit(trial)` returns the merit and anything the caller wants back for the accepted
     trial. Returns `(alpha, trial, extra)`, or None when no trial decreases the merit; with
@@ -458,7 +458,7 @@ class MPC:
                 f"stage parameters must be ({n}, {self.provider.size}), got {stage.shape}"
             )
         # Unwrap the reference heading around the current one, so the cost sees the short way.
-        reference[:, 3] = state[3] + np.angle(np.exp(1j * (reference[:, 3] - state[3])))
+        reference[:, 3] = state[3] + wrap_angle(reference[:, 3] - state[3])
         guess_x, guess_u = self._initial_guess(state)
         w0 = self._joined(guess_x, guess_u)
         scale = np.ones(n) if potential_scale is None else np.asarray(potential_scale, float)
