@@ -316,9 +316,9 @@ def test_a_joint_space_search_bounded_by_checks_repeats_exactly(robot):
 
 def test_a_path_planned_again_while_the_arm_is_stowed_unstows_after(monkeypatch, robot, corridor):
     # Replanning every second: some plans start with the arm stowed, in the corridor.
-    from npfield_wb.control import controller
+    from npfield_wb.control import global_planning
 
-    planned, plan = [], controller.plan_global_path
+    planned, plan = [], global_planning.plan_global_path
 
     def recording(*args, **kwargs):
         try:
@@ -329,7 +329,7 @@ def test_a_path_planned_again_while_the_arm_is_stowed_unstows_after(monkeypatch,
         planned.append((kwargs.get("start_arm"), path))
         return path
 
-    monkeypatch.setattr(controller, "plan_global_path", recording)
+    monkeypatch.setattr(global_planning, "plan_global_path", recording)
     carried, folded = preset("side"), preset("folded")
     provider = make_provider("grid", robot, corridor, np.stack([carried, folded]))
     # An expansion budget (3,000), not the 10 s default: each plan made carried searches its

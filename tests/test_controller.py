@@ -108,7 +108,7 @@ def test_the_se2_path_ends_within_the_loops_goal_tolerance_where_that_is_tighter
     search = LoopConfig().global_path.hybrid_astar
     for metres, radians in ((0.03, 0.05), (0.3, 0.5)):
         loop = LoopConfig(goal_tolerance_m=metres, goal_tolerance_rad=radians)
-        planned = Controller(grid, robot, provider, config=loop).global_path.hybrid_astar
+        planned = Controller(grid, robot, provider, config=loop).planning.global_path.hybrid_astar
         assert planned.goal_tolerance_m == min(metres, search.goal_tolerance_m)
         assert planned.goal_tolerance_rad == min(radians, search.goal_tolerance_rad)
 
