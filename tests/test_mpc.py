@@ -212,7 +212,7 @@ def test_the_reference_leads_a_stalled_robot_and_backs_off_a_barrier():
 
 
 def test_the_line_search_rejects_a_step_that_does_not_decrease_the_merit():
-    from npfield_wb.mpc.solver import backtrack
+    from npfield_wb.mpc.sqp import backtrack
 
     def merit(w):
         return float(np.sum((w - 1.0) ** 2)), None
@@ -293,19 +293,19 @@ def test_hpipm_solves_the_controllers_qps_at_least_as_well_as_qrqp(robot, model)
     for _ in range(30):
         ref = reference_states(path, state[:2], 0.8, mpc.config.dt, n)
         params = provider.step_parameters(grid, state[[0, 1, 3]], arm)
-        lbw, ubw = mpc._bounds(state)
-        w = np.clip(mpc._joined(*mpc._initial_guess(state)), lbw, ubw)
+        lbw, ubw = mpc.sqp.bounds(state)
+        w = np.clip(mpc.sqp.joined(*mpc._initial_guess(state)), lbw, ubw)
         p = ca.DM(np.concatenate([ref.ravel(), np.ones(n)]))
         rows = mpc._stage_rows(params.stage)
         for _ in range(2):
-            potential, slope = provider.values_and_gradients(mpc._stage_poses(w), rows)
-            h, grad, g, a, _ = mpc._linearise(w, p, potential.reshape(1, n), slope.T)
+            potential, slope = provider.values_and_gradients(mpc.sqp.stage_poses(w), rows)
+            h, grad, g, a, _ = mpc.sqp.linearise(w, p, potential.reshape(1, n), slope.T)
             g = np.asarray(g).ravel()
             qp = {"h": h, "g": grad, "a": a, "lba": -g, "uba": -g, "lbx": lbw - w, "ubx": ubw - w}
-            fast = np.asarray(mpc._qp(**qp)["x"]).ravel()
-            if not mpc._qp.stats()["success"]:
+            fast = np.asarray(mpc.sqp.qp(**qp)["x"]).ravel()
+            if not mpc.sqp.qp.stats()["success"]:
                 continue  # the controller then asks qrqp
-            exact = np.asarray(mpc._qrqp(**qp)["x"]).ravel()
+            exact = np.asarray(mpc.sqp.qrqp(**qp)["x"]).ravel()
             H, G, A = np.array(h), np.array(grad).ravel(), np.array(a)
 
             def objective(x, H=H, G=G):

@@ -1,15 +1,7 @@
-"""Nonlinear MPC: tracking cost plus obstacle potential, box constraints, warm starts.
+"""The MPC solver: the SQP's plan with the safety policy around it (a retry that tracks the
+reference alone where the potential's plan is unsafe, braking, the fallback), warm-started.
 
-The problem is solved by a Gauss-Newton SQP: the cost is a sum of squares (the weighted tracking
-errors and controls, and `sqrt(w J + eps)` for the potential of each stage), so its Hessian is
-approximated by `2 Jr' Jr`, which needs only first derivatives of the potential. The exact
-Hessian of a network is what made exact-Hessian SQP slow (and indefinite); Gauss-Newton is
-positive semi-definite by construction and cheap to evaluate.
-
-The potential and its gradient at the stages' poses are inputs of the solver's functions: the
-provider evaluates them for all stages at once (`PotentialProvider.values_and_gradients`), so
-the generated code is the same for every provider, map and arm, and a network runs as a few
-matrix products instead of generated code that spells out each of its multiply-adds.
+The SQP itself is `mpc.sqp`; the settings `mpc.mpc_config`.
 """
 
 from __future__ import annotations
@@ -19,139 +11,18 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from npfield_wb.codegen import compile_function
-from npfield_wb.errors import InputError, require_non_negative, require_positive
-from npfield_wb.mpc.dynamics import Bicycle, DiffDrive, motion_between, rk4_function, simulate
+from npfield_wb.errors import InputError
+from npfield_wb.mpc.dynamics import motion_between, simulate
+from npfield_wb.mpc.mpc_config import MODELS, QP_SOLVERS, MPCConfig
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
-from npfield_wb.resources import cache_dir
+from npfield_wb.mpc.sqp import GaussNewtonSQP
 from npfield_wb.se2 import wrap_angle
 
-MODELS = ("diff_drive", "bicycle")
-_EPS = 1e-3  # keeps sqrt(w J + eps) differentiable where J = 0
-QP_SOLVERS = ("hpipm", "qrqp")
-# HPIPM's "speed" mode: its fastest, "speed_abs", returns no multipliers, which the line search's
-# penalty is set from. Unbounded variables (x, y, theta) get bounds of +-_HPIPM_INF on their
-# step: with CasADi's default of 1e8 the complementarity of those far bounds kept HPIPM from
-# converging on most QPs of a robot standing in front of a passage (docs/benchmarks.md, "Step
-# time"), and a step of 1e4 m or rad is never taken. A QP it leaves unsolved, or whose step
-# reaches those bounds, qrqp solves again.
-_HPIPM_INF = 1e4
-_HPIPM_OPTIONS = {"mode": "speed"}
-
-
-@dataclass(frozen=True)
-class MPCConfig:
-    """Settings of the MPC.
-
-    Attributes:
-        horizon: stages (paper: 30).
-        dt: seconds per stage.
-        model: `diff_drive` (controls a, omega) or `bicycle` (a, delta).
-        wheelbase: metres, for the bicycle.
-        state_weights: `(x, y, v, theta)` weights of the squared tracking error.
-        control_weights: weights of the squared controls `(a, omega)` (or `(a, delta)`). The
-            turn rate's weight sets how much the robot weaves in the potential's ripples
-            (tuning: docs/benchmarks.md, "The MPC").
-        terminal_factor: the last stage's state weights are this many times larger.
-        potential_weight: weight of J_o (potential units) in the cost. The potential steers
-            (J_o climbs by two orders of magnitude over its last 0.2 m) without holding the
-            robot out of passages that it passes with centimetres to spare; the safety filter
-            catches what the weighted potential lets through.
-        v_max: |v| bound, m/s (Husky: 1.0).
-        omega_max: |omega| bound, rad/s (Husky: 2.0).
-        a_max: |a| bound, m/s^2 (Husky: 3.0).
-        delta_max: |delta| bound for the bicycle, rad.
-        max_iter: Gauss-Newton SQP iterations per control step (warm-started, 1-2 suffice).
-        qp_solver: `hpipm` (default): the structure-exploiting interior point of acados,
-            with qrqp solving again any QP it leaves unsolved; `qrqp`: CasADi's active-set
-            solver alone, about twice as slow on the 30-stage QP (docs/benchmarks.md,
-            "Step time").
-        line_search: `monotone` (default): steps of 1, 1/2, ... down to 1/128, the first
-            that lowers the merit; a step that lowers it at none is rejected (on the first
-            iteration the control step falls back). `take_last`: steps of 1, 1/2, 1/4 and
-            1/8, else the last (1/8) all the same, which the qrqp solver needed in front of
-            passages (docs/benchmarks.md, "Reliability", "The line search").
-        step_tol: stop iterating once the largest step component is below this.
-        budget_s: wall-clock budget of one solve, for real-time use: past it the step falls
-            back. None (default): the step is bounded by `max_iter` alone, so a simulated run
-            (tests, benchmarks) gives the same result however busy the machine is.
-        contact_potential: a solved plan whose states within braking distance climb above
-            this potential (and above the robot's own) is not sent: the robot brakes
-            instead. The obstacle term is a finite cost that a strong enough pull (or a bad
-            local solution) pays; this keeps the robot from paying it with a collision.
-            Default: 85% of J_o's maximum `w1 pi` with the paper's w1 = 15 (40; with
-            s = 0.1 m the potential 0.08 m from contact). None: send every solved plan.
-        tracking_retry: where a solved plan is refused (by the caller's safety check, or by
-            `contact_potential` when there is a safety check), solve the step again with the
-            potential's weight at zero (the reference alone: a global path planned clear)
-            and send that plan if the safety check clears it, before braking.
-        compile: generate C code for the solver's functions and compile it (once per
-            setting of this config, whatever the provider; cached on disk under
-            `cache_dir`).
-        cache_dir: folder for compiled code (None: `npfield_wb.resources.cache_dir()`).
-    """
-
-    horizon: int = 30
-    dt: float = 0.1
-    model: str = "diff_drive"
-    wheelbase: float = 0.512
-    state_weights: tuple[float, float, float, float] = (4.0, 4.0, 0.5, 0.5)
-    control_weights: tuple[float, float] = (0.1, 1.0)
-    terminal_factor: float = 4.0
-    potential_weight: float = 0.25
-    v_max: float = 1.0
-    omega_max: float = 2.0
-    a_max: float = 3.0
-    delta_max: float = 0.6
-    max_iter: int = 2
-    qp_solver: str = "hpipm"
-    line_search: str = "monotone"
-    step_tol: float = 1e-3
-    budget_s: float | None = None
-    contact_potential: float | None = 0.85 * 15.0 * math.pi
-    tracking_retry: bool = True
-    compile: bool = False
-    cache_dir: str | None = None
-
-    def __post_init__(self):
-        if self.model not in MODELS:
-            raise InputError(f"unknown vehicle model '{self.model}' (known: {', '.join(MODELS)})")
-        for name in ("horizon", "max_iter"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
-                raise InputError(f"MPC setting {name} must be a positive integer, got {value}")
-        positive = ("dt", "wheelbase", "v_max", "omega_max", "a_max", "delta_max", "step_tol")
-        require_positive(self, positive, "MPC")
-        require_non_negative(self, ("terminal_factor", "potential_weight"), "MPC")
-        for name, size in (("state_weights", 4), ("control_weights", 2)):
-            weights = np.asarray(getattr(self, name), dtype=float).reshape(-1)
-            if weights.shape != (size,) or not (np.isfinite(weights) & (weights >= 0)).all():
-                raise InputError(
-                    f"MPC setting {name} must be {size} finite numbers >= 0, got "
-                    f"{getattr(self, name)}"
-                )
-        if self.qp_solver not in QP_SOLVERS:
-            raise InputError(
-                f"unknown QP solver '{self.qp_solver}' (known: {', '.join(QP_SOLVERS)})"
-            )
-        if self.line_search not in ("take_last", "monotone"):
-            raise InputError(f"line_search is take_last or monotone, not '{self.line_search}'")
-        if self.budget_s is not None and not self.budget_s >= 0:
-            raise InputError(f"budget_s must be >= 0 or None, got {self.budget_s}")
-
-    def vehicle(self):
-        return DiffDrive() if self.model == "diff_drive" else Bicycle(self.wheelbase)
-
-    @property
-    def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        second = self.omega_max if self.model == "diff_drive" else self.delta_max
-        hi = np.array([self.a_max, second])
-        return -hi, hi
+__all__ = ["MODELS", "MPC", "QP_SOLVERS", "MPCConfig", "Plan"]
 
 
 @dataclass(frozen=True)
@@ -186,42 +57,9 @@ class Plan:
     tracking: bool = False
 
 
-def _values(dm: ca.DM) -> np.ndarray:
-    """`(K,)` the entries of a CasADi vector (faster than `np.asarray` where it is dense)."""
-    if dm.nnz() == dm.numel():
-        return np.array(dm.nonzeros())
-    return np.asarray(dm).ravel()  # structural zeros (a potential that is zero everywhere)
-
-
-def backtrack(
-    merit,
-    w: np.ndarray,
-    dw: np.ndarray,
-    phi: float,
-    min_alpha: float = 1 / 128,
-    take_last: bool = False,
-):
-    """Backtracking line search: the first `alpha` of 1, 1/2, 1/4, ... (down to `min_alpha`)
-    whose trial `w + alpha dw` has a merit below `phi` (docs/benchmarks.md, "Reliability",
-    for why the steps go down to 1/128).
-
-    `merit(trial)` returns the merit and anything the caller wants back for the accepted
-    trial. Returns `(alpha, trial, extra)`, or None when no trial decreases the merit; with
-    `take_last`, the last trial (`min_alpha`) instead, its merit already evaluated.
-    """
-    alpha = 1.0
-    while True:
-        trial = w + alpha * dw
-        value, extra = merit(trial)
-        if value <= phi or (take_last and alpha * 0.5 < min_alpha):
-            return alpha, trial, extra
-        alpha *= 0.5
-        if alpha < min_alpha:
-            return None
-
-
 class MPC:
-    """Multiple-shooting NMPC solved by Gauss-Newton SQP (qrqp QPs), warm-started.
+    """Multiple-shooting NMPC solved by Gauss-Newton SQP (`mpc.sqp`), warm-started, with the
+    safety policy around it.
 
     Args:
         provider: the obstacle potential.
@@ -231,102 +69,13 @@ class MPC:
     def __init__(self, provider: PotentialProvider, config: MPCConfig | None = None):
         self.provider = provider
         self.config = config or MPCConfig()
-        c = self.config
-        n = c.horizon
-        step = rk4_function(c.vehicle(), c.dt)
-
-        # The decision variables stage by stage, [x0 u0 x1 u1 ... x_N-1 u_N-1 x_N], and the
-        # constraints the dynamics only (x0 is pinned by its bounds): the layout of an
-        # optimal-control QP, which HPIPM solves by a Riccati recursion in time linear in N.
-        w = ca.MX.sym("w", 6 * n + 4)
-        X = ca.horzcat(*[w[6 * k : 6 * k + 4] for k in range(n + 1)])
-        U = ca.horzcat(*[w[6 * k + 4 : 6 * k + 6] for k in range(n)])
-        XR = ca.MX.sym("XR", 4, n + 1)
-        # Per-stage factor on the potential weight (1 unless the caller relaxes it).
-        potential_factor = ca.MX.sym("S", 1, n)
-        p = ca.vertcat(ca.vec(XR), ca.vec(potential_factor))
-
-        # Tracking residuals: sqrt-weighted state errors (heading wrapped) and controls.
-        err = X - XR
-        err = ca.vertcat(err[:3, :], ca.atan2(ca.sin(err[3, :]), ca.cos(err[3, :])))
-        q = np.sqrt(np.asarray(c.state_weights, dtype=float))[:, None]
-        weights = np.hstack([np.tile(q, (1, n)), q * np.sqrt(c.terminal_factor)])
-        r = np.sqrt(np.asarray(c.control_weights, dtype=float))[:, None]
-        tracking = ca.vertcat(ca.vec(ca.DM(weights) * err), ca.vec(ca.DM(np.tile(r, (1, n))) * U))
-
-        # The potential of states 1..N (state 0 is fixed) and its gradient come in as inputs,
-        # evaluated by the provider outside these functions (`PotentialProvider.
-        # values_and_gradients`):
-        # a network runs there as a few matrix products over all stages at once, where
-        # generated code would spell out every multiply-add of every stage.
-        poses = ca.vertcat(X[0, 1:], X[1, 1:], X[3, 1:])
-        value = ca.MX.sym("J", 1, n)
-        gradient = ca.MX.sym("dJ", 3, n)
-        weight = c.potential_weight * potential_factor
-        scaled = weight * value
-        obstacle = ca.sqrt(scaled + _EPS)
-        # d obstacle / d pose, held fixed while the Jacobian is formed from the pose map alone.
-        slope = ca.MX.sym("slope", 3, n)
-        obstacle_jacobian = ca.Function(
-            "obstacle_jacobian", [slope], [ca.jacobian(ca.sum1(slope * poses).T, w)]
-        )
-        d_obstacle = obstacle_jacobian(ca.repmat(weight / (2 * obstacle), 3, 1) * gradient)
-
-        residual = ca.vertcat(tracking, obstacle.T)
-        jac = ca.vertcat(ca.jacobian(tracking, w), d_obstacle)
-        cost = ca.sumsqr(tracking) + ca.sum2(scaled)
-        g = ca.vec(step.map(n)(X[:, :n], U) - X[:, 1:])
-        hessian = 2 * ca.mtimes(jac.T, jac)
-        # The linearisation also gives the merit's terms at `w`, so an iteration needs no
-        # separate merit call where it starts.
-        linearise = ca.Function(
-            "mpc_linearise",
-            [w, p, value, gradient],
-            [hessian, 2 * ca.mtimes(jac.T, residual), g, ca.jacobian(g, w), cost],
-            ["w", "p", "J", "dJ"],
-            ["H", "grad", "g", "A", "f"],
-        )
-        merit = ca.Function("mpc_merit", [w, p, value], [cost, g], ["w", "p", "J"], ["f", "g"])
-        if c.compile:
-            folder = Path(c.cache_dir) if c.cache_dir else cache_dir()
-            linearise = compile_function(linearise, folder)
-            merit = compile_function(merit, folder)
-        self._linearise, self._merit = linearise, merit
-        qp = {"h": hessian.sparsity(), "a": linearise.sparsity_out(3)}
-        quiet = {"error_on_fail": False}
-        self._qrqp = ca.conic(
-            "mpc_qrqp", "qrqp", qp, {**quiet, "print_iter": False, "print_header": False}
-        )
-        self._qp = self._qrqp
-        if c.qp_solver == "hpipm":
-            structure = {"N": n, "nx": [4] * (n + 1), "nu": [2] * n + [0], "ng": [0] * (n + 1)}
-            self._qp = ca.conic(
-                "mpc_hpipm",
-                "hpipm",
-                qp,
-                {**quiet, **structure, "inf": _HPIPM_INF, "hpipm": _HPIPM_OPTIONS},
-            )
-        lo_u, hi_u = c.control_bounds
-        state_lo = np.array([-np.inf, -np.inf, -c.v_max, -np.inf])
-        self._lbw = np.concatenate([np.tile(np.r_[state_lo, lo_u], n), state_lo])
-        self._ubw = np.concatenate([np.tile(np.r_[-state_lo, hi_u], n), -state_lo])
+        self.sqp = GaussNewtonSQP(provider, self.config)
         self._previous: Plan | None = None
-        self.qp_retries = 0  # QPs HPIPM left unsolved and qrqp solved again
 
-    def _states(self, w: np.ndarray) -> np.ndarray:
-        """`(N + 1, 4)` the states of a vector of decision variables."""
-        n = self.config.horizon
-        return np.vstack([w[: 6 * n].reshape(n, 6)[:, :4], w[6 * n :]])
-
-    def _split(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """`(states (N + 1, 4), controls (N, 2))` of a vector of decision variables."""
-        n = self.config.horizon
-        return self._states(w), w[: 6 * n].reshape(n, 6)[:, 4:].copy()
-
-    @staticmethod
-    def _joined(states: np.ndarray, controls: np.ndarray) -> np.ndarray:
-        """The decision variables of `states (N + 1, 4)` and `controls (N, 2)`."""
-        return np.concatenate([np.hstack([states[:-1], controls]).ravel(), states[-1]])
+    @property
+    def qp_retries(self) -> int:
+        """QPs HPIPM left unsolved and qrqp solved again."""
+        return self.sqp.qp_retries
 
     def reset(self) -> None:
         self._previous = None
@@ -340,79 +89,6 @@ class MPC:
         controls = np.vstack([prev.controls[1:], prev.controls[-1:]])
         states[0] = state
         return states, controls
-
-    def _bounds(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        # The control applied now must keep the speed in bounds whatever the later stages do:
-        # a cut-short SQP can leave the plan's dynamics slightly inconsistent.
-        c = self.config
-        lbw, ubw = self._lbw.copy(), self._ubw.copy()
-        lbw[:4] = ubw[:4] = state  # the initial state, whatever its speed
-        k = 4
-        lo = max(-c.a_max, (-c.v_max - state[2]) / c.dt)
-        hi = min(c.a_max, (c.v_max - state[2]) / c.dt)
-        lbw[k], ubw[k] = min(lo, hi), max(min(lo, hi), hi)
-        return lbw, ubw
-
-    def _stage_poses(self, w: np.ndarray) -> np.ndarray:
-        """`(N, 3)` world `(x, y, theta)` of states 1..N of the decision variables `w`."""
-        return self._states(w)[1:, [0, 1, 3]]
-
-    def _iterate(
-        self, w: np.ndarray, p: ca.DM, stage: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
-    ) -> tuple[np.ndarray, float, int, bool, np.ndarray]:
-        """Gauss-Newton SQP from `w` with a backtracking line search on an L1 merit.
-
-        `stage (N, size)`: the provider's parameters for states 1..N, row by row.
-
-        A step whose line search finds no decrease of the merit is rejected: on the first
-        iteration the step fails (the caller falls back), on a later one the last accepted
-        iterate is returned.
-
-        Returns the iterate, its cost, the iterations, success, and the iterate's stage
-        potentials (the provider's, already evaluated at it).
-        """
-        c = self.config
-        n = c.horizon
-        provider = self.provider
-        mu = 10.0
-        iterations = 0
-        for _ in range(c.max_iter):
-            potential, slope = provider.values_and_gradients(self._stage_poses(w), stage)
-            h, grad, g, a, f = self._linearise(w, p, potential.reshape(1, n), slope.T)
-            f, g = _values(f)[0], _values(g)
-            qp = {"h": h, "g": grad, "a": a, "lba": -g, "uba": -g, "lbx": lbw - w, "ubx": ubw - w}
-            sol = self._qp(**qp)
-            dw = _values(sol["x"])
-            solved = self._qp.stats().get("success", False)
-            if self._qp is not self._qrqp and not (solved and np.abs(dw).max() < _HPIPM_INF / 2):
-                # The interior point ran out of iterations: the active-set solver instead.
-                self.qp_retries += 1
-                sol = self._qrqp(**qp)
-                dw = _values(sol["x"])
-                solved = self._qrqp.stats().get("success", False)
-            if not solved:
-                return w, f, iterations, False, potential
-            mu = max(mu, 2.0 * float(np.max(np.abs(_values(sol["lam_a"])))))
-            phi = f + mu * float(np.abs(g).sum())
-
-            def merit(trial, mu=mu):
-                pot_t = provider.values(self._stage_poses(trial), stage)
-                f_t, g_t = (_values(v) for v in self._merit(trial, p, pot_t.reshape(1, n)))
-                return float(f_t[0]) + mu * float(np.abs(g_t).sum()), (f_t, pot_t)
-
-            if c.line_search == "monotone":
-                found = backtrack(merit, w, dw, phi)
-                if found is None:
-                    return w, f, iterations, iterations > 0, potential
-            else:
-                # The last trial, 1/8 of the step, where the merit rose at every one.
-                found = backtrack(merit, w, dw, phi, min_alpha=1 / 8, take_last=True)
-            alpha, w, (f_trial, potential) = found
-            f = float(f_trial[0])
-            iterations += 1
-            if alpha * float(np.max(np.abs(dw))) < c.step_tol:
-                break
-        return w, f, iterations, True, potential
 
     def solve(
         self,
@@ -460,7 +136,7 @@ class MPC:
         # Unwrap the reference heading around the current one, so the cost sees the short way.
         reference[:, 3] = state[3] + wrap_angle(reference[:, 3] - state[3])
         guess_x, guess_u = self._initial_guess(state)
-        w0 = self._joined(guess_x, guess_u)
+        w0 = self.sqp.joined(guess_x, guess_u)
         scale = np.ones(n) if potential_scale is None else np.asarray(potential_scale, float)
         if scale.shape != (n,) or not np.all(np.isfinite(scale)) or np.any(scale < 0):
             raise InputError(f"potential_scale must be {n} finite values >= 0")
@@ -474,16 +150,18 @@ class MPC:
         ok, solution, cost, iterations, potential = False, None, math.nan, 0, None
         if finite and fault != "solver":
             try:
-                lbw, ubw = self._bounds(state)
+                lbw, ubw = self.sqp.bounds(state)
                 w0 = np.clip(w0, lbw, ubw)
-                solution, cost, iterations, ok, potential = self._iterate(w0, p_dm, rows, lbw, ubw)
+                solution, cost, iterations, ok, potential = self.sqp.iterate(
+                    w0, p_dm, rows, lbw, ubw
+                )
                 ok = ok and bool(np.all(np.isfinite(solution)))
             except RuntimeError:
                 ok = False
         elapsed = time.perf_counter() - start
         in_time = fault != "overrun" and (c.budget_s is None or elapsed <= c.budget_s)
         if ok and in_time:
-            states, controls = self._split(solution)
+            states, controls = self.sqp.split(solution)
             plan = Plan(states, controls, True, False, elapsed, cost, iterations, potential)
             unsafe = self._runs_into_contact(state, potential)
         else:
@@ -506,13 +184,13 @@ class MPC:
             start = time.perf_counter()
             untouched = ca.DM(np.concatenate([reference.ravel(), np.zeros(n)]))
             try:
-                retry = self._iterate(w0, untouched, rows, lbw, ubw)
+                retry = self.sqp.iterate(w0, untouched, rows, lbw, ubw)
             except RuntimeError:
                 retry = None
             elapsed += time.perf_counter() - start
             if retry is not None and retry[3] and np.all(np.isfinite(retry[0])):
                 solution, cost, iterations, _, potential = retry
-                states, controls = self._split(solution)
+                states, controls = self.sqp.split(solution)
                 tracking = Plan(
                     states, controls, True, False, elapsed, cost, iterations, potential, False, True
                 )
