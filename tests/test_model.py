@@ -16,11 +16,15 @@ from npfield_wb.learning.train_config import TrainConfig
 from npfield_wb.learning.training import _batch, load_grouped, losses, train
 from npfield_wb.potential import PotentialConfig
 from npfield_wb.potential.checkpoint import load_model, save_checkpoint
-from npfield_wb.potential.export import evaluate, npfunction_casadi, npfunction_gradient_casadi
 from npfield_wb.potential.head import head_value_and_gradient, head_weights
 from npfield_wb.potential.model import NPFieldModel
 from npfield_wb.potential.model_config import ModelConfig
 from npfield_wb.potential.npfield import NPField
+from npfield_wb.potential.npfunction_casadi import (
+    evaluate,
+    npfunction_casadi,
+    npfunction_gradient_casadi,
+)
 
 TINY = ModelConfig(
     map_channels=(4, 8, 8),

@@ -12,8 +12,8 @@ from npfield_wb.errors import NPFieldError
 from npfield_wb.footprint.arm_poses import preset
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.maps.generate import generate_map
-from npfield_wb.potential.export import npfunction_casadi, npfunction_gradient_casadi
 from npfield_wb.potential.npfield import NPField
+from npfield_wb.potential.npfunction_casadi import npfunction_casadi, npfunction_gradient_casadi
 
 
 def _median_us(fn, repeats: int) -> float:

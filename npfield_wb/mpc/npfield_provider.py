@@ -11,9 +11,9 @@ from npfield_wb.footprint.configurations import configuration_key, group_by_conf
 from npfield_wb.footprint.images import FootprintImages
 from npfield_wb.footprint.robot import WholeBodyRobot
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
-from npfield_wb.potential.export import npfunction_casadi
 from npfield_wb.potential.head import head_value, head_value_and_gradient
 from npfield_wb.potential.npfield import NPField
+from npfield_wb.potential.npfunction_casadi import npfunction_casadi
 
 FOOTPRINT_BATCH = 64  # footprint images encoded together
 

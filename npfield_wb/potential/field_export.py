@@ -28,8 +28,8 @@ from pathlib import Path
 import casadi as ca
 
 from npfield_wb.errors import NPFieldError
-from npfield_wb.potential.export import npfunction_casadi, npfunction_gradient_casadi
 from npfield_wb.potential.npfield import NPField
+from npfield_wb.potential.npfunction_casadi import npfunction_casadi, npfunction_gradient_casadi
 
 HEAD = "npfield_head"
 ONNX_FILES = ("map_encoder.onnx", "footprint_encoder.onnx", "scene_bias.onnx", "head.onnx")
