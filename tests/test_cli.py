@@ -3,9 +3,12 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+
+from npfield_wb.footprint import preset
 
 
 def run(*args):
@@ -449,3 +452,39 @@ def test_quick_planning_benchmark_produces_the_table(quick_planning_bench):
     table = (tmp_path / "table.md").read_text()
     assert all(f"| {name} |" in table for name in planners)
     assert (tmp_path / "summary.json").exists() and (tmp_path / "safety.png").exists()
+
+
+def test_the_readmes_first_plan_runs_on_a_map_file_with_an_arm_schedule(tmp_path):
+    # The README's command as it stands there, on a map_server map and an arm schedule of
+    # one's own: a 14 x 11 m room with a block between start and goal, the arm folded, then
+    # held to the side from 4 s.
+    import re
+    import shlex
+
+    from PIL import Image
+
+    readme = (Path(__file__).parent.parent / "README.md").read_text()
+    line = re.search(r"^npfield-wb plan --map my_map\.yaml .*$", readme, re.M).group(0)
+    pixels = np.full((110, 140), 254, dtype=np.uint8)  # row 0 is the map's top
+    pixels[[0, -1], :] = pixels[:, [0, -1]] = 0
+    pixels[35:75, 60:80] = 0
+    Image.fromarray(pixels).save(tmp_path / "my_map.pgm")
+    (tmp_path / "my_map.yaml").write_text(
+        "image: my_map.pgm\nresolution: 0.1\norigin: [0.0, 0.0, 0.0]\nnegate: 0\n"
+        "occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    )
+    folded, side = preset("folded"), preset("side")
+    rows = [f"{t}," + ",".join(f"{v:.6f}" for v in q) for t, q in ((0, folded), (4, side))]
+    (tmp_path / "arm.csv").write_text("t,q1,q2,q3,q4,q5,q6\n" + "\n".join(rows) + "\n")
+    args = shlex.split(line)[1:]
+    result = subprocess.run(
+        [sys.executable, "-m", "npfield_wb", *args],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr
+    run = json.loads(result.stdout)
+    assert run["success"] and not run["collision"], run
+    assert (tmp_path / "out" / "plan" / "run.png").exists()
