@@ -205,3 +205,29 @@ def test_live_view_prints_the_url_and_stops_cleanly(run_dir):
         proc.wait(timeout=20)
     # Its Meshcat server went with it.
     assert servers() <= before
+
+
+def test_a_run_that_replanned_keeps_and_draws_every_plan_it_followed(robot, tmp_path):
+    # Replanning every second: every plan is kept with where it started, the first at the
+    # run's start, and the picture draws them.
+    from npfield_wb.viz.run_outputs import write_run_outputs
+
+    grid = _room()
+    q = preset("folded")
+    provider = GridPotentialProvider(robot, grid, q[None])
+    start = (1.2, 3.5, 0.0)
+    loop = LoopConfig(time_limit_s=25, replan_period_s=1.0)
+    run = run_closed_loop(
+        grid, robot, provider, start, (5.8, 3.5, 0.0), ArmSchedule.constant(q), loop=loop
+    )
+    assert run.success and run.replans >= 3
+    assert 2 <= len(run.plans) <= run.replans + 1
+    assert np.allclose(run.plans[0]["pose"], start)
+    times = [p["time_s"] for p in run.plans]
+    assert times == sorted(times) and times[0] == 0.0
+    for plan in run.plans:
+        points = np.asarray(plan["points"])
+        assert np.hypot(*(points[0] - plan["pose"][:2])) < 0.05
+    assert np.array_equal(run.plans[-1]["points"], run.global_path)
+    files = write_run_outputs(tmp_path, run, {}, robot, grid)
+    assert Image.open(files["png"]).size[0] > 300

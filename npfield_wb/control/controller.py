@@ -97,6 +97,8 @@ class Controller:
         self.distinct_stage_arms = 0  # the most distinct arms one step's stages had
         self.reconfigurations: list[dict] = []
         self.map_updates: list[dict] = []
+        # Every global path followed: when and from where it was planned, and its points.
+        self.plans: list[dict] = []
         self._planned_at = 0.0
         self.progress = ProgressChecker(self.config)
         self.recovery = Recoveries(self.config)
@@ -198,6 +200,7 @@ class Controller:
             self.global_time_s += time.perf_counter() - began
         self.follower = self.legs[0].follower
         self._planned_at = self._t
+        self._record_plan(start)
         self.progress.reset(start, self._t)
         self.recovery.cleared_until = -math.inf
         self.mpc.reset()
@@ -441,6 +444,11 @@ class Controller:
             return float(control[1])
         return float(seen[2] * math.tan(control[1]) / self.mpc_config.wheelbase)
 
+    def _record_plan(self, pose: np.ndarray) -> None:
+        self.plans.append(
+            {"time_s": self._t, "pose": np.asarray(pose, float).tolist(), "points": self.path}
+        )
+
     def _plan_from(self, pose: np.ndarray, longer_window: bool = False):
         """The global path from `pose (3,)`, its legs and its travel time
         (`GlobalPlanning.plan`)."""
@@ -465,6 +473,7 @@ class Controller:
             self.path, self.legs, self.travel_s = self._plan_from(pose, longer_window)
             self.follower = self.legs[0].follower
             self.mpc.reset()
+            self._record_plan(pose)
             found = True
             if longer_window:
                 self.replans += 1

@@ -51,7 +51,8 @@ class Run:
     `provider` holds what the potential provider reports (`PotentialProvider.stats`: with a
     moving arm, NPField's start-up encoding, the grid provider's tables built and their
     seconds), and `distinct_stage_arms` the most distinct arm configurations one step's
-    stages had.
+    stages had. `plans` lists every global path the run followed, in order: the time and
+    pose it was planned from, and its points `(K, 2)`.
     """
 
     times: np.ndarray
@@ -81,6 +82,7 @@ class Run:
     contact_unavoidable: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=bool))
     provider: dict = field(default_factory=dict)
     distinct_stage_arms: int = 0
+    plans: list[dict] = field(default_factory=list)
 
     @property
     def contact_m(self) -> np.ndarray:
@@ -276,6 +278,7 @@ def run_closed_loop(
         brakes=np.array([b for _, b in flags]),
         provider=provider.stats(),
         distinct_stage_arms=controller.distinct_stage_arms,
+        plans=controller.plans,
     )
     _measure(run, robot, periods, inside_braking, vehicle, dt, schedule.moving)
     return run

@@ -157,9 +157,11 @@ def plot_run(
     every: int = 10,
     title: str = "",
     reconfigurations: list[dict] | None = None,
+    plans: list[dict] | None = None,
 ) -> Path:
-    """The run plot: map, global path, trajectory, footprints along it, and where the arm
-    was stowed and taken back (`reconfigurations`, as `Run.reconfigurations`).
+    """The run plot: map, the global paths it followed, trajectory, footprints along it,
+    where it started and where it replanned, and where the arm was stowed and taken back
+    (`reconfigurations`, as `Run.reconfigurations`).
 
     Args:
         grid: the map.
@@ -170,6 +172,8 @@ def plot_run(
         every: draw the footprint every this many steps.
         reconfigurations: arm motions of the run: each `pose` is marked, a triangle down
             where the arm left its starting configuration, up where it went back to it.
+        plans: every global path the run followed (as `Run.plans`): the earlier ones drawn
+            lighter, and the pose of each replan marked; None: `global_path` alone.
     """
     x0, y0, x1, y1 = grid.extent
     fig, ax = plt.subplots(figsize=(7, 7 * (y1 - y0) / max(x1 - x0, 1e-9) + 0.5), dpi=110)
@@ -184,14 +188,29 @@ def plot_run(
                 ax.add_patch(
                     PolygonPatch(ring, closed=True, fc="tab:orange", ec="none", alpha=0.25)
                 )
+    earlier = (plans or [])[:-1]
+    for k, plan in enumerate(earlier):
+        points = np.asarray(plan["points"])
+        ax.plot(
+            points[:, 0],
+            points[:, 1],
+            "--",
+            color="tab:blue",
+            lw=0.8,
+            alpha=0.3,
+            label="earlier global paths" if k == 0 else None,
+        )
     ax.plot(
         global_path[:, 0],
         global_path[:, 1],
         "--",
         color="tab:blue",
         lw=1.2,
-        label="global path",
+        label="last global path" if earlier else "global path",
     )
+    for k, plan in enumerate((plans or [])[1:]):
+        x, y = plan["pose"][:2]
+        ax.plot(x, y, "x", color="tab:blue", ms=7, mew=1.5, label="replanned" if k == 0 else None)
     ax.plot(trajectory["x"], trajectory["y"], color="tab:red", lw=1.5, label="trajectory")
     labelled = set()
     for r in reconfigurations or ():
@@ -206,7 +225,7 @@ def plot_run(
             label=None if label in labelled else label,
         )
         labelled.add(label)
-    ax.plot(*global_path[0], "go", ms=6, label="start")
+    ax.plot(trajectory["x"][0], trajectory["y"][0], "go", ms=6, label="start")
     ax.plot(*global_path[-1], "r*", ms=10, label="goal")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")

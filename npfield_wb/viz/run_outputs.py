@@ -34,6 +34,7 @@ def write_run_outputs(
         folder / "run.png",
         title=title,
         reconfigurations=run.reconfigurations,
+        plans=run.plans,
     )
     report = clearance_report(robot, grid, trajectory)
     (folder / "clearance.json").write_text(json.dumps(report) + "\n")
