@@ -20,7 +20,6 @@ from npfield_wb.mpc.dynamics import motion_between, simulate
 from npfield_wb.mpc.mpc_config import MODELS, QP_SOLVERS, MPCConfig
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
 from npfield_wb.mpc.sqp import GaussNewtonSQP
-from npfield_wb.se2 import wrap_angle
 
 __all__ = ["MODELS", "MPC", "QP_SOLVERS", "MPCConfig", "Plan"]
 
@@ -134,7 +133,9 @@ class MPC:
                 f"stage parameters must be ({n}, {self.provider.size}), got {stage.shape}"
             )
         # Unwrap the reference heading around the current one, so the cost sees the short way.
-        reference[:, 3] = state[3] + wrap_angle(reference[:, 3] - state[3])
+        # np.angle of the unit phasor, not `se2.wrap_angle`: the two differ in the last bit,
+        # and the closed loop amplifies that into other runs.
+        reference[:, 3] = state[3] + np.angle(np.exp(1j * (reference[:, 3] - state[3])))
         guess_x, guess_u = self._initial_guess(state)
         w0 = self.sqp.joined(guess_x, guess_u)
         scale = np.ones(n) if potential_scale is None else np.asarray(potential_scale, float)
