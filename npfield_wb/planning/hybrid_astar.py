@@ -9,8 +9,8 @@ heading) only decide which poses count as already visited, as in Nav2's Smac Hyb
 The search (one concept per module, as nav2_smac_planner keeps them): the collision checker is
 `planning.se2_collision`, the motions are `planning.motion_primitives`, the estimates'
 fields `planning.heuristic`; the search itself runs compiled (`planning.search_core` and the
-modules it names), and this module holds the plan around it: the fields, the arm modes'
-order of searches, and the path made of what the core found.
+modules it names), and this module holds the plan around it: the fields, the search over
+the arm modes in use, and the path made of what the core found.
 
 - Motions: forward and reverse straight segments and arcs, rotations in place (a Husky is
   skid-steered), each checked at every intermediate pose (at most 2 cm / 0.02 rad apart).
@@ -41,15 +41,9 @@ carried or stowed. Each mode has its own checker and heuristics; a switch is a n
 same base pose in the other mode, reached by an arm motion planned and checked there when the
 search pops it. A pose's estimate is the least over the modes of that mode's estimate plus the
 cheapest switches it needs to end carried (these unweighted, so that a weighted search does
-not gain by switching early). The goal is reached only in the carried mode. A search that
-starts carried first searches without switches for `StowConfig.carried_first_s`: where the
-carried pose finds a way, the plan is the one the arm would have without stowing. Where the
-search with switches runs out of budget, the part kept for it (`StowConfig.throughout_s`)
-searches with the arm stowed throughout: stowed at the start, unstowed at the goal. Where
-either finds a way that stows, the carried search goes on from where it stopped, with what
-is left of the budget, and where it now finds a way, that is the plan (the one an
-uninterrupted carried search finds): the arm is moved only where the carried pose finds no way
-within the whole budget, less what the search that stows took.
+not gain by switching early). The goal is reached only in the carried mode. The order of a
+plan's searches with arm modes (carried first, with switches, stowed throughout, carried again)
+is `planning.arm_mode_plan`.
 
 The result lists poses with headings and the direction of travel of the motion that reached
 each pose, so cusps and rotations in place are explicit, and with arm modes the mode of each
@@ -58,7 +52,6 @@ pose and the reconfigurations.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 
@@ -67,7 +60,8 @@ import numpy as np
 from npfield_wb.errors import InputError
 from npfield_wb.planning import compiled_geometry as geo
 from npfield_wb.planning import search_core as core
-from npfield_wb.planning.arm_modes import CARRIED, STOWED, ArmModes, Reconfiguration
+from npfield_wb.planning.arm_mode_plan import plan_in_modes
+from npfield_wb.planning.arm_modes import CARRIED, ArmModes, Reconfiguration
 from npfield_wb.planning.certificates import Certificates
 from npfield_wb.planning.compiled_callbacks import using
 from npfield_wb.planning.heuristic import RelaxedCostToGo
@@ -135,7 +129,7 @@ class HybridAStar:
         # Built at the first plan, then reused, per mode: the relaxed problem (with the
         # cells where some heading may be clear, the 2D estimate's).
         self._relaxed: list[RelaxedCostToGo] = []
-        self._in_use = len(self.checkers)  # the arm modes the current search may use
+        self.in_use = len(self.checkers)  # the arm modes the current search may use
         self._fields: dict[int, tuple] = {}  # per mode, the current goal's estimates
 
     def _nodes_of(self, pose) -> tuple[int, int] | None:
@@ -163,7 +157,7 @@ class HybridAStar:
             c.clearance_weight,
             c.lateral_factor,
         )
-        while len(self._relaxed) < self._in_use:
+        while len(self._relaxed) < self.in_use:
             checker = self.checkers[len(self._relaxed)]
 
             def build(checker=checker) -> RelaxedCostToGo:
@@ -179,7 +173,7 @@ class HybridAStar:
             self._relaxed.append(
                 build() if self.tables is None else self.tables.derived(checker, setting, build)
             )
-        for mode, problem in enumerate(self._relaxed[: self._in_use]):
+        for mode, problem in enumerate(self._relaxed[: self.in_use]):
             if mode not in self._fields:
                 reach = c.heuristic_reach * math.hypot(*(goal[:2] - start[:2])) + 2.0
                 values = problem.field(goal_at[0], reach).ravel()
@@ -187,7 +181,7 @@ class HybridAStar:
                     reach = math.inf
                     values = problem.field(goal_at[0]).ravel()
                 self._fields[mode] = (values, reach, problem.flat_field(goal_at[1]).ravel())
-        per_mode = [self._fields[mode] for mode in range(self._in_use)]
+        per_mode = [self._fields[mode] for mode in range(self.in_use)]
         if not any(np.isfinite(values[start_at[0]]) for values, _, _ in per_mode):
             return None
         return per_mode
@@ -226,122 +220,9 @@ class HybridAStar:
         if goal_at is None or start_at is None:
             return result("no_path")
         self._fields = {}
-        spent, first = 0, None
-        if self.modes is not None and start_mode == CARRIED:
-            # The carried pose alone first: where it finds a way, the arm is not moved.
-            stow = self.modes.config
-            if budget_s is None:
-                share = (None, min(stow.carried_first_expansions, self.config.max_expansions // 2))
-            else:
-                share = (min(stow.carried_first_s, budget_s / 2), self.config.max_expansions)
-            if min(v for v in share if v is not None) > 0:
-                self._in_use = 1
-                path, first = self._search(
-                    start, goal, start_at, goal_at, CARRIED, arm, began, *share
-                )
-                if path.found:
-                    return path
-                spent = path.expansions
-        self._in_use = len(self.checkers)
-        limit = self.config.max_expansions - (spent if budget_s is None else 0)
-        kept = None
-        if self.modes is not None and start_mode == CARRIED:
-            # What is kept for stowing throughout, should the search with switches run out.
-            stow = self.modes.config
-            if budget_s is None:
-                kept = (None, min(stow.throughout_expansions, limit // 3))
-                limit -= kept[1]
-            else:
-                kept = (min(stow.throughout_s, budget_s / 3), None)
-        mixed_s = budget_s if kept is None or budget_s is None else budget_s - kept[0]
-        path, _ = self._search(
-            start, goal, start_at, goal_at, start_mode, arm, began, mixed_s, limit
-        )
-        path.expansions += spent
-        if path.outcome == "budget" and kept is not None:
-            left_s = None if budget_s is None else budget_s - (time.perf_counter() - began)
-            throughout = self._stowed_throughout(start, goal, arm, left_s, kept[1])
-            if throughout is not None:
-                throughout.expansions += path.expansions
-                throughout.planning_s = time.perf_counter() - began
-                path = throughout
-        if path.found and path.reconfigurations and first is not None:
-            carried = self._carried_after_all(
-                start, goal, start_at, goal_at, arm, began, budget_s, first, path.expansions
-            )
-            if carried is not None and carried.found:
-                return carried
-            if carried is not None:
-                path.expansions = carried.expansions
-                path.planning_s = carried.planning_s
-        return path
+        return plan_in_modes(self, start, goal, start_at, goal_at, start_mode, arm, began, budget_s)
 
-    def _carried_after_all(
-        self, start, goal, start_at, goal_at, arm, began, budget_s, first, expansions
-    ) -> SE2Path | None:
-        """The carried-first search gone on with what the search that stows left of the budget
-        (`expansions` made in all so far, and `budget_s` seconds from `began`), so that the
-        arm is folded only where the carried pose finds no way within the whole budget, less
-        what stowing took. Its result counts every expansion of the plan; None where no
-        budget is left."""
-        left = self.config.max_expansions - expansions
-        if left <= 0 or (budget_s is not None and time.perf_counter() - began >= budget_s):
-            return None
-        paused = first.expansions
-        self._in_use = 1
-        try:
-            path, _ = self._search(
-                start,
-                goal,
-                start_at,
-                goal_at,
-                CARRIED,
-                arm,
-                began,
-                budget_s,
-                first.expansions + left,
-                first,
-            )
-        finally:
-            self._in_use = len(self.checkers)
-        # The others' expansions; `expansions` holds the carried-first search's as its result
-        # gave them, one more than it made (the expansion it was refused).
-        path.expansions += expansions - (paused + 1)
-        return path
-
-    def _stowed_throughout(self, start, goal, arm, budget_s, max_expansions) -> SE2Path | None:
-        """The arm stowed at the start, the path driven stowed, the arm unstowed at the goal;
-        None where either arm motion is not clear or the stowed search finds no path within
-        `budget_s` seconds or `max_expansions` expansions (whichever is not None)."""
-        modes = self.modes
-        down = modes.motion(start, arm, STOWED)
-        if down is None or (budget_s is not None and budget_s <= 0):
-            return None
-        limit = self.config.max_expansions if max_expansions is None else max_expansions
-        if limit < 1:
-            return None
-        search = HybridAStar(
-            modes.checkers[STOWED], dataclasses.replace(self.config, max_expansions=limit)
-        )
-        inner = search.plan(start, goal, budget_s)
-        up = modes.motion(inner.poses[-1], down.end, CARRIED) if inner.found else None
-        if up is None:
-            return None
-        k = len(inner.poses)
-        return SE2Path(
-            "found",
-            poses=np.vstack([start[None], inner.poses, inner.poses[-1:]]),
-            direction=np.r_[0, inner.direction, 0].astype(np.int64),
-            cost=inner.cost * modes.config.stowed_factor + modes.cost(down) + modes.cost(up),
-            expansions=inner.expansions,
-            modes=np.r_[CARRIED, np.full(k, STOWED), CARRIED].astype(np.int64),
-            reconfigurations=(
-                Reconfiguration(0, start.copy(), CARRIED, STOWED, down),
-                Reconfiguration(k, inner.poses[-1].copy(), STOWED, CARRIED, up),
-            ),
-        )
-
-    def _search(
+    def search_modes(
         self,
         start,
         goal,
@@ -354,7 +235,7 @@ class HybridAStar:
         max_expansions,
         frontier: Frontier | None = None,
     ) -> tuple[SE2Path, Frontier | None]:
-        """The search over the first `self._in_use` arm modes (see `plan`), until
+        """The search over the first `self.in_use` arm modes (see `plan`), until
         `max_expansions` expansions in all and `budget_s` seconds from `began` (None: no time
         limit). `frontier`: a search this one goes on with (the same modes and goal), as it
         was when it ran out of budget. Returns the result, and where that is `budget` the
@@ -374,7 +255,7 @@ class HybridAStar:
                 frontier.tree[6][0] |= core.DEPARTING
         f = frontier
         f.counters[core.C_MAX] = max_expansions
-        f.counters[core.C_IN_USE] = self._in_use
+        f.counters[core.C_IN_USE] = self.in_use
         if self.modes is not None:
             self._par[geo.P_LEAST_SWITCH] = self._least_switch
             self._par[geo.P_STOWED_FACTOR] = self.modes.config.stowed_factor
