@@ -309,7 +309,7 @@ class Controller:
             return self._holding(seen, motion.at(0.0))
         if self.recovery.exhausted:
             return self._still(seen, "stalled")
-        self.recovery.count += 1
+        self.recovery.begin(t, clear_potential=False)
         self._replan(pose)
         self.progress.reset(pose, t)
         return None

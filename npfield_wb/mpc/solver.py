@@ -17,11 +17,11 @@ import numpy as np
 
 from npfield_wb.errors import InputError
 from npfield_wb.mpc.dynamics import motion_between, simulate
-from npfield_wb.mpc.mpc_config import MODELS, QP_SOLVERS, MPCConfig
+from npfield_wb.mpc.mpc_config import MPCConfig
 from npfield_wb.mpc.providers import PotentialProvider, StepParameters
 from npfield_wb.mpc.sqp import GaussNewtonSQP
 
-__all__ = ["MODELS", "MPC", "QP_SOLVERS", "MPCConfig", "Plan"]
+__all__ = ["MPC", "MPCConfig", "Plan"]
 
 
 @dataclass(frozen=True)

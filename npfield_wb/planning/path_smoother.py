@@ -165,31 +165,33 @@ class _Judge:
         moving = dirs[1:][dirs[1:] != ROTATE]
         cusps = np.count_nonzero(moving[1:] != moving[:-1])
         return float(
-            self._steps(samples, dirs, d_table).sum() + self.search.change_penalty_m * cusps
+            self.step_costs(samples, dirs, d_table).sum() + self.search.change_penalty_m * cusps
         )
 
-    def _steps(self, samples, dirs, d_table) -> np.ndarray:
-        """`(K - 1,)` the cost of each step between `samples (K, 3)`, cusps apart."""
+    def step_costs(self, samples, dirs, d_table) -> np.ndarray:
+        """`(..., K - 1)` the cost of each step between `samples (..., K, 3)` driven as `dirs
+        (K,)`, with `d_table (..., K)` their table distances; cusps apart."""
         c = self.search
-        step = np.diff(samples, axis=0)
-        length = np.hypot(step[:, 0], step[:, 1])
-        turn = np.abs(wrap_angle(step[:, 2]))
+        step = np.diff(samples, axis=-2)
+        length = np.hypot(step[..., 0], step[..., 1])
+        turn = np.abs(wrap_angle(step[..., 2]))
         into = dirs[1:]
         rotating = into == ROTATE
         factor = np.where(into == REVERSE, c.reverse_penalty, 1.0)
         driven = np.where(
             rotating, c.rotation_cost_m * turn, length * factor + c.turn_penalty * turn
         )
-        short = np.clip(c.clearance_m - d_table[1:], 0.0, c.clearance_m)
+        short = np.clip(c.clearance_m - d_table[..., 1:], 0.0, c.clearance_m)
         # A rotation in place pays the clearance term as a 5 cm motion per rotation step, as
         # the search's primitives do.
         span = np.where(rotating, 0.05 * turn / c.rotate_rad, length)
         return driven + c.clearance_weight * short * span
 
-    def stretch_costs(self, at: int, stops: np.ndarray) -> np.ndarray:
-        """`(J,)`: `cost` of the leg (`self.leg`) from its pose `at` to each of `stops (J,)`."""
-        poses, dirs, d_leg = self.leg
-        total = np.r_[0.0, np.cumsum(self._steps(poses, dirs, d_leg))]
+    def stretch_costs(self, leg, at: int, stops: np.ndarray) -> np.ndarray:
+        """`(J,)`: `cost` of `leg` (its poses, directions and table distances) from its pose
+        `at` to each of `stops (J,)`."""
+        poses, dirs, d_leg = leg
+        total = np.r_[0.0, np.cumsum(self.step_costs(poses, dirs, d_leg))]
         # A cusp counts at a moving step whose sense differs from the moving step before it
         # within the stretch.
         moving = np.flatnonzero(dirs != ROTATE)
@@ -220,8 +222,7 @@ def _shortcut(poses, direction, judge: _Judge) -> tuple[np.ndarray, np.ndarray]:
     """The leg with stretches between knots replaced by Hermite curves where the rules allow."""
     config = judge.config
     knots = _knots(poses, direction, config.knot_m)
-    d_leg = judge.checker.table_distance(poses)
-    judge.leg = (poses, direction, d_leg)
+    leg = (poses, direction, judge.checker.table_distance(poses))
     along = np.r_[0.0, np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))]
     out_p, out_d = [poses[:1]], [direction[:1]]
     k = 0
@@ -238,7 +239,7 @@ def _shortcut(poses, direction, judge: _Judge) -> tuple[np.ndarray, np.ndarray]:
             senses.append(REVERSE)
         # The rules judged coarsely first, for all candidates at once: most fail them.
         worth = {
-            sense: _screened(poses[a], poses[ahead], sense, judge, d_leg, a, ahead)
+            sense: _screened(poses[a], poses[ahead], sense, judge, leg, a, ahead)
             for sense in senses
         }
         for j in range(len(ahead) - 1, -1, -1):
@@ -285,8 +286,9 @@ def _hermite(a, b, sense: int, judge: _Judge) -> tuple[np.ndarray, float] | None
 
 
 class _Hermite:
-    """A cubic Hermite segment over `t` in `[0, 1]`, called as scipy's splines are
-    (`curve(t, nu)`: the `nu`-th derivative at `t (T,)`, `(T, 2)`)."""
+    """Cubic Hermite segments over `t` in `[0, 1]`, called as scipy's splines are
+    (`curve(t, nu)`: the `nu`-th derivative at `t (T,)`): from `p0` to `p1` with tangents
+    `m0`, `m1`, each `(2,)` or `(J, 2)` (J segments at once: `(J, T, 2)`; else `(T, 2)`)."""
 
     def __init__(self, p0, p1, m0, m1):
         self.p0, self.p1, self.m0, self.m1 = (np.asarray(v, dtype=float) for v in (p0, p1, m0, m1))
@@ -299,32 +301,27 @@ class _Hermite:
             w = (6 * t**2 - 6 * t, 3 * t**2 - 4 * t + 1, -6 * t**2 + 6 * t, 3 * t**2 - 2 * t)
         else:
             w = (12 * t - 6, 6 * t - 4, -12 * t + 6, 6 * t - 2)
-        return w[0] * self.p0 + w[1] * self.m0 + w[2] * self.p1 + w[3] * self.m1
+        p0, m0, p1, m1 = (v[..., None, :] for v in (self.p0, self.m0, self.p1, self.m1))
+        return w[0] * p0 + w[1] * m0 + w[2] * p1 + w[3] * m1
 
 
 def _unit(theta: float) -> np.ndarray:
     return np.array([math.cos(theta), math.sin(theta)])
 
 
-def _screened(a, ends, sense: int, judge: _Judge, d_leg, at: int, stops) -> np.ndarray:
-    """`(J,) bool`: which of `_hermite`'s curves from `a (3,)` (the leg's pose `at`) to each
-    of `ends (J, 3)` (the leg's poses `stops (J,)`; `d_leg`: the table distance of each of
-    the leg's poses, `judge.leg` the leg) may pass the rules, judged on 33 samples
-    of each: their bend, the table's refusal, the table distance and the cost. Most fail
-    here, for the price of one table lookup for all."""
+def _screened(a, ends, sense: int, judge: _Judge, leg, at: int, stops) -> np.ndarray:
+    """`(J,) bool`: which of `_hermite`'s curves from `a (3,)` (the pose `at` of `leg`: its
+    poses, directions and table distances) to each of `ends (J, 3)` (its poses `stops
+    (J,)`) may pass the rules, judged on 33 samples of each: their bend, the table's
+    refusal, the table distance and the cost. Most fail here, for the price of one table
+    lookup for all."""
     c, search = judge.config, judge.search
-    t = np.linspace(0.0, 1.0, 33)[None, :, None]
-    gap = a[None, :2] - ends[:, :2]
-    chord = np.hypot(gap[:, 0], gap[:, 1])
+    t = np.linspace(0.0, 1.0, 33)
+    chord = np.hypot(ends[:, 0] - a[0], ends[:, 1] - a[1])
     m0 = sense * chord[:, None] * _unit(a[2])[None, :]
     m1 = sense * chord[:, None] * np.column_stack([np.cos(ends[:, 2]), np.sin(ends[:, 2])])
-    gap, m0, m1 = gap[:, None, :], m0[:, None, :], m1[:, None, :]
-    # The cubic Hermite basis and its derivatives; a's position less the end's carries the
-    # position weights.
-    xy = a[None, None, :2] - (-2 * t**3 + 3 * t**2) * gap
-    xy = xy + (t**3 - 2 * t**2 + t) * m0 + (t**3 - t**2) * m1
-    d1 = (6 * t**2 - 6 * t) * gap + (3 * t**2 - 4 * t + 1) * m0 + (3 * t**2 - 2 * t) * m1
-    d2 = (12 * t - 6) * gap + (6 * t - 4) * m0 + (6 * t - 2) * m1
+    curve = _Hermite(a[:2], ends[:, :2], m0, m1)
+    xy, d1, d2 = curve(t), curve(t, 1), curve(t, 2)  # (J, 33, 2)
     speed = np.hypot(d1[..., 0], d1[..., 1])
     cross = np.abs(d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0])
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -339,17 +336,12 @@ def _screened(a, ends, sense: int, judge: _Judge, d_leg, at: int, stops) -> np.n
     refused, _, d_flat = judge.checker.screen(flat, np.repeat(np.arange(len(ends)), count))
     d_new = d_flat.reshape(len(ends), count)
     ok &= ~refused
-    least = np.minimum.accumulate(d_leg[at:])[stops - at]
+    least = np.minimum.accumulate(leg[2][at:])[stops - at]
     ok &= d_new.min(axis=1) >= np.minimum(least, search.clearance_m) - 1e-9
-    old = judge.stretch_costs(at, stops)
-    step = np.diff(coarse, axis=1)
-    length = np.hypot(step[..., 0], step[..., 1])
-    turn = np.abs(wrap_angle(step[..., 2]))
-    factor = search.reverse_penalty if sense == REVERSE else 1.0
-    short = np.clip(search.clearance_m - d_new[:, 1:], 0.0, search.clearance_m)
-    new = length * factor + search.turn_penalty * turn + search.clearance_weight * short * length
+    old = judge.stretch_costs(leg, at, stops)
+    new = judge.step_costs(coarse, np.full(count, sense), d_new).sum(axis=-1)
     # The coarse samples misjudge a cost by little: only clear losses are dropped here.
-    ok &= new.sum(axis=1) <= 1.01 * old + 0.01
+    ok &= new <= 1.01 * old + 0.01
     return ok
 
 
